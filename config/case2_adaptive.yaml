@@ -1,0 +1,55 @@
+# Case 2, adaptive force-sensorless impedance controller (eq. 14, update law 19): no dynamic model, no force sensor.
+# Huang, Lee & Du, section 5. The controller uses only the arm's kinematics (link lengths); h(t) is learned with a
+# 21-term Fourier series.
+/**:
+  ros__parameters:
+    use_sim_time: true
+    control_rate_hz: 1000.0
+
+simulator:
+  ros__parameters:
+    duration_s: 10.0
+    physics_substeps: 4
+    initial_positions: [0.0022, 1.5019]
+    initial_velocities: [0.0, 0.0]
+    arm:
+      link_masses: [0.5, 0.5]
+      link_lengths: [0.75, 0.75]
+      com_distances: [0.375, 0.375]
+      link_inertias: [0.0234, 0.0234]
+      gravity: 9.81
+    wall:
+      position_x: 0.95
+      stiffness: 50000.0
+      damping: 0.0
+
+impedance_controller:
+  ros__parameters:
+    mode: adaptive
+    impedance:
+      inertia: [0.15, 0.15]
+      damping: [100.0, 100.0]
+      stiffness: [3000.0, 3000.0]
+    model:                         # only link_lengths are used by the adaptive law (kinematics)
+      link_lengths: [0.75, 0.75]
+    adaptive:
+      gamma: 0.1                   # Gamma = 0.1 I (21x21)
+      lyapunov_q: [20000.0, 0.0, 3000.0, 0.0,
+                   0.0, 140000.0, 0.0, 1200.0,
+                   3000.0, 0.0, 600.0, 0.0,
+                   0.0, 1200.0, 0.0, 300.0]
+      basis_terms: 21
+      basis_period_s: 10.0         # our reading: the paper does not state it; the reference period
+      basis_constant: 0.1          # our reading: makes h(0) = [-3, 5] agree with w(0) = [-30 ...], [50 ...]
+      initial_weights_x: [-30.0]   # w1(0) = [-30, 0, ..., 0]
+      initial_weights_y: [50.0]    # w2(0) = [50, 0, ..., 0]
+    stability:
+      contact_stiffness: 50000.0
+
+trajectory:
+  ros__parameters:
+    kind: circle
+    center: [0.8, 1.0]
+    radius: 0.2
+    period_s: 10.0
+    start_phase: 0.0

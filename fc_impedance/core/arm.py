@@ -1,0 +1,194 @@
+"""The paper's planar two-link arm (section 5): kinematics, joint-space and Cartesian dynamics.
+
+Joint space, eq. (7):      D(q) q'' + C(q, q') q' + g(q) = tau - J^T F_ext
+Cartesian space, eq. (8):  D_x x'' + C_x x' + g_x = J^-T tau - F_ext,
+  with D_x = J^-T D J^-1,  C_x = J^-T (C - D J^-1 J') J^-1,  g_x = J^-T g.
+
+The arm moves in the vertical plane with gravity along -y. Angles: q1 from the +x axis, q2 relative to link 1.
+
+Two interfaces: numpy methods (``mass_matrix``, ``jacobian``, …) for analysis and tests, and ``*_scalars`` methods
+that take and return plain floats for the 1 kHz loop, where 2×2 numpy arrays cost about 20× more (design.md § 4).
+"""
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from fc_impedance.core.errors import ConfigurationError, SingularConfigurationError
+from fc_impedance.core.validation import as_vector
+
+#: Below this |det J| (m²) the Cartesian model is treated as singular (q2 within about 1e-6 rad of 0 or π for the
+#: paper's links). Issue 5 adds damped handling near singularities; the core refuses to divide by ~0.
+SINGULAR_DETERMINANT = 1e-6
+
+
+@dataclass(frozen=True)
+class ArmParameters:
+    """Physical parameters of the two-link arm. Defaults are the paper's section 5 values (SI units)."""
+
+    link_masses: tuple = (0.5, 0.5)
+    link_lengths: tuple = (0.75, 0.75)
+    com_distances: tuple = (0.375, 0.375)
+    link_inertias: tuple = (0.0234, 0.0234)
+    gravity: float = 9.81
+
+    def __post_init__(self):
+        for name in ('link_masses', 'link_lengths', 'com_distances', 'link_inertias'):
+            values = getattr(self, name)
+            try:
+                vector = as_vector(values, 2, f'arm {name}')
+            except ValueError as error:
+                raise ConfigurationError(str(error)) from None
+            if np.any(vector < 0.0) or (name != 'link_inertias' and np.any(vector <= 0.0)):
+                raise ConfigurationError(f'arm {name} must be positive, got {list(values)}')
+            object.__setattr__(self, name, tuple(float(v) for v in vector))
+        if not math.isfinite(self.gravity) or self.gravity < 0.0:
+            raise ConfigurationError(f'arm gravity must be a finite number >= 0, got {self.gravity!r}')
+        object.__setattr__(self, 'gravity', float(self.gravity))
+
+
+class TwoLinkArm:
+    """Model of the arm. Simulator and controller each hold their own instance; they may differ."""
+
+    def __init__(self, parameters: ArmParameters = ArmParameters()):
+        self.parameters = parameters
+        m1, m2 = parameters.link_masses
+        l1, l2 = parameters.link_lengths
+        lc1, lc2 = parameters.com_distances
+        i1, i2 = parameters.link_inertias
+        g = parameters.gravity
+        self.l1, self.l2 = l1, l2
+        # Constant groups of the paper's D, C and g (section 5), precomputed once.
+        self._d11_const = m1 * lc1**2 + m2 * (l1**2 + lc2**2) + i1 + i2
+        self._d11_cos = 2.0 * m2 * l1 * lc2
+        self._d12_const = m2 * lc2**2 + i2
+        self._coupling = m2 * l1 * lc2
+        self._d22 = m2 * lc2**2 + i2
+        self._g1 = (m1 * lc1 + m2 * l1) * g
+        self._g2 = m2 * lc2 * g
+
+    # ---- plain-float interface (hot path) ---------------------------------------------------------------------
+    def dynamics_scalars(self, q1, q2, dq1, dq2):
+        """Return (D11, D12, D22, (C q')_1, (C q')_2, g1, g2) as floats."""
+        c2 = math.cos(q2)
+        h = self._coupling * math.sin(q2)
+        d11 = self._d11_const + self._d11_cos * c2
+        d12 = self._d12_const + self._coupling * c2
+        cdq1 = -h * dq2 * dq1 - h * (dq1 + dq2) * dq2
+        cdq2 = h * dq1 * dq1
+        c12 = math.cos(q1 + q2)
+        g1 = self._g1 * math.cos(q1) + self._g2 * c12
+        g2 = self._g2 * c12
+        return d11, d12, self._d22, cdq1, cdq2, g1, g2
+
+    def kinematics_scalars(self, q1, q2, dq1, dq2):
+        """Return (x, y, J11, J12, J21, J22, (J' q')_x, (J' q')_y) as floats."""
+        l1, l2 = self.l1, self.l2
+        c1, s1 = math.cos(q1), math.sin(q1)
+        c12, s12 = math.cos(q1 + q2), math.sin(q1 + q2)
+        j11 = -l1 * s1 - l2 * s12
+        j12 = -l2 * s12
+        j21 = l1 * c1 + l2 * c12
+        j22 = l2 * c12
+        w12 = dq1 + dq2
+        jdq_x = -l1 * c1 * dq1 * dq1 - l2 * c12 * w12 * w12
+        jdq_y = -l1 * s1 * dq1 * dq1 - l2 * s12 * w12 * w12
+        return l1 * c1 + l2 * c12, l1 * s1 + l2 * s12, j11, j12, j21, j22, jdq_x, jdq_y
+
+    # ---- numpy interface ----------------------------------------------------------------------------------------
+    def forward_kinematics(self, q) -> np.ndarray:
+        """End-effector position [x, y] (m)."""
+        q1, q2 = as_vector(q, 2, 'q')
+        return np.array(self.kinematics_scalars(q1, q2, 0.0, 0.0)[:2])
+
+    def jacobian(self, q) -> np.ndarray:
+        """J(q) with x' = J q'."""
+        q1, q2 = as_vector(q, 2, 'q')
+        _, _, j11, j12, j21, j22, _, _ = self.kinematics_scalars(q1, q2, 0.0, 0.0)
+        return np.array([[j11, j12], [j21, j22]])
+
+    def jacobian_dot(self, q, dq) -> np.ndarray:
+        """dJ/dt along the motion q'."""
+        q1, q2 = as_vector(q, 2, 'q')
+        dq1, dq2 = as_vector(dq, 2, 'dq')
+        l1, l2 = self.l1, self.l2
+        c1, s1 = math.cos(q1), math.sin(q1)
+        c12, s12 = math.cos(q1 + q2), math.sin(q1 + q2)
+        w12 = dq1 + dq2
+        return np.array([
+            [-l1 * c1 * dq1 - l2 * c12 * w12, -l2 * c12 * w12],
+            [-l1 * s1 * dq1 - l2 * s12 * w12, -l2 * s12 * w12],
+        ])
+
+    def end_effector_velocity(self, q, dq) -> np.ndarray:
+        return self.jacobian(q) @ as_vector(dq, 2, 'dq')
+
+    def mass_matrix(self, q) -> np.ndarray:
+        """D(q), symmetric positive definite."""
+        q1, q2 = as_vector(q, 2, 'q')
+        d11, d12, d22, *_ = self.dynamics_scalars(q1, q2, 0.0, 0.0)
+        return np.array([[d11, d12], [d12, d22]])
+
+    def coriolis_matrix(self, q, dq) -> np.ndarray:
+        """C(q, q') as printed in section 5 (the Christoffel form: D' - 2C is skew-symmetric)."""
+        _, q2 = as_vector(q, 2, 'q')
+        dq1, dq2 = as_vector(dq, 2, 'dq')
+        h = self._coupling * math.sin(q2)
+        return np.array([[-h * dq2, -h * (dq1 + dq2)], [h * dq1, 0.0]])
+
+    def gravity_vector(self, q) -> np.ndarray:
+        q1, q2 = as_vector(q, 2, 'q')
+        return np.array(self.dynamics_scalars(q1, q2, 0.0, 0.0)[5:])
+
+    def inverse_jacobian(self, q) -> np.ndarray:
+        """J^-1, refusing configurations where |det J| < SINGULAR_DETERMINANT."""
+        jac = self.jacobian(q)
+        check_not_singular(float(np.linalg.det(jac)), q)
+        return np.linalg.inv(jac)
+
+    def cartesian_dynamics(self, q, dq):
+        """(D_x, C_x, g_x) of eq. (8) at (q, q'), computed literally from their definitions."""
+        jac_inv = self.inverse_jacobian(q)
+        mass = self.mass_matrix(q)
+        d_x = jac_inv.T @ mass @ jac_inv
+        c_x = jac_inv.T @ (self.coriolis_matrix(q, dq) - mass @ jac_inv @ self.jacobian_dot(q, dq)) @ jac_inv
+        g_x = jac_inv.T @ self.gravity_vector(q)
+        return d_x, c_x, g_x
+
+    def apparent_mass(self, q, direction=(1.0, 0.0)) -> float:
+        """Mass (kg) a force along unit ``direction`` at the end effector meets: 1 / (n^T D_x^-1 n).
+
+        D_x^-1 = J D^-1 J^T is defined even at a singularity, where the mass along the lost direction is infinite.
+        """
+        normal = as_vector(direction, 2, 'direction')
+        normal = normal / np.linalg.norm(normal)
+        jac = self.jacobian(q)
+        mobility = float(normal @ jac @ np.linalg.solve(self.mass_matrix(q), jac.T @ normal))
+        return 1.0 / mobility if mobility > 0.0 else math.inf
+
+    def forward_dynamics(self, q, dq, tau, wrench=(0.0, 0.0)) -> np.ndarray:
+        """q'' from eq. (7) for torque ``tau`` and the force ``wrench`` the arm exerts on the environment."""
+        q_arr, dq_arr = as_vector(q, 2, 'q'), as_vector(dq, 2, 'dq')
+        rhs = (as_vector(tau, 2, 'tau') - self.coriolis_matrix(q_arr, dq_arr) @ dq_arr
+               - self.gravity_vector(q_arr) - self.jacobian(q_arr).T @ as_vector(wrench, 2, 'wrench'))
+        return np.linalg.solve(self.mass_matrix(q_arr), rhs)
+
+    def inverse_kinematics(self, position, elbow_up: bool = True) -> np.ndarray:
+        """Joint angles that put the end effector at ``position`` (elbow sign chosen by ``elbow_up``)."""
+        x, y = as_vector(position, 2, 'position')
+        l1, l2 = self.l1, self.l2
+        cos_q2 = (x * x + y * y - l1 * l1 - l2 * l2) / (2.0 * l1 * l2)
+        if abs(cos_q2) > 1.0:
+            raise ConfigurationError(f'position {[x, y]} is outside the reachable annulus of the arm')
+        q2 = math.acos(cos_q2) * (1.0 if elbow_up else -1.0)
+        q1 = math.atan2(y, x) - math.atan2(l2 * math.sin(q2), l1 + l2 * math.cos(q2))
+        return np.array([q1, q2])
+
+
+def check_not_singular(det_jacobian: float, q) -> None:
+    """Raise SingularConfigurationError when the Jacobian determinant is too small to invert safely."""
+    if not abs(det_jacobian) >= SINGULAR_DETERMINANT:  # also catches NaN
+        raise SingularConfigurationError(
+            f'Jacobian is singular at q = {np.asarray(q, dtype=float).tolist()} (det J = {det_jacobian:.3g}); '
+            'the Cartesian model needs the elbow away from q2 = 0 or pi')

@@ -1,0 +1,243 @@
+"""The three impedance control laws of the paper, behind one interface.
+
+- ``HoganLaw``        eq. (10): model-based, needs the measured contact force; closed loop = eq. (9).
+- ``ForceCancelLaw``  eq. (12): the same law without the force term; closed loop = eq. (13). No sensor, no estimator.
+- ``AdaptiveLaw``     eq. (14) with update law (19): no dynamic model, h(t) approximated by a Fourier series.
+
+Eqs. (10) and (12) are evaluated in their computed-torque form, which is algebraically identical and needs one
+Jacobian solve instead of forming D_x and C_x (J^T D_x = D J^-1, J^T C_x x' = C q' - D J^-1 J' q', J^T g_x = g):
+
+    tau = D J^-1 (a - J' q') + C q' + g  [+ J^T F - D J^-1 M^-1 F  for Hogan],   a = x_d'' - M^-1 (B e' + K e).
+
+test/test_laws.py checks this form against the literal eqs. (10)/(12) built from ``TwoLinkArm.cartesian_dynamics``.
+
+Interface: ``torque(...)`` evaluates the law at one sample (numpy in, numpy out); ``torque_scalars(...)`` is the
+same on plain floats for the 1 kHz loop; ``advance(dt)`` integrates the law's own state (the adaptive weights) over
+one control period from the sample last evaluated. Stateless laws do nothing in ``advance``.
+"""
+
+import math
+
+import numpy as np
+from scipy.linalg import solve_continuous_lyapunov
+
+from fc_impedance.core.arm import TwoLinkArm, check_not_singular
+from fc_impedance.core.errors import ConfigurationError, ShapeError, UnknownModeError
+from fc_impedance.core.impedance import TargetImpedance
+from fc_impedance.core.reference import ReferenceSample
+from fc_impedance.core.validation import as_matrix, as_vector, positive_float
+
+MODES = ('hogan', 'force_cancel', 'adaptive')
+
+
+class ControlLaw:
+    """Common interface. Subclasses set ``mode`` and ``needs_wrench`` and implement ``torque_scalars``."""
+
+    mode = ''
+    needs_wrench = False
+
+    def __init__(self, arm: TwoLinkArm, impedance: TargetImpedance):
+        self.arm = arm
+        self.impedance = impedance
+        self._set_impedance_scalars(impedance)
+
+    def _set_impedance_scalars(self, impedance: TargetImpedance) -> None:
+        (self._mib11, self._mib12), (self._mib21, self._mib22) = impedance.inertia_inv_damping.tolist()
+        (self._mik11, self._mik12), (self._mik21, self._mik22) = impedance.inertia_inv_stiffness.tolist()
+        (self._mi11, self._mi12), (self._mi21, self._mi22) = impedance.inertia_inv.tolist()
+
+    def set_impedance(self, impedance: TargetImpedance) -> None:
+        """Swap the target impedance (validated by TargetImpedance); takes effect at the next sample."""
+        self.impedance = impedance
+        self._set_impedance_scalars(impedance)
+
+    def torque(self, t: float, q, dq, reference: ReferenceSample, wrench=None) -> np.ndarray:
+        """Joint torques (N m) at time t for state (q, q'), reference sample and measured wrench [Fx, Fy] (N)."""
+        q1, q2 = as_vector(q, 2, 'q')
+        dq1, dq2 = as_vector(dq, 2, 'dq')
+        ref = (*as_vector(reference.position, 2, 'reference position'),
+               *as_vector(reference.velocity, 2, 'reference velocity'),
+               *as_vector(reference.acceleration, 2, 'reference acceleration'))
+        if wrench is None:
+            if self.needs_wrench:
+                raise ShapeError(f'the {self.mode} law needs the measured contact wrench [Fx, Fy]; got None')
+            fx = fy = 0.0
+        else:
+            fx, fy = as_vector(wrench, 2, 'wrench')
+        return np.array(self.torque_scalars(float(t), q1, q2, dq1, dq2, ref, fx, fy))
+
+    def torque_scalars(self, t, q1, q2, dq1, dq2, ref, fx, fy):
+        """(tau1, tau2) from floats; ``ref`` is the 6-tuple of ``Reference.sample_scalars``."""
+        raise NotImplementedError
+
+    def advance(self, dt: float) -> None:
+        """Integrate internal state over dt (no-op for stateless laws)."""
+
+
+class ForceCancelLaw(ControlLaw):
+    """Eq. (12): Hogan's law without the force-feedback term. Needs the model (D_x, C_x, g_x), not the force."""
+
+    mode = 'force_cancel'
+    needs_wrench = False
+
+    def _computed_torque(self, q1, q2, dq1, dq2, ref):
+        """Torque of eq. (12) and the pieces Hogan's force term reuses: (tau1, tau2, kin, dyn, det J)."""
+        xd, yd, vxd, vyd, axd, ayd = ref
+        kin = self.arm.kinematics_scalars(q1, q2, dq1, dq2)
+        x, y, j11, j12, j21, j22, jdq_x, jdq_y = kin
+        det = j11 * j22 - j12 * j21
+        check_not_singular(det, (q1, q2))
+        ex, ey = x - xd, y - yd
+        evx, evy = j11 * dq1 + j12 * dq2 - vxd, j21 * dq1 + j22 * dq2 - vyd
+        # Desired Cartesian acceleration from the target impedance (eq. 3 in matrix form, without force).
+        ax = axd - (self._mib11 * evx + self._mib12 * evy) - (self._mik11 * ex + self._mik12 * ey) - jdq_x
+        ay = ayd - (self._mib21 * evx + self._mib22 * evy) - (self._mik21 * ex + self._mik22 * ey) - jdq_y
+        qdd1 = (j22 * ax - j12 * ay) / det
+        qdd2 = (j11 * ay - j21 * ax) / det
+        dyn = self.arm.dynamics_scalars(q1, q2, dq1, dq2)
+        d11, d12, d22, cdq1, cdq2, g1, g2 = dyn
+        return d11 * qdd1 + d12 * qdd2 + cdq1 + g1, d12 * qdd1 + d22 * qdd2 + cdq2 + g2, kin, dyn, det
+
+    def torque_scalars(self, t, q1, q2, dq1, dq2, ref, fx, fy):
+        tau1, tau2, *_ = self._computed_torque(q1, q2, dq1, dq2, ref)
+        return tau1, tau2
+
+
+class HoganLaw(ForceCancelLaw):
+    """Eq. (10): adds the force-feedback term J^T (I - D_x M^-1) F_ext, so it needs the measured wrench."""
+
+    mode = 'hogan'
+    needs_wrench = True
+
+    def torque_scalars(self, t, q1, q2, dq1, dq2, ref, fx, fy):
+        tau1, tau2, kin, dyn, det = self._computed_torque(q1, q2, dq1, dq2, ref)
+        _, _, j11, j12, j21, j22, _, _ = kin
+        d11, d12, d22 = dyn[:3]
+        # J^T D_x M^-1 F = D J^-1 (M^-1 F)
+        mfx = self._mi11 * fx + self._mi12 * fy
+        mfy = self._mi21 * fx + self._mi22 * fy
+        u1 = (j22 * mfx - j12 * mfy) / det
+        u2 = (j11 * mfy - j21 * mfx) / det
+        tau1 += j11 * fx + j21 * fy - (d11 * u1 + d12 * u2)
+        tau2 += j12 * fx + j22 * fy - (d12 * u1 + d22 * u2)
+        return tau1, tau2
+
+
+class FourierBasis:
+    """z(t) = [c, cos(w t), sin(w t), cos(2 w t), sin(2 w t), …], ``terms`` entries, w = 2 pi / period.
+
+    The paper gives neither the period nor the scale of the constant term. Its ĥ(0) = [-3, 5] with
+    ŵ(0) = [-30, 0, …], [50, 0, …] holds only if the constant term is 0.1, so that is the default ``constant``;
+    the default period is the reference's (10 s). Both are parameters.
+    """
+
+    def __init__(self, terms: int = 21, period: float = 10.0, constant: float = 0.1):
+        if isinstance(terms, bool) or not isinstance(terms, (int, np.integer)) or terms < 1 or terms % 2 == 0:
+            raise ConfigurationError(f'Fourier basis terms must be an odd integer >= 1 (1 + 2 × harmonics), '
+                                     f'got {terms!r}')
+        self.terms = int(terms)
+        self.harmonics = (self.terms - 1) // 2
+        self.period = positive_float(period, 'Fourier basis period')
+        self.constant = positive_float(constant, 'Fourier basis constant term')
+        self.omega = 2.0 * math.pi / self.period
+
+    def evaluate_list(self, t: float) -> list:
+        """z(t) as a list of floats. Harmonics by angle addition: one sin/cos pair per call."""
+        c1, s1 = math.cos(self.omega * t), math.sin(self.omega * t)
+        values = [self.constant]
+        c, s = 1.0, 0.0
+        for _ in range(self.harmonics):
+            c, s = c * c1 - s * s1, s * c1 + c * s1
+            values.append(c)
+            values.append(s)
+        return values
+
+    def evaluate(self, t: float) -> np.ndarray:
+        return np.array(self.evaluate_list(float(t)))
+
+
+class AdaptiveLaw(ControlLaw):
+    """Eq. (14): tau = J^T [ĥ + M x_d'' - B e' - K e], ĥ = Ŵ^T z(t); update law (19): Ŵ' = -Γ^-1 z x_e^T P B_e.
+
+    Only the arm's kinematics (x, J) are used: no D, C or g. Ŵ is β×2 (one column per Cartesian axis, the paper's
+    ŵ1, ŵ2), Γ = gamma·I (β×β), P solves A_e^T P + P A_e = -Q. The sign: eq. (15) gives x_e' = A_e x_e + B_e W̃^T z
+    (eq. 17 as printed has -), and (19) is the law that makes V' = -x_e^T Q x_e / 2 with that + sign.
+    The continuous update law is integrated with forward Euler over each control period.
+    """
+
+    mode = 'adaptive'
+    needs_wrench = False
+
+    def __init__(self, arm: TwoLinkArm, impedance: TargetImpedance, basis: FourierBasis, gamma: float,
+                 lyapunov_q, initial_weights):
+        self.basis = basis
+        self.gamma = positive_float(gamma, 'adaptive gamma')
+        q_matrix = as_matrix(lyapunov_q, 4, 4, 'adaptive Q')
+        if not np.allclose(q_matrix, q_matrix.T) or np.linalg.eigvalsh(q_matrix).min() <= 0.0:
+            raise ConfigurationError(f'adaptive Q must be symmetric positive definite, got {q_matrix.tolist()}')
+        self.lyapunov_q = q_matrix
+        self.initial_weights = as_matrix(initial_weights, basis.terms, 2, 'adaptive initial weights')
+        super().__init__(arm, impedance)
+        self.reset()
+
+    def _set_impedance_scalars(self, impedance):
+        super()._set_impedance_scalars(impedance)
+        a_e = impedance.error_dynamics_matrix()
+        self.lyapunov_p = solve_continuous_lyapunov(a_e.T, -self.lyapunov_q)
+        b_e = np.vstack([np.zeros((2, 2)), impedance.inertia_inv])
+        self._pb = (self.lyapunov_p @ b_e).tolist()  # 4×2: x_e^T P B_e = row vector of 2
+        (self._m11, self._m12), (self._m21, self._m22) = impedance.inertia.tolist()
+        (self._b11, self._b12), (self._b21, self._b22) = impedance.damping.tolist()
+        (self._k11, self._k12), (self._k21, self._k22) = impedance.stiffness.tolist()
+
+    def set_gamma(self, gamma: float) -> None:
+        self.gamma = positive_float(gamma, 'adaptive gamma')
+
+    def reset(self) -> None:
+        """Back to the initial weights."""
+        self._wx = self.initial_weights[:, 0].tolist()
+        self._wy = self.initial_weights[:, 1].tolist()
+        self._pending = None
+
+    @property
+    def weights(self) -> np.ndarray:
+        """Ŵ (β×2), a copy."""
+        return np.column_stack([self._wx, self._wy])
+
+    def estimate(self, t: float) -> np.ndarray:
+        """ĥ(t) = Ŵ^T z(t) with the current weights."""
+        return self.weights.T @ self.basis.evaluate(t)
+
+    def torque_scalars(self, t, q1, q2, dq1, dq2, ref, fx, fy):
+        xd, yd, vxd, vyd, axd, ayd = ref
+        x, y, j11, j12, j21, j22, _, _ = self.arm.kinematics_scalars(q1, q2, dq1, dq2)
+        ex, ey = x - xd, y - yd
+        evx, evy = j11 * dq1 + j12 * dq2 - vxd, j21 * dq1 + j22 * dq2 - vyd
+        z = self.basis.evaluate_list(t)
+        hx = sum(w * zj for w, zj in zip(self._wx, z, strict=True))
+        hy = sum(w * zj for w, zj in zip(self._wy, z, strict=True))
+        fcx = hx + self._m11 * axd + self._m12 * ayd - (self._b11 * evx + self._b12 * evy) \
+            - (self._k11 * ex + self._k12 * ey)
+        fcy = hy + self._m21 * axd + self._m22 * ayd - (self._b21 * evx + self._b22 * evy) \
+            - (self._k21 * ex + self._k22 * ey)
+        pb = self._pb
+        sx = ex * pb[0][0] + ey * pb[1][0] + evx * pb[2][0] + evy * pb[3][0]
+        sy = ex * pb[0][1] + ey * pb[1][1] + evx * pb[2][1] + evy * pb[3][1]
+        self._pending = (z, sx, sy)
+        return j11 * fcx + j21 * fcy, j12 * fcx + j22 * fcy
+
+    def advance(self, dt: float) -> None:
+        if self._pending is None:
+            return
+        z, sx, sy = self._pending
+        gx, gy = -dt * sx / self.gamma, -dt * sy / self.gamma
+        self._wx = [w + gx * zj for w, zj in zip(self._wx, z, strict=True)]
+        self._wy = [w + gy * zj for w, zj in zip(self._wy, z, strict=True)]
+        self._pending = None
+
+
+def check_mode(mode) -> str:
+    """Return ``mode`` if it names a law, else raise UnknownModeError listing the choices."""
+    if mode not in MODES:
+        raise UnknownModeError(f"unknown control mode {mode!r}; choose one of {', '.join(MODES)}")
+    return mode

@@ -1,0 +1,269 @@
+"""Parameters of the nodes, defined once: the ROS nodes declare them from these tables, the offline runner reads the
+same YAML files through them, and the README's parameter reference is generated from them.
+
+A scenario file is a ROS 2 parameter file: ``node_name: {ros__parameters: {...}}`` (nested keys become dotted
+names, ``/**`` applies to every node). ``load_parameter_file`` reads one and ``resolve_parameters`` checks a node's
+values against its table (unknown names, wrong types and out-of-range values are errors) and fills in defaults.
+"""
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from fc_impedance.core.arm import ArmParameters, TwoLinkArm
+from fc_impedance.core.errors import ConfigurationError
+from fc_impedance.core.impedance import TargetImpedance
+from fc_impedance.core.laws import MODES, AdaptiveLaw, ForceCancelLaw, FourierBasis, HoganLaw, check_mode
+from fc_impedance.core.reference import make_reference
+
+PAPER_LYAPUNOV_Q = [20000.0, 0.0, 3000.0, 0.0,
+                    0.0, 140000.0, 0.0, 1200.0,
+                    3000.0, 0.0, 600.0, 0.0,
+                    0.0, 1200.0, 0.0, 300.0]
+
+
+@dataclass(frozen=True)
+class ParameterSpec:
+    """One declared parameter: its default fixes the type (bool, int, float, str or a list of one of them)."""
+
+    name: str
+    default: object
+    description: str
+    minimum: float | None = None
+    maximum: float | None = None
+    read_only: bool = False
+    choices: tuple = field(default=())
+
+    @property
+    def type_name(self) -> str:
+        if isinstance(self.default, list):
+            return f'{type(self.default[0]).__name__}[]'
+        return type(self.default).__name__
+
+    def check(self, value):
+        """Return ``value`` coerced to the declared type, or raise ConfigurationError saying what is wrong."""
+        expected = self.default
+        if isinstance(expected, list):
+            if not isinstance(value, (list, tuple)) or not value:
+                raise ConfigurationError(f'parameter {self.name} must be a non-empty list of '
+                                         f'{type(expected[0]).__name__}, got {value!r}')
+            return [self._check_scalar(v, expected[0]) for v in value]
+        return self._check_scalar(value, expected)
+
+    def _check_scalar(self, value, expected):
+        if isinstance(expected, bool):
+            if not isinstance(value, bool):
+                raise ConfigurationError(f'parameter {self.name} must be true or false, got {value!r}')
+            return value
+        if isinstance(expected, str):
+            if not isinstance(value, str):
+                raise ConfigurationError(f'parameter {self.name} must be a string, got {value!r}')
+            if self.choices and value not in self.choices:
+                raise ConfigurationError(f"parameter {self.name} must be one of {', '.join(self.choices)}; "
+                                         f'got {value!r}')
+            return value
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigurationError(f'parameter {self.name} must be a number, got {value!r}')
+        if isinstance(expected, int) and not isinstance(value, int):
+            raise ConfigurationError(f'parameter {self.name} must be an integer, got {value!r}')
+        number = int(value) if isinstance(expected, int) else float(value)
+        if not math.isfinite(number):
+            raise ConfigurationError(f'parameter {self.name} must be finite, got {value!r}')
+        if self.minimum is not None and number < self.minimum:
+            raise ConfigurationError(f'parameter {self.name} must be >= {self.minimum:g}, got {value!r}')
+        if self.maximum is not None and number > self.maximum:
+            raise ConfigurationError(f'parameter {self.name} must be <= {self.maximum:g}, got {value!r}')
+        return number
+
+
+def arm_parameter_specs(prefix: str, whose: str) -> list:
+    defaults = ArmParameters()
+    return [
+        ParameterSpec(f'{prefix}.link_masses', list(defaults.link_masses), f'{whose} link masses m1, m2 (kg)',
+                      read_only=True),
+        ParameterSpec(f'{prefix}.link_lengths', list(defaults.link_lengths), f'{whose} link lengths l1, l2 (m)',
+                      read_only=True),
+        ParameterSpec(f'{prefix}.com_distances', list(defaults.com_distances),
+                      f'{whose} joint-to-centre-of-mass distances lc1, lc2 (m)', read_only=True),
+        ParameterSpec(f'{prefix}.link_inertias', list(defaults.link_inertias),
+                      f'{whose} link moments of inertia about the centre of mass I1, I2 (kg m^2)', read_only=True),
+        ParameterSpec(f'{prefix}.gravity', defaults.gravity, f'{whose} gravity along -y (m/s^2)', 0.0, 100.0,
+                      read_only=True),
+    ]
+
+
+JOINT_NAMES_SPEC = ParameterSpec('joint_names', ['joint1', 'joint2'],
+                                 'joint names, in the order of the effort command (JointState is read by name)',
+                                 read_only=True)
+CONTROL_RATE_SPEC = ParameterSpec('control_rate_hz', 1000.0, 'control rate (Hz): one command per period',
+                                  1.0, 100000.0, read_only=True)
+
+CONTROLLER_SPECS = [
+    ParameterSpec('mode', 'hogan', 'control law: hogan (eq. 10, needs /wall/wrench), force_cancel (eq. 12) or '
+                  'adaptive (eq. 14/19); switchable at runtime', choices=MODES),
+    CONTROL_RATE_SPEC,
+    JOINT_NAMES_SPEC,
+    ParameterSpec('impedance.inertia', [0.15, 0.15], 'target inertia M, diagonal (kg)'),
+    ParameterSpec('impedance.damping', [100.0, 100.0], 'target damping B, diagonal (N s/m)'),
+    ParameterSpec('impedance.stiffness', [3000.0, 3000.0], 'target stiffness K, diagonal (N/m)'),
+    *arm_parameter_specs('model', "controller's model of the arm:"),
+    ParameterSpec('adaptive.gamma', 0.1, 'adaptation weighting Gamma = gamma I (larger is slower)', 1e-9, 1e9),
+    ParameterSpec('adaptive.lyapunov_q', list(PAPER_LYAPUNOV_Q),
+                  'Q of A_e^T P + P A_e = -Q, 4x4 row-major, x_e = [ex, ey, ex\', ey\']'),
+    ParameterSpec('adaptive.basis_terms', 21, 'Fourier basis size beta (odd: constant + sin/cos pairs)', 1, 401,
+                  read_only=True),
+    ParameterSpec('adaptive.basis_period_s', 10.0, 'Fourier basis fundamental period (s); paper: not stated, '
+                  'taken as the reference period', 1e-3, 1e6, read_only=True),
+    ParameterSpec('adaptive.basis_constant', 0.1, 'value of the constant basis term; 0.1 makes the paper\'s '
+                  'h(0) = [-3, 5] agree with w(0) = [-30, ...], [50, ...]', 1e-9, 1e9, read_only=True),
+    ParameterSpec('adaptive.initial_weights_x', [-30.0], 'leading entries of w1(0); the rest are 0 (paper: '
+                  '[-30 ... 0])', read_only=True),
+    ParameterSpec('adaptive.initial_weights_y', [50.0], 'leading entries of w2(0); the rest are 0 (paper: '
+                  '[50 ... 0])', read_only=True),
+    ParameterSpec('stability.contact_stiffness', 5.0e4, 'environment stiffness assumed by the sampled-stability '
+                  'check (N/m); 0 checks free space only', 0.0, 1e9),
+    ParameterSpec('stability.min_decay_rate', 1.0, 'margin of the sampled-stability check: slowest sampled mode '
+                  'must decay at least this fast (1/s)', 0.0, 1e6),
+]
+
+TRAJECTORY_SPECS = [
+    ParameterSpec('kind', 'circle', 'reference shape: circle or fixed_point', choices=('circle', 'fixed_point')),
+    ParameterSpec('center', [0.8, 1.0], 'circle centre (m), or the point held by fixed_point'),
+    ParameterSpec('radius', 0.2, 'circle radius (m)', 1e-6, 100.0),
+    ParameterSpec('period_s', 10.0, 'time for one lap (s)', 1e-3, 1e6),
+    ParameterSpec('start_phase', 0.0, 'phase at t = 0 (rad); 0 starts at the bottom, centre - [0, radius]',
+                  -100.0, 100.0),
+]
+
+
+#: Key of the wildcard section in what ``load_parameter_file`` returns.
+SHARED = '/**'
+
+
+def load_parameter_file(path) -> dict:
+    """Read a ROS 2 parameter YAML file into {node_name: {dotted_name: value}}; the ``/**`` section under SHARED."""
+    path = Path(path)
+    try:
+        document = yaml.safe_load(path.read_text())
+    except OSError as error:
+        raise ConfigurationError(f'cannot read parameter file {path}: {error.strerror}') from None
+    except yaml.YAMLError as error:
+        mark = getattr(error, 'problem_mark', None)
+        where = f' at line {mark.line + 1}' if mark is not None else ''
+        raise ConfigurationError(f'{path} is not valid YAML{where}: {getattr(error, "problem", error)}') from None
+    if not isinstance(document, dict):
+        raise ConfigurationError(f'{path} must map node names to {{ros__parameters: ...}}, '
+                                 f'got {type(document).__name__}')
+    nodes, shared = {}, {}
+    for node_name, body in document.items():
+        if not isinstance(body, dict) or set(body) != {'ros__parameters'} or not isinstance(body['ros__parameters'],
+                                                                                            dict):
+            raise ConfigurationError(f'{path}: entry {node_name!r} must hold exactly one key ros__parameters with '
+                                     'a mapping of parameters')
+        flat = _flatten(body['ros__parameters'])
+        key = str(node_name).strip('/')
+        if key in ('**', '*'):
+            shared.update(flat)
+        else:
+            nodes[key.split('/')[-1]] = flat
+    nodes[SHARED] = shared
+    return nodes
+
+
+def _flatten(mapping, prefix=''):
+    flat = {}
+    for key, value in mapping.items():
+        name = f'{prefix}{key}'
+        if isinstance(value, dict):
+            flat.update(_flatten(value, f'{name}.'))
+        else:
+            flat[name] = value
+    return flat
+
+
+#: Parameters every rclpy node has; accepted in files but not part of the tables.
+ROS_BUILTIN_PARAMETERS = ('use_sim_time',)
+
+
+def resolve_parameters(specs, values: dict, node_name: str, shared: dict | None = None) -> dict:
+    """Check ``values`` against ``specs``; return every declared parameter (defaults filled in).
+
+    ``shared`` (the ``/**`` section) applies where the node declares the name and is ignored elsewhere, as in ROS;
+    a name in the node's own section that it does not declare is an error (most likely a typo).
+    """
+    by_name = {spec.name: spec for spec in specs}
+    values = {**{k: v for k, v in (shared or {}).items() if k in by_name}, **values}
+    unknown = sorted(set(values) - set(by_name) - set(ROS_BUILTIN_PARAMETERS))
+    if unknown:
+        raise ConfigurationError(f"unknown parameter(s) for node {node_name}: {', '.join(unknown)}; known: "
+                                 f"{', '.join(sorted(by_name))}")
+    resolved = {}
+    for spec in specs:
+        resolved[spec.name] = spec.check(values[spec.name]) if spec.name in values else spec.default
+    return resolved
+
+
+def arm_from_parameters(params: dict, prefix: str) -> TwoLinkArm:
+    return TwoLinkArm(ArmParameters(
+        link_masses=tuple(params[f'{prefix}.link_masses']),
+        link_lengths=tuple(params[f'{prefix}.link_lengths']),
+        com_distances=tuple(params[f'{prefix}.com_distances']),
+        link_inertias=tuple(params[f'{prefix}.link_inertias']),
+        gravity=params[f'{prefix}.gravity']))
+
+
+def impedance_from_parameters(params: dict) -> TargetImpedance:
+    return TargetImpedance(_diagonal(params, 'impedance.inertia'), _diagonal(params, 'impedance.damping'),
+                           _diagonal(params, 'impedance.stiffness'))
+
+
+def _diagonal(params, name):
+    value = params[name]
+    if len(value) != 2:
+        raise ConfigurationError(f'parameter {name} is the diagonal of a 2x2 matrix: give 2 values, got {value!r}')
+    return np.asarray(value, dtype=float)
+
+
+def initial_weights_from_parameters(params: dict) -> np.ndarray:
+    terms = params['adaptive.basis_terms']
+    weights = np.zeros((terms, 2))
+    for column, name in enumerate(('adaptive.initial_weights_x', 'adaptive.initial_weights_y')):
+        leading = params[name]
+        if len(leading) > terms:
+            raise ConfigurationError(f'parameter {name} has {len(leading)} entries but the basis has only {terms}')
+        weights[:len(leading), column] = leading
+    return weights
+
+
+def lyapunov_q_from_parameters(params: dict) -> np.ndarray:
+    values = params['adaptive.lyapunov_q']
+    if len(values) != 16:
+        raise ConfigurationError(f'parameter adaptive.lyapunov_q is a 4x4 matrix row-major: give 16 values, '
+                                 f'got {len(values)}')
+    return np.asarray(values, dtype=float).reshape(4, 4)
+
+
+def law_from_parameters(params: dict, mode: str | None = None, arm: TwoLinkArm | None = None):
+    """Build the control law named by ``mode`` (default: the ``mode`` parameter) from controller parameters."""
+    mode = check_mode(params['mode'] if mode is None else mode)
+    arm = arm_from_parameters(params, 'model') if arm is None else arm
+    impedance = impedance_from_parameters(params)
+    if mode == 'hogan':
+        return HoganLaw(arm, impedance)
+    if mode == 'force_cancel':
+        return ForceCancelLaw(arm, impedance)
+    basis = FourierBasis(params['adaptive.basis_terms'], params['adaptive.basis_period_s'],
+                         params['adaptive.basis_constant'])
+    return AdaptiveLaw(arm, impedance, basis, params['adaptive.gamma'], lyapunov_q_from_parameters(params),
+                       initial_weights_from_parameters(params))
+
+
+def reference_from_parameters(params: dict):
+    kind = params['kind']
+    if kind == 'fixed_point':
+        return make_reference('fixed_point', position=params['center'])
+    return make_reference('circle', center=params['center'], radius=params['radius'], period=params['period_s'],
+                          start_phase=params['start_phase'])

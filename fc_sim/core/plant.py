@@ -1,0 +1,74 @@
+"""The simulated arm in contact with the wall, integrated with fixed-step RK4.
+
+The controller is sampled (zero-order hold on torque), the plant is continuous: between two control samples the
+plant takes ``substeps`` RK4 steps with the torque held. The wall is stiff (5e4 N/m, about 400 rad/s against the
+arm's apparent mass), so the step must be small against 1/400 s; ``fc_sim.core.runner`` picks substeps for the paper's
+scenarios such that halving the step changes the peak contact force by less than 0.1 % (test_plant.py measures it).
+"""
+
+import math
+
+import numpy as np
+
+from fc_impedance.core.arm import TwoLinkArm
+from fc_impedance.core.errors import DivergenceError
+from fc_impedance.core.validation import as_vector
+from fc_sim.core.contact import Wall
+
+#: A joint speed above this (rad/s) means the run has diverged; nothing in the paper's scenarios exceeds ~5 rad/s.
+RUNAWAY_JOINT_SPEED = 1.0e3
+
+
+class ArmPlant:
+    """State (q, q') of the true arm; ``step(tau, dt, substeps)`` advances it under a held torque."""
+
+    def __init__(self, arm: TwoLinkArm, wall: Wall, q0, dq0=(0.0, 0.0)):
+        self.arm = arm
+        self.wall = wall
+        self.q1, self.q2 = (float(v) for v in as_vector(q0, 2, 'initial joint positions'))
+        self.dq1, self.dq2 = (float(v) for v in as_vector(dq0, 2, 'initial joint velocities'))
+        self.time = 0.0
+
+    @property
+    def state(self) -> np.ndarray:
+        return np.array([self.q1, self.q2, self.dq1, self.dq2])
+
+    def contact_wrench_scalars(self):
+        """(Fx, Fy) the arm exerts on the wall at the current state."""
+        x, _, j11, j12, *_ = self.arm.kinematics_scalars(self.q1, self.q2, self.dq1, self.dq2)
+        return self.wall.force_scalars(x, j11 * self.dq1 + j12 * self.dq2), 0.0
+
+    def _acceleration(self, q1, q2, dq1, dq2, tau1, tau2):
+        x, _, j11, j12, j21, j22, _, _ = self.arm.kinematics_scalars(q1, q2, dq1, dq2)
+        fx = self.wall.force_scalars(x, j11 * dq1 + j12 * dq2)
+        d11, d12, d22, cdq1, cdq2, g1, g2 = self.arm.dynamics_scalars(q1, q2, dq1, dq2)
+        r1 = tau1 - cdq1 - g1 - j11 * fx  # J^T F with F = [fx, 0]
+        r2 = tau2 - cdq2 - g2 - j12 * fx
+        det = d11 * d22 - d12 * d12
+        return (d22 * r1 - d12 * r2) / det, (d11 * r2 - d12 * r1) / det
+
+    def step(self, tau1: float, tau2: float, dt: float, substeps: int) -> None:
+        """Advance by dt with the torque held, in ``substeps`` RK4 steps; raise DivergenceError on runaway."""
+        h = dt / substeps
+        half = 0.5 * h
+        q1, q2, w1, w2 = self.q1, self.q2, self.dq1, self.dq2
+        accel = self._acceleration
+        for _ in range(substeps):
+            a1, a2 = accel(q1, q2, w1, w2, tau1, tau2)
+            b1, b2 = accel(q1 + half * w1, q2 + half * w2, w1 + half * a1, w2 + half * a2, tau1, tau2)
+            v1, v2 = w1 + half * a1, w2 + half * a2
+            c1, c2 = accel(q1 + half * v1, q2 + half * v2, w1 + half * b1, w2 + half * b2, tau1, tau2)
+            u1, u2 = w1 + half * b1, w2 + half * b2
+            e1, e2 = accel(q1 + h * u1, q2 + h * u2, w1 + h * c1, w2 + h * c2, tau1, tau2)
+            s1, s2 = w1 + h * c1, w2 + h * c2
+            q1 += h / 6.0 * (w1 + 2.0 * v1 + 2.0 * u1 + s1)
+            q2 += h / 6.0 * (w2 + 2.0 * v2 + 2.0 * u2 + s2)
+            w1 += h / 6.0 * (a1 + 2.0 * b1 + 2.0 * c1 + e1)
+            w2 += h / 6.0 * (a2 + 2.0 * b2 + 2.0 * c2 + e2)
+        if not (math.isfinite(q1) and math.isfinite(q2) and abs(w1) < RUNAWAY_JOINT_SPEED
+                and abs(w2) < RUNAWAY_JOINT_SPEED):
+            raise DivergenceError(
+                f'the plant diverged at t = {self.time + dt:.4f} s (q = [{q1:.4g}, {q2:.4g}], '
+                f"q' = [{w1:.4g}, {w2:.4g}]); the loop is unstable: check the control rate, delay and gains")
+        self.q1, self.q2, self.dq1, self.dq2 = q1, q2, w1, w2
+        self.time += dt

@@ -1,0 +1,147 @@
+"""A scenario: the simulator's, controller's and trajectory's parameters from one ROS 2 parameter file."""
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from fc_impedance.core.errors import ConfigurationError
+from fc_impedance.core.parameters import (
+    CONTROL_RATE_SPEC,
+    CONTROLLER_SPECS,
+    JOINT_NAMES_SPEC,
+    SHARED,
+    TRAJECTORY_SPECS,
+    ParameterSpec,
+    arm_from_parameters,
+    arm_parameter_specs,
+    impedance_from_parameters,
+    law_from_parameters,
+    load_parameter_file,
+    reference_from_parameters,
+    resolve_parameters,
+)
+from fc_impedance.core.sampling import require_sampled_stability
+from fc_sim.core.contact import Wall
+
+SIMULATOR_SPECS = [
+    CONTROL_RATE_SPEC,
+    JOINT_NAMES_SPEC,
+    ParameterSpec('physics_substeps', 4, 'RK4 steps of the plant per control period (torque held)', 1, 10000,
+                  read_only=True),
+    ParameterSpec('duration_s', 10.0, 'scenario length (s); 0 runs until stopped', 0.0, 1e7),
+    ParameterSpec('initial_positions', [0.0022, 1.5019], 'q(0) (rad)', read_only=True),
+    ParameterSpec('initial_velocities', [0.0, 0.0], "q'(0) (rad/s)", read_only=True),
+    *arm_parameter_specs('arm', 'true (simulated) arm:'),
+    ParameterSpec('wall.position_x', 0.95, 'the wall is the plane x = position_x (m)', -100.0, 100.0),
+    ParameterSpec('wall.stiffness', 5.0e4, 'wall stiffness (N/m)', 0.0, 1e9),
+    ParameterSpec('wall.damping', 0.0, 'wall damping (N s/m)', 0.0, 1e7),
+]
+
+NODE_NAMES = ('simulator', 'impedance_controller', 'trajectory')
+
+
+@dataclass
+class Scenario:
+    """Everything one closed-loop run needs, validated."""
+
+    name: str
+    simulator: dict
+    controller: dict
+    trajectory: dict
+
+    @property
+    def control_period(self) -> float:
+        return 1.0 / self.simulator['control_rate_hz']
+
+    @property
+    def steps(self) -> int:
+        return int(round(self.simulator['duration_s'] * self.simulator['control_rate_hz']))
+
+    def plant_arm(self):
+        return arm_from_parameters(self.simulator, 'arm')
+
+    def controller_arm(self):
+        return arm_from_parameters(self.controller, 'model')
+
+    def wall(self) -> Wall:
+        return Wall(self.simulator['wall.position_x'], self.simulator['wall.stiffness'],
+                    self.simulator['wall.damping'])
+
+    def law(self):
+        return law_from_parameters(self.controller)
+
+    def reference(self):
+        return reference_from_parameters(self.trajectory)
+
+    def initial_state(self):
+        q0 = np.asarray(self.simulator['initial_positions'], dtype=float)
+        dq0 = np.asarray(self.simulator['initial_velocities'], dtype=float)
+        for name, value in (('initial_positions', q0), ('initial_velocities', dq0)):
+            if value.shape != (2,):
+                raise ConfigurationError(f'simulator parameter {name} needs 2 values, got {value.tolist()}')
+        return q0, dq0
+
+    def check_sampled_stability(self):
+        """Refuse a control rate too slow for the impedance (UnstableSamplingError), for the law of this mode."""
+        arm = self.controller_arm()
+        mass = contact_apparent_mass(arm, self.reference(), self.wall(), self.trajectory['period_s'])
+        return require_sampled_stability(
+            impedance_from_parameters(self.controller), self.control_period,
+            min_decay_rate=self.controller['stability.min_decay_rate'],
+            wall_stiffness=self.controller['stability.contact_stiffness'], apparent_mass=mass,
+            force_feedback=self.controller['mode'] == 'hogan')
+
+
+def contact_apparent_mass(arm, reference, wall, period, samples=200) -> float:
+    """Smallest apparent mass along x where the reference enters the wall (stiffest contact mode).
+
+    Evaluated at the wall surface beside each reference point inside it; at the reference start if none is.
+    """
+    masses = []
+    for t in np.linspace(0.0, period, samples, endpoint=False):
+        xd, yd = reference.sample(t).position
+        if xd > wall.position_x:
+            try:
+                masses.append(arm.apparent_mass(arm.inverse_kinematics([wall.position_x, yd])))
+            except ConfigurationError:
+                continue
+    if not masses:
+        start = reference.sample(0.0).position
+        masses.append(arm.apparent_mass(arm.inverse_kinematics(start)))
+    return float(min(masses))
+
+
+def load_scenario(path, check_stability: bool = True) -> Scenario:
+    """Read and validate ``config/<name>.yaml``; the scenario's name is the file's stem."""
+    path = Path(path)
+    nodes = load_parameter_file(path)
+    shared = nodes.pop(SHARED)
+    missing = [name for name in NODE_NAMES if name not in nodes]
+    if missing:
+        raise ConfigurationError(f"{path}: missing node section(s) {', '.join(missing)} (each as "
+                                 '<node>: {ros__parameters: ...})')
+    extra = sorted(set(nodes) - set(NODE_NAMES) - {'recorder'})
+    if extra:
+        raise ConfigurationError(f"{path}: unknown node section(s) {', '.join(extra)}; expected "
+                                 f"{', '.join(NODE_NAMES)}")
+    try:
+        scenario = Scenario(
+            name=path.stem,
+            simulator=resolve_parameters(SIMULATOR_SPECS, nodes['simulator'], 'simulator', shared),
+            controller=resolve_parameters(CONTROLLER_SPECS, nodes['impedance_controller'], 'impedance_controller',
+                                          shared),
+            trajectory=resolve_parameters(TRAJECTORY_SPECS, nodes['trajectory'], 'trajectory', shared))
+        if scenario.simulator['control_rate_hz'] != scenario.controller['control_rate_hz']:
+            raise ConfigurationError(
+                f"control_rate_hz differs between simulator ({scenario.simulator['control_rate_hz']:g}) and "
+                f"impedance_controller ({scenario.controller['control_rate_hz']:g}); set it once under /**")
+        scenario.law()  # builds and validates the law (impedance SPD, Q SPD, basis, weights)
+        scenario.initial_state()
+        if check_stability:
+            scenario.check_sampled_stability()
+    except ConfigurationError as error:
+        raise ConfigurationError(f'{path}: {error}') from None
+    except ValueError as error:
+        raise ConfigurationError(f'{path}: {error}') from None
+    return scenario
