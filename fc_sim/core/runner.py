@@ -5,35 +5,12 @@ sampled at t_k, the law computes tau_k (Hogan reads F(t_k); the sensorless laws 
 advanced by T, and the plant integrates [t_k, t_k + T] with tau_k held.
 """
 
-from dataclasses import dataclass
-
 import numpy as np
 
+from fc_impedance.analysis.timeseries import TimeSeries
 from fc_impedance.core.laws import AdaptiveLaw
 from fc_sim.core.plant import ArmPlant
 from fc_sim.core.scenario import Scenario
-
-
-@dataclass
-class TimeSeries:
-    """One run, one row per control sample. Shapes: (N,) or (N, 2); ``weights`` (N, beta, 2) for adaptive runs."""
-
-    name: str
-    mode: str
-    t: np.ndarray
-    q: np.ndarray
-    dq: np.ndarray
-    x: np.ndarray
-    x_d: np.ndarray
-    wrench: np.ndarray
-    torque: np.ndarray
-    h_hat: np.ndarray | None = None
-    weights: np.ndarray | None = None
-    wall_position_x: float = float('nan')
-
-    def to_npz(self, path) -> None:
-        arrays = {k: v for k, v in self.__dict__.items() if isinstance(v, np.ndarray)}
-        np.savez_compressed(path, name=self.name, mode=self.mode, wall_position_x=self.wall_position_x, **arrays)
 
 
 def run_scenario(scenario: Scenario, progress=None, substeps: int | None = None) -> TimeSeries:

@@ -1,0 +1,57 @@
+"""The numbers a reader of the paper checks, computed the same way for every source of a TimeSeries.
+
+Keys (design.md § 3, SI units, plain floats): peak_contact_force_n, peak_tangential_force_n, contact_duration_s,
+tracking_error_at_0p1s_m, settling_time_s, free_space_rms_error_m (after 0.2 s, outside contact),
+max_abs_torque_nm (per joint) and, for adaptive runs, max_abs_weight.
+"""
+
+import numpy as np
+
+from fc_impedance.analysis.timeseries import TimeSeries
+
+#: Free-space RMS error is taken after this time, past the start-up transient (design.md § 3).
+FREE_SPACE_AFTER_S = 0.2
+#: The start-up transient has settled once the error stays below this (10 % of the paper's 5 cm initial error).
+SETTLING_BAND_M = 0.005
+
+
+def _sample_period(series: TimeSeries) -> float:
+    return float(np.median(np.diff(series.t))) if len(series.t) > 1 else 0.0
+
+
+def compute_metrics(series: TimeSeries) -> dict:
+    """Metrics of one run as a JSON-ready dict."""
+    error = series.tracking_error
+    in_contact = series.wrench[:, 0] > 0.0
+    free_after = (series.t > FREE_SPACE_AFTER_S) & ~in_contact
+    first_contact = int(np.argmax(in_contact)) if in_contact.any() else len(series.t)
+    index_0p1 = int(np.argmin(np.abs(series.t - 0.1)))
+    outside_band = np.nonzero(error[:first_contact] >= SETTLING_BAND_M)[0]
+    settling = float(series.t[outside_band[-1] + 1]) if outside_band.size and outside_band[-1] + 1 < len(series.t) \
+        else (0.0 if not outside_band.size else float('nan'))
+    metrics = {
+        'mode': series.mode,
+        'samples': int(len(series.t)),
+        'duration_s': float(series.t[-1] - series.t[0] + _sample_period(series)) if len(series.t) else 0.0,
+        'peak_contact_force_n': float(np.max(np.linalg.norm(series.wrench, axis=1))),
+        'peak_tangential_force_n': float(np.max(np.abs(series.wrench[:, 1]))),
+        'contact_duration_s': float(np.count_nonzero(in_contact) * _sample_period(series)),
+        'first_contact_s': float(series.t[first_contact]) if in_contact.any() else float('nan'),
+        'tracking_error_at_0p1s_m': float(error[index_0p1]),
+        'settling_time_s': settling,
+        'free_space_rms_error_m': float(np.sqrt(np.mean(error[free_after] ** 2))) if free_after.any() else float('nan'),
+        'max_contact_deviation_m': float(np.max(error[in_contact])) if in_contact.any() else 0.0,
+        'max_abs_torque_nm': [float(v) for v in np.max(np.abs(series.torque), axis=0)],
+    }
+    if series.weights is not None:
+        metrics['max_abs_weight'] = float(np.max(np.abs(series.weights)))
+    return metrics
+
+
+def free_space_torque_agreement(first: TimeSeries, second: TimeSeries) -> float:
+    """Largest relative torque difference between two runs before either touches the wall (paper: identical)."""
+    contact = (first.wrench[:, 0] > 0.0) | (second.wrench[:, 0] > 0.0)
+    end = int(np.argmax(contact)) if contact.any() else len(first.t)
+    difference = np.abs(first.torque[:end] - second.torque[:end])
+    scale = np.maximum(np.abs(first.torque[:end]), 1e-12)
+    return float(np.max(difference / scale))

@@ -1,0 +1,43 @@
+"""One closed-loop run as arrays, whatever produced it: the offline runner, the ROS graph or a recorded bag."""
+
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+
+@dataclass
+class TimeSeries:
+    """One row per control sample. Shapes: (N,) or (N, 2); ``weights`` (N, beta, 2) for adaptive runs.
+
+    t (s), q (rad), dq (rad/s), x and x_d end-effector and reference position (m), wrench the force of the arm on
+    the wall [Fx, Fy] (N), torque the command applied over [t_k, t_k+1) (N m), h_hat the adaptive estimate (N).
+    """
+
+    name: str
+    mode: str
+    t: np.ndarray
+    q: np.ndarray
+    dq: np.ndarray
+    x: np.ndarray
+    x_d: np.ndarray
+    wrench: np.ndarray
+    torque: np.ndarray
+    h_hat: np.ndarray | None = None
+    weights: np.ndarray | None = None
+    wall_position_x: float = float('nan')
+
+    @property
+    def tracking_error(self) -> np.ndarray:
+        """|x - x_d| (m) per sample."""
+        return np.linalg.norm(self.x - self.x_d, axis=1)
+
+    def save_npz(self, path) -> None:
+        arrays = {f.name: getattr(self, f.name) for f in fields(self) if isinstance(getattr(self, f.name), np.ndarray)}
+        np.savez_compressed(path, name=self.name, mode=self.mode, wall_position_x=self.wall_position_x, **arrays)
+
+    @classmethod
+    def load_npz(cls, path) -> 'TimeSeries':
+        with np.load(path) as data:
+            values = {key: data[key] for key in data.files}
+        return cls(name=str(values.pop('name')), mode=str(values.pop('mode')),
+                   wall_position_x=float(values.pop('wall_position_x')), **values)
