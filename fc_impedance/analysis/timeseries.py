@@ -33,7 +33,7 @@ class TimeSeries:
 
     def save_npz(self, path) -> None:
         arrays = {f.name: getattr(self, f.name) for f in fields(self) if isinstance(getattr(self, f.name), np.ndarray)}
-        np.savez_compressed(path, name=self.name, mode=self.mode, wall_position_x=self.wall_position_x, **arrays)
+        np.savez(path, name=self.name, mode=self.mode, wall_position_x=self.wall_position_x, **arrays)
 
     @classmethod
     def load_npz(cls, path) -> 'TimeSeries':

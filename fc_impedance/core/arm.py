@@ -96,6 +96,21 @@ class TwoLinkArm:
         jdq_y = -l1 * s1 * dq1 * dq1 - l2 * s12 * w12 * w12
         return l1 * c1 + l2 * c12, l1 * s1 + l2 * s12, j11, j12, j21, j22, jdq_x, jdq_y
 
+    def plant_terms_scalars(self, q1, q2, dq1, dq2):
+        """(x, J11, J12, D11, D12, D22, (C q' + g)_1, (C q' + g)_2) in one pass: what the plant integrator needs
+        (the wall acts along x, so only J's first row enters J^T F). Shares the trigonometry of both
+        ``kinematics_scalars`` and ``dynamics_scalars``; the plant calls it four times per RK4 step."""
+        l1, l2 = self.l1, self.l2
+        c1, s1 = math.cos(q1), math.sin(q1)
+        c12, s12 = math.cos(q1 + q2), math.sin(q1 + q2)
+        c2 = c1 * c12 + s1 * s12  # cos(q12 - q1)
+        s2 = c1 * s12 - s1 * c12
+        h = self._coupling * s2
+        g12 = self._g2 * c12
+        return (l1 * c1 + l2 * c12, -l1 * s1 - l2 * s12, -l2 * s12,
+                self._d11_const + self._d11_cos * c2, self._d12_const + self._coupling * c2, self._d22,
+                -h * dq2 * dq1 - h * (dq1 + dq2) * dq2 + self._g1 * c1 + g12, h * dq1 * dq1 + g12)
+
     # ---- numpy interface ----------------------------------------------------------------------------------------
     def forward_kinematics(self, q) -> np.ndarray:
         """End-effector position [x, y] (m)."""

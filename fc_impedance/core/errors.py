@@ -16,16 +16,16 @@ class NonFiniteError(FcImpedanceError):
     """An input holds NaN or infinity."""
 
 
-class ImpedanceError(FcImpedanceError):
-    """A target impedance matrix is not symmetric positive definite (or not finite)."""
-
-
 class SingularConfigurationError(FcImpedanceError):
     """The arm is at (or too near) a kinematic singularity, so the Cartesian model is undefined."""
 
 
 class ConfigurationError(FcImpedanceError):
     """A scenario or parameter set is malformed or inconsistent."""
+
+
+class ImpedanceError(ConfigurationError):
+    """A target impedance matrix is not symmetric positive definite (or not finite)."""
 
 
 class UnstableSamplingError(ConfigurationError):

@@ -2,11 +2,13 @@
 same YAML files through them, and the README's parameter reference is generated from them.
 
 A scenario file is a ROS 2 parameter file: ``node_name: {ros__parameters: {...}}`` (nested keys become dotted
-names, ``/**`` applies to every node). ``load_parameter_file`` reads one and ``resolve_parameters`` checks a node's
-values against its table (unknown names, wrong types and out-of-range values are errors) and fills in defaults.
+names, ``/**`` applies to every node, sections apply in file order as in rclpy). ``load_parameter_file`` reads
+one and ``resolve_parameters`` checks a node's values against its table (unknown names, wrong types and
+out-of-range values are errors) and fills in defaults.
 """
 
 import math
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -69,6 +71,10 @@ class ParameterSpec:
             raise ConfigurationError(f'parameter {self.name} must be a number, got {value!r}')
         if isinstance(expected, int) and not isinstance(value, int):
             raise ConfigurationError(f'parameter {self.name} must be an integer, got {value!r}')
+        if isinstance(expected, float) and not isinstance(value, float):
+            # rclpy refuses an INTEGER for a DOUBLE parameter; refuse it here too, so files behave the same offline.
+            raise ConfigurationError(f'parameter {self.name} is a floating-point number: write {value}.0, '
+                                     f'got the integer {value!r}')
         number = int(value) if isinstance(expected, int) else float(value)
         if not math.isfinite(number):
             raise ConfigurationError(f'parameter {self.name} must be finite, got {value!r}')
@@ -139,15 +145,48 @@ TRAJECTORY_SPECS = [
 ]
 
 
-#: Key of the wildcard section in what ``load_parameter_file`` returns.
-SHARED = '/**'
+class _RosYamlLoader(yaml.SafeLoader):
+    """SafeLoader that reads 5e4 as a float, as the ROS parameter parser does (PyYAML's YAML 1.1 needs a dot)."""
 
 
-def load_parameter_file(path) -> dict:
-    """Read a ROS 2 parameter YAML file into {node_name: {dotted_name: value}}; the ``/**`` section under SHARED."""
+_RosYamlLoader.add_implicit_resolver(
+    'tag:yaml.org,2002:float',
+    re.compile(r'^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$'),
+    list('-+0123456789'))
+
+WILDCARDS = ('**', '*')
+
+
+@dataclass(frozen=True)
+class ParameterFile:
+    """A ROS 2 parameter file: its sections in file order, each (node key without leading '/', flat params)."""
+
+    path: Path
+    sections: tuple
+
+    def node_names(self) -> list:
+        """Names of the nodes the file has sections for (wildcards excluded), in file order."""
+        names = [key.split('/')[-1] for key, _ in self.sections if key not in WILDCARDS]
+        return list(dict.fromkeys(names))
+
+    def values_for(self, node_name: str):
+        """(values, own_names): what node ``node_name`` receives, sections applied in file order as rclpy does,
+        and the names that came from its own section (the rest came from ``/**``)."""
+        values, own = {}, set()
+        for key, flat in self.sections:
+            if key in WILDCARDS:
+                values.update(flat)
+            elif key.split('/')[-1] == node_name:
+                values.update(flat)
+                own.update(flat)
+        return values, own
+
+
+def load_parameter_file(path) -> ParameterFile:
+    """Read a ROS 2 parameter YAML file (``node: {ros__parameters: {...}}``, nested keys become dotted names)."""
     path = Path(path)
     try:
-        document = yaml.safe_load(path.read_text())
+        document = yaml.load(path.read_text(), Loader=_RosYamlLoader)  # noqa: S506 (a SafeLoader subclass)
     except OSError as error:
         raise ConfigurationError(f'cannot read parameter file {path}: {error.strerror}') from None
     except yaml.YAMLError as error:
@@ -157,20 +196,14 @@ def load_parameter_file(path) -> dict:
     if not isinstance(document, dict):
         raise ConfigurationError(f'{path} must map node names to {{ros__parameters: ...}}, '
                                  f'got {type(document).__name__}')
-    nodes, shared = {}, {}
+    sections = []
     for node_name, body in document.items():
         if not isinstance(body, dict) or set(body) != {'ros__parameters'} or not isinstance(body['ros__parameters'],
                                                                                             dict):
             raise ConfigurationError(f'{path}: entry {node_name!r} must hold exactly one key ros__parameters with '
                                      'a mapping of parameters')
-        flat = _flatten(body['ros__parameters'])
-        key = str(node_name).strip('/')
-        if key in ('**', '*'):
-            shared.update(flat)
-        else:
-            nodes[key.split('/')[-1]] = flat
-    nodes[SHARED] = shared
-    return nodes
+        sections.append((str(node_name).strip('/'), _flatten(body['ros__parameters'])))
+    return ParameterFile(path, tuple(sections))
 
 
 def _flatten(mapping, prefix=''):
@@ -188,14 +221,15 @@ def _flatten(mapping, prefix=''):
 ROS_BUILTIN_PARAMETERS = ('use_sim_time',)
 
 
-def resolve_parameters(specs, values: dict, node_name: str, shared: dict | None = None) -> dict:
+def resolve_parameters(specs, values: dict, node_name: str, checked_names=None) -> dict:
     """Check ``values`` against ``specs``; return every declared parameter (defaults filled in).
 
-    ``shared`` (the ``/**`` section) applies where the node declares the name and is ignored elsewhere, as in ROS;
-    a name in the node's own section that it does not declare is an error (most likely a typo).
+    A name the node does not declare is an error (most likely a typo) if it is in ``checked_names`` (default: all
+    of ``values``) and ignored otherwise: values from ``/**`` apply only where a node declares them, as in ROS.
     """
     by_name = {spec.name: spec for spec in specs}
-    values = {**{k: v for k, v in (shared or {}).items() if k in by_name}, **values}
+    checked = set(values) if checked_names is None else set(checked_names)
+    values = {name: value for name, value in values.items() if name in by_name or name in checked}
     unknown = sorted(set(values) - set(by_name) - set(ROS_BUILTIN_PARAMETERS))
     if unknown:
         raise ConfigurationError(f"unknown parameter(s) for node {node_name}: {', '.join(unknown)}; known: "

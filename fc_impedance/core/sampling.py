@@ -60,15 +60,20 @@ def _axis_radius(inertia, damping, stiffness, period, wall_stiffness, apparent_m
 
 
 def sampled_stability(impedance, period: float, delay_steps: int = 0, wall_stiffness: float = 0.0,
-                      apparent_mass: float = 1.0, force_feedback: bool = False) -> SampledStability:
+                      apparent_mass: float = 1.0, force_feedback: bool = False,
+                      law_inertia=None) -> SampledStability:
     """Worst spectral radius over both axes, in free space and (if ``wall_stiffness`` > 0) in contact.
 
     ``period`` is the control period (s), ``delay_steps`` whole periods between state and command,
     ``apparent_mass`` the mass the wall spring sees along its normal, 1 / (D_x^-1)_xx
     (``TwoLinkArm.apparent_mass``), and ``force_feedback`` whether the law feeds the measured force back (Hogan).
-    Uses the diagonal of M, B, K (the paper's impedances are diagonal).
+    Uses the diagonal of M, B, K (the paper's impedances are diagonal). ``law_inertia`` (per axis) replaces M in the
+    law's gains where the law does not divide by M: the adaptive law (14) commands the force -B e' - K e, which the
+    arm's own apparent mass turns into an acceleration, so pass the arm's apparent masses for it.
     """
     inertia, damping, stiffness = (np.diag(m) for m in (impedance.inertia, impedance.damping, impedance.stiffness))
+    if law_inertia is not None:
+        inertia = np.asarray(law_inertia, dtype=float)
     worst = (0.0, '')
     cases = [('free space', 0.0)] + ([('contact', float(wall_stiffness))] if wall_stiffness > 0.0 else [])
     for axis in range(len(inertia)):

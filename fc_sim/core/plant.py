@@ -39,11 +39,10 @@ class ArmPlant:
         return self.wall.force_scalars(x, j11 * self.dq1 + j12 * self.dq2), 0.0
 
     def _acceleration(self, q1, q2, dq1, dq2, tau1, tau2):
-        x, _, j11, j12, j21, j22, _, _ = self.arm.kinematics_scalars(q1, q2, dq1, dq2)
+        x, j11, j12, d11, d12, d22, bias1, bias2 = self.arm.plant_terms_scalars(q1, q2, dq1, dq2)
         fx = self.wall.force_scalars(x, j11 * dq1 + j12 * dq2)
-        d11, d12, d22, cdq1, cdq2, g1, g2 = self.arm.dynamics_scalars(q1, q2, dq1, dq2)
-        r1 = tau1 - cdq1 - g1 - j11 * fx  # J^T F with F = [fx, 0]
-        r2 = tau2 - cdq2 - g2 - j12 * fx
+        r1 = tau1 - bias1 - j11 * fx  # tau - C q' - g - J^T F with F = [fx, 0]
+        r2 = tau2 - bias2 - j12 * fx
         det = d11 * d22 - d12 * d12
         return (d22 * r1 - d12 * r2) / det, (d11 * r2 - d12 * r1) / det
 

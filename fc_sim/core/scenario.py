@@ -5,12 +5,11 @@ from pathlib import Path
 
 import numpy as np
 
-from fc_impedance.core.errors import ConfigurationError
+from fc_impedance.core.errors import ConfigurationError, FcImpedanceError
 from fc_impedance.core.parameters import (
     CONTROL_RATE_SPEC,
     CONTROLLER_SPECS,
     JOINT_NAMES_SPEC,
-    SHARED,
     TRAJECTORY_SPECS,
     ParameterSpec,
     arm_from_parameters,
@@ -85,12 +84,17 @@ class Scenario:
     def check_sampled_stability(self):
         """Refuse a control rate too slow for the impedance (UnstableSamplingError), for the law of this mode."""
         arm = self.controller_arm()
-        mass = contact_apparent_mass(arm, self.reference(), self.wall(), self.trajectory['period_s'])
+        reference, wall, period = self.reference(), self.wall(), self.trajectory['period_s']
+        mode = self.controller['mode']
+        # The adaptive law never uses the model's masses; this check still needs an estimate of the arm's inertia
+        # and takes it from the controller's model parameters (the paper's values unless set).
+        law_inertia = path_apparent_masses(arm, reference, wall, period) if mode == 'adaptive' else None
         return require_sampled_stability(
             impedance_from_parameters(self.controller), self.control_period,
             min_decay_rate=self.controller['stability.min_decay_rate'],
-            wall_stiffness=self.controller['stability.contact_stiffness'], apparent_mass=mass,
-            force_feedback=self.controller['mode'] == 'hogan')
+            wall_stiffness=self.controller['stability.contact_stiffness'],
+            apparent_mass=contact_apparent_mass(arm, reference, wall, period),
+            force_feedback=mode == 'hogan', law_inertia=law_inertia)
 
 
 def contact_apparent_mass(arm, reference, wall, period, samples=200) -> float:
@@ -112,11 +116,26 @@ def contact_apparent_mass(arm, reference, wall, period, samples=200) -> float:
     return float(min(masses))
 
 
+def path_apparent_masses(arm, reference, wall, period, samples=200):
+    """Smallest apparent masses along x and y over the reference path (points beyond the wall moved onto it)."""
+    masses = []
+    for t in np.linspace(0.0, period, samples, endpoint=False):
+        xd, yd = reference.sample(t).position
+        try:
+            q = arm.inverse_kinematics([min(xd, wall.position_x), yd])
+        except ConfigurationError:
+            continue
+        masses.append((arm.apparent_mass(q, (1.0, 0.0)), arm.apparent_mass(q, (0.0, 1.0))))
+    if not masses:
+        raise ConfigurationError('the reference path is outside the reach of the arm model')
+    return np.min(np.array(masses), axis=0)
+
+
 def load_scenario(path, check_stability: bool = True) -> Scenario:
     """Read and validate ``config/<name>.yaml``; the scenario's name is the file's stem."""
     path = Path(path)
-    nodes = load_parameter_file(path)
-    shared = nodes.pop(SHARED)
+    parameter_file = load_parameter_file(path)
+    nodes = parameter_file.node_names()
     missing = [name for name in NODE_NAMES if name not in nodes]
     if missing:
         raise ConfigurationError(f"{path}: missing node section(s) {', '.join(missing)} (each as "
@@ -125,13 +144,17 @@ def load_scenario(path, check_stability: bool = True) -> Scenario:
     if extra:
         raise ConfigurationError(f"{path}: unknown node section(s) {', '.join(extra)}; expected "
                                  f"{', '.join(NODE_NAMES)}")
+
+    def resolved(specs, node_name):
+        values, own = parameter_file.values_for(node_name)
+        return resolve_parameters(specs, values, node_name, checked_names=own)
+
     try:
         scenario = Scenario(
             name=path.stem,
-            simulator=resolve_parameters(SIMULATOR_SPECS, nodes['simulator'], 'simulator', shared),
-            controller=resolve_parameters(CONTROLLER_SPECS, nodes['impedance_controller'], 'impedance_controller',
-                                          shared),
-            trajectory=resolve_parameters(TRAJECTORY_SPECS, nodes['trajectory'], 'trajectory', shared))
+            simulator=resolved(SIMULATOR_SPECS, 'simulator'),
+            controller=resolved(CONTROLLER_SPECS, 'impedance_controller'),
+            trajectory=resolved(TRAJECTORY_SPECS, 'trajectory'))
         if scenario.simulator['control_rate_hz'] != scenario.controller['control_rate_hz']:
             raise ConfigurationError(
                 f"control_rate_hz differs between simulator ({scenario.simulator['control_rate_hz']:g}) and "
@@ -140,8 +163,8 @@ def load_scenario(path, check_stability: bool = True) -> Scenario:
         scenario.initial_state()
         if check_stability:
             scenario.check_sampled_stability()
-    except ConfigurationError as error:
-        raise ConfigurationError(f'{path}: {error}') from None
+    except FcImpedanceError as error:  # keep the specific class (UnstableSamplingError, ImpedanceError, ...)
+        raise type(error)(f'{path}: {error}') from None
     except ValueError as error:
         raise ConfigurationError(f'{path}: {error}') from None
     return scenario
