@@ -148,11 +148,34 @@ def test_hogan_and_force_cancel_identical_in_free_space(arm, impedance):
                                    rtol=1e-12, atol=1e-12)
 
 
-def test_laws_refuse_singular_configuration(arm):
+def test_strict_laws_refuse_singular_configuration(arm):
     reference = ReferenceSample(np.array([1.5, 0.0]), np.zeros(2), np.zeros(2))
-    for law in (HoganLaw(arm, TargetImpedance.paper()), ForceCancelLaw(arm, TargetImpedance.paper())):
+    for law in (HoganLaw(arm, TargetImpedance.paper(), singularity=None),
+                ForceCancelLaw(arm, TargetImpedance.paper(), singularity=None)):
         with pytest.raises(SingularConfigurationError, match='q = '):
             law.torque(0.0, [0.0, 0.0], [0.0, 0.0], reference, [0.0, 0.0])
+
+
+@pytest.mark.parametrize('q2', [0.0, 1e-9, -1e-4, math.pi])
+def test_damped_laws_stay_finite_and_flag_the_singularity(arm, q2):
+    reference = ReferenceSample(np.array([1.4, 0.1]), np.array([0.1, 0.0]), np.zeros(2))
+    for law in (HoganLaw(arm, TargetImpedance.paper()), ForceCancelLaw(arm, TargetImpedance.paper())):
+        torque = law.torque(0.0, [0.1, q2], [0.2, -0.1], reference, [30.0, 0.0])
+        assert np.all(np.isfinite(torque)) and law.near_singularity
+
+
+def test_damping_is_continuous_at_the_threshold_and_off_away_from_it(arm):
+    """Just outside the threshold the law is exact; just inside, lambda -> 0 so the torque barely moves."""
+    reference = ReferenceSample(np.array([1.0, 0.5]), np.zeros(2), np.zeros(2))
+    policy_threshold = ForceCancelLaw(arm, TargetImpedance.paper()).singularity.threshold
+    q2_edge = math.asin(policy_threshold / (0.75 * 0.75))
+    damped, strict = ForceCancelLaw(arm, TargetImpedance.paper()), ForceCancelLaw(arm, TargetImpedance.paper(), None)
+    outside = damped.torque(0.0, [0.3, q2_edge * 1.001], [0.0, 0.0], reference)
+    assert not damped.near_singularity
+    np.testing.assert_allclose(outside, strict.torque(0.0, [0.3, q2_edge * 1.001], [0.0, 0.0], reference))
+    inside = damped.torque(0.0, [0.3, q2_edge * 0.999], [0.0, 0.0], reference)
+    assert damped.near_singularity
+    np.testing.assert_allclose(inside, outside, rtol=0.05)
 
 
 def test_hogan_without_wrench_raises(arm):

@@ -17,6 +17,7 @@ one control period from the sample last evaluated. Stateless laws do nothing in 
 """
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg import solve_continuous_lyapunov
@@ -30,16 +31,55 @@ from fc_impedance.core.validation import as_matrix, as_vector, positive_float
 MODES = ('hogan', 'force_cancel', 'adaptive')
 
 
+@dataclass(frozen=True)
+class SingularityDamping:
+    """Near a singularity, replace J^-1 by the damped least-squares inverse J^T (J J^T + lambda^2 I)^-1.
+
+    Manipulability w = |det J| (m^2). Below ``threshold`` the damping grows as lambda^2 = max_damping^2 (1 - (w /
+    threshold)^2) (Nakamura's variable damping), so the torque stays finite at w = 0 and continuous at the
+    threshold. The paper's path keeps w >= 0.35 m^2, far above the default 0.02 m^2 (q2 about 2 degrees).
+    """
+
+    threshold: float = 0.02
+    max_damping: float = 0.05
+
+    def __post_init__(self):
+        positive_float(self.threshold, 'singularity threshold')
+        positive_float(self.max_damping, 'singularity max_damping')
+
+
 class ControlLaw:
     """Common interface. Subclasses set ``mode`` and ``needs_wrench`` and implement ``torque_scalars``."""
 
     mode = ''
     needs_wrench = False
 
-    def __init__(self, arm: TwoLinkArm, impedance: TargetImpedance):
+    def __init__(self, arm: TwoLinkArm, impedance: TargetImpedance,
+                 singularity: SingularityDamping | None = SingularityDamping()):
         self.arm = arm
         self.impedance = impedance
+        self.singularity = singularity
+        #: True when the last evaluation used the damped inverse (reported in the controller's status).
+        self.near_singularity = False
         self._set_impedance_scalars(impedance)
+
+    def _solve_jacobian(self, j11, j12, j21, j22, det, rx, ry, q):
+        """J^-1 [rx, ry], or the damped least-squares solution near a singularity (strict: raise there)."""
+        policy = self.singularity
+        if policy is None:
+            check_not_singular(det, q)
+        elif abs(det) < policy.threshold:
+            self.near_singularity = True
+            ratio = abs(det) / policy.threshold
+            damping = policy.max_damping * policy.max_damping * (1.0 - ratio * ratio)
+            a11 = j11 * j11 + j12 * j12 + damping  # J J^T + lambda^2 I
+            a12 = j11 * j21 + j12 * j22
+            a22 = j21 * j21 + j22 * j22 + damping
+            det_a = a11 * a22 - a12 * a12
+            y1, y2 = (a22 * rx - a12 * ry) / det_a, (a11 * ry - a12 * rx) / det_a
+            return j11 * y1 + j21 * y2, j12 * y1 + j22 * y2
+        self.near_singularity = False
+        return (j22 * rx - j12 * ry) / det, (j11 * ry - j21 * rx) / det
 
     def _set_impedance_scalars(self, impedance: TargetImpedance) -> None:
         (self._mib11, self._mib12), (self._mib21, self._mib22) = impedance.inertia_inv_damping.tolist()
@@ -86,14 +126,12 @@ class ForceCancelLaw(ControlLaw):
         kin = self.arm.kinematics_scalars(q1, q2, dq1, dq2)
         x, y, j11, j12, j21, j22, jdq_x, jdq_y = kin
         det = j11 * j22 - j12 * j21
-        check_not_singular(det, (q1, q2))
         ex, ey = x - xd, y - yd
         evx, evy = j11 * dq1 + j12 * dq2 - vxd, j21 * dq1 + j22 * dq2 - vyd
         # Desired Cartesian acceleration from the target impedance (eq. 3 in matrix form, without force).
         ax = axd - (self._mib11 * evx + self._mib12 * evy) - (self._mik11 * ex + self._mik12 * ey) - jdq_x
         ay = ayd - (self._mib21 * evx + self._mib22 * evy) - (self._mik21 * ex + self._mik22 * ey) - jdq_y
-        qdd1 = (j22 * ax - j12 * ay) / det
-        qdd2 = (j11 * ay - j21 * ax) / det
+        qdd1, qdd2 = self._solve_jacobian(j11, j12, j21, j22, det, ax, ay, (q1, q2))
         dyn = self.arm.dynamics_scalars(q1, q2, dq1, dq2)
         d11, d12, d22, cdq1, cdq2, g1, g2 = dyn
         return d11 * qdd1 + d12 * qdd2 + cdq1 + g1, d12 * qdd1 + d22 * qdd2 + cdq2 + g2, kin, dyn, det
@@ -116,8 +154,7 @@ class HoganLaw(ForceCancelLaw):
         # J^T D_x M^-1 F = D J^-1 (M^-1 F)
         mfx = self._mi11 * fx + self._mi12 * fy
         mfy = self._mi21 * fx + self._mi22 * fy
-        u1 = (j22 * mfx - j12 * mfy) / det
-        u2 = (j11 * mfy - j21 * mfx) / det
+        u1, u2 = self._solve_jacobian(j11, j12, j21, j22, det, mfx, mfy, (q1, q2))
         tau1 += j11 * fx + j21 * fy - (d11 * u1 + d12 * u2)
         tau2 += j12 * fx + j22 * fy - (d12 * u1 + d22 * u2)
         return tau1, tau2
@@ -156,6 +193,36 @@ class FourierBasis:
         return np.array(self.evaluate_list(float(t)))
 
 
+ROBUSTNESS_KINDS = ('none', 'sigma', 'projection')
+
+
+@dataclass(frozen=True)
+class AdaptiveRobustness:
+    """A remedy for the approximation error the paper neglects (eps in h = W^T z + eps): without one, noise and long
+    contact can make the weights drift without bound (parameter drift, Ioannou & Sun § 8.4).
+
+    - ``sigma``: switching sigma-modification (Ioannou & Sun § 8.5.2), per column w_i of W:
+      w_i' = (update law 19) - sigma_s w_i, with sigma_s = 0 while |w_i| <= bound, growing linearly to ``sigma``
+      at |w_i| = 2 bound and ``sigma`` beyond. Inside the bound the law is exactly the paper's.
+    - ``projection``: after each update, a column outside the ball |w_i| <= bound is scaled back onto it.
+    Choose ``bound`` above the norm of the weights the law needs (the paper starts at |w| = 30 and 50).
+    """
+
+    kind: str = 'none'
+    bound: float = 200.0
+    sigma: float = 1.0
+
+    def __post_init__(self):
+        if self.kind not in ROBUSTNESS_KINDS:
+            raise ConfigurationError(f"adaptive robustness must be one of {', '.join(ROBUSTNESS_KINDS)}, "
+                                     f'got {self.kind!r}')
+        try:
+            positive_float(self.bound, 'adaptive weight bound')
+            positive_float(self.sigma, 'adaptive sigma')
+        except ValueError as error:
+            raise ConfigurationError(str(error)) from None
+
+
 class AdaptiveLaw(ControlLaw):
     """Eq. (14): tau = J^T [ĥ + M x_d'' - B e' - K e], ĥ = Ŵ^T z(t); update law (19): Ŵ' = -Γ^-1 z x_e^T P B_e.
 
@@ -169,8 +236,9 @@ class AdaptiveLaw(ControlLaw):
     needs_wrench = False
 
     def __init__(self, arm: TwoLinkArm, impedance: TargetImpedance, basis: FourierBasis, gamma: float,
-                 lyapunov_q, initial_weights):
+                 lyapunov_q, initial_weights, robustness: AdaptiveRobustness = AdaptiveRobustness()):
         self.basis = basis
+        self.robustness = robustness
         self.gamma = positive_float(gamma, 'adaptive gamma')
         q_matrix = as_matrix(lyapunov_q, 4, 4, 'adaptive Q')
         if not np.allclose(q_matrix, q_matrix.T) or np.linalg.eigvalsh(q_matrix).min() <= 0.0:
@@ -231,9 +299,29 @@ class AdaptiveLaw(ControlLaw):
             return
         z, sx, sy = self._pending
         gx, gy = -dt * sx / self.gamma, -dt * sy / self.gamma
-        self._wx = [w + gx * zj for w, zj in zip(self._wx, z, strict=True)]
-        self._wy = [w + gy * zj for w, zj in zip(self._wy, z, strict=True)]
+        kind = self.robustness.kind
+        if kind == 'sigma':
+            keep_x, keep_y = 1.0 - dt * self._leakage(self._wx), 1.0 - dt * self._leakage(self._wy)
+            self._wx = [keep_x * w + gx * zj for w, zj in zip(self._wx, z, strict=True)]
+            self._wy = [keep_y * w + gy * zj for w, zj in zip(self._wy, z, strict=True)]
+        else:
+            self._wx = [w + gx * zj for w, zj in zip(self._wx, z, strict=True)]
+            self._wy = [w + gy * zj for w, zj in zip(self._wy, z, strict=True)]
+            if kind == 'projection':
+                self._wx, self._wy = self._project(self._wx), self._project(self._wy)
         self._pending = None
+
+    def _leakage(self, column) -> float:
+        """sigma_s of the switching sigma-modification for one weight column."""
+        bound, norm = self.robustness.bound, math.sqrt(sum(w * w for w in column))
+        if norm <= bound:
+            return 0.0
+        return self.robustness.sigma * min(norm / bound - 1.0, 1.0)
+
+    def _project(self, column):
+        norm = math.sqrt(sum(w * w for w in column))
+        bound = self.robustness.bound
+        return column if norm <= bound else [w * bound / norm for w in column]
 
 
 def check_mode(mode) -> str:

@@ -101,3 +101,18 @@ def require_sampled_stability(impedance, period: float, min_decay_rate: float = 
             f'{result.decay_rate:.3g}/s, needs >= {min_decay_rate:g}/s.'
             ' Raise the control rate, or soften K/B relative to M')
     return result
+
+
+def tolerated_delay_steps(impedance, period: float, max_steps: int = 10,
+                          min_decay_rate: float = DEFAULT_MIN_DECAY_RATE, **kwargs) -> int:
+    """Largest whole number of control periods of state-to-command delay that keeps the margin (-1: not even 0).
+
+    With the paper's gains at 1 kHz this is 1 for force-cancel (2 ms diverges, design.md § 1): the controller
+    compares the age of the state it acts on against it.
+    """
+    tolerated = -1
+    for delay in range(max_steps + 1):
+        if not sampled_stability(impedance, period, delay_steps=delay, **kwargs).is_stable(min_decay_rate):
+            break
+        tolerated = delay
+    return tolerated
