@@ -336,7 +336,7 @@ def test_adaptive_non_spd_q_is_refused(tmp_path):
 def test_resolve_parameters_fills_defaults():
     resolved = resolve_parameters(TRAJECTORY_SPECS, {'radius': 0.3}, 'trajectory')
     assert resolved == {'kind': 'circle', 'center': [0.8, 1.0], 'radius': 0.3, 'period_s': 10.0,
-                        'start_phase': 0.0}
+                        'start_phase': 0.0, 'control_rate_hz': 1000.0}
     controller = resolve_parameters(CONTROLLER_SPECS, {}, 'impedance_controller')
     assert controller['mode'] == 'hogan'
     assert controller['adaptive.basis_terms'] == 21

@@ -272,6 +272,11 @@ class AdaptiveLaw(ControlLaw):
         """Ŵ (β×2), a copy."""
         return np.column_stack([self._wx, self._wy])
 
+    @property
+    def weight_columns(self):
+        """(w1, w2) as the law's own lists of floats, without a copy: read, don't modify."""
+        return self._wx, self._wy
+
     def estimate(self, t: float) -> np.ndarray:
         """ĥ(t) = Ŵ^T z(t) with the current weights."""
         return self.weights.T @ self.basis.evaluate(t)

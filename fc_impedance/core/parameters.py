@@ -18,8 +18,18 @@ import yaml
 from fc_impedance.core.arm import ArmParameters, TwoLinkArm
 from fc_impedance.core.errors import ConfigurationError
 from fc_impedance.core.impedance import TargetImpedance
-from fc_impedance.core.laws import MODES, AdaptiveLaw, ForceCancelLaw, FourierBasis, HoganLaw, check_mode
+from fc_impedance.core.laws import (
+    MODES,
+    AdaptiveLaw,
+    AdaptiveRobustness,
+    ForceCancelLaw,
+    FourierBasis,
+    HoganLaw,
+    SingularityDamping,
+    check_mode,
+)
 from fc_impedance.core.reference import make_reference
+from fc_impedance.core.safety import EffortLimiter
 
 PAPER_LYAPUNOV_Q = [20000.0, 0.0, 3000.0, 0.0,
                     0.0, 140000.0, 0.0, 1200.0,
@@ -129,6 +139,17 @@ CONTROLLER_SPECS = [
                   '[-30 ... 0])', read_only=True),
     ParameterSpec('adaptive.initial_weights_y', [50.0], 'leading entries of w2(0); the rest are 0 (paper: '
                   '[50 ... 0])', read_only=True),
+    ParameterSpec('adaptive.robustness', 'none', 'remedy for weight drift: none (the paper\'s law), sigma '
+                  '(switching sigma-modification) or projection (onto |w_i| <= weight_bound)',
+                  choices=('none', 'sigma', 'projection')),
+    ParameterSpec('adaptive.weight_bound', 200.0, 'weight-norm bound per axis for sigma/projection', 1e-6, 1e9),
+    ParameterSpec('adaptive.sigma', 1.0, 'largest leakage rate of the sigma-modification (1/s)', 1e-9, 1e6),
+    ParameterSpec('singularity.threshold', 0.02, 'manipulability |det J| (m^2) below which the damped '
+                  'least-squares inverse replaces J^-1', 1e-9, 10.0),
+    ParameterSpec('singularity.max_damping', 0.05, 'damping lambda (m) of the damped inverse at det J = 0',
+                  1e-9, 10.0),
+    ParameterSpec('effort_limits', [1000.0, 1000.0], 'per-joint |effort| limit (N m); commands are clipped'),
+    ParameterSpec('max_effort_rate', 0.0, 'largest effort change per second (N m/s); 0 disables', 0.0, 1e9),
     ParameterSpec('stability.contact_stiffness', 5.0e4, 'environment stiffness assumed by the sampled-stability '
                   'check (N/m); 0 checks free space only', 0.0, 1e9),
     ParameterSpec('stability.min_decay_rate', 1.0, 'margin of the sampled-stability check: slowest sampled mode '
@@ -136,6 +157,7 @@ CONTROLLER_SPECS = [
 ]
 
 TRAJECTORY_SPECS = [
+    CONTROL_RATE_SPEC,  # publication rate on the wall clock when not on sim time
     ParameterSpec('kind', 'circle', 'reference shape: circle or fixed_point', choices=('circle', 'fixed_point')),
     ParameterSpec('center', [0.8, 1.0], 'circle centre (m), or the point held by fixed_point'),
     ParameterSpec('radius', 0.2, 'circle radius (m)', 1e-6, 100.0),
@@ -285,14 +307,27 @@ def law_from_parameters(params: dict, mode: str | None = None, arm: TwoLinkArm |
     mode = check_mode(params['mode'] if mode is None else mode)
     arm = arm_from_parameters(params, 'model') if arm is None else arm
     impedance = impedance_from_parameters(params)
+    singularity = SingularityDamping(params['singularity.threshold'], params['singularity.max_damping'])
     if mode == 'hogan':
-        return HoganLaw(arm, impedance)
+        return HoganLaw(arm, impedance, singularity)
     if mode == 'force_cancel':
-        return ForceCancelLaw(arm, impedance)
+        return ForceCancelLaw(arm, impedance, singularity)
     basis = FourierBasis(params['adaptive.basis_terms'], params['adaptive.basis_period_s'],
                          params['adaptive.basis_constant'])
+    robustness = AdaptiveRobustness(params['adaptive.robustness'], params['adaptive.weight_bound'],
+                                    params['adaptive.sigma'])
     return AdaptiveLaw(arm, impedance, basis, params['adaptive.gamma'], lyapunov_q_from_parameters(params),
-                       initial_weights_from_parameters(params))
+                       initial_weights_from_parameters(params), robustness)
+
+
+def effort_limiter_from_parameters(params: dict) -> EffortLimiter:
+    limits = params['effort_limits']
+    if len(limits) != 2:
+        raise ConfigurationError(f'parameter effort_limits needs one limit per joint (2 values), got {limits!r}')
+    try:
+        return EffortLimiter(limits, params['max_effort_rate'])
+    except ValueError as error:
+        raise ConfigurationError(str(error)) from None
 
 
 def reference_from_parameters(params: dict):

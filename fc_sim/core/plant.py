@@ -15,16 +15,18 @@ from fc_impedance.core.errors import DivergenceError
 from fc_impedance.core.validation import as_vector
 from fc_sim.core.contact import Wall
 
-#: A joint speed above this (rad/s) means the run has diverged; nothing in the paper's scenarios exceeds ~5 rad/s.
-RUNAWAY_JOINT_SPEED = 1.0e3
-
 
 class ArmPlant:
     """State (q, q') of the true arm; ``step(tau, dt, substeps)`` advances it under a held torque."""
 
-    def __init__(self, arm: TwoLinkArm, wall: Wall, q0, dq0=(0.0, 0.0)):
+    def __init__(self, arm: TwoLinkArm, wall: Wall, q0, dq0=(0.0, 0.0),
+                 max_joint_speed: float = math.inf):
+        """``max_joint_speed`` (rad/s) turns a runaway into a DivergenceError. Scenarios set it (default 10 rad/s:
+        the paper's runs stay below 2.1 rad/s, while an unstable loop held by the effort limits oscillates far above
+        it instead of producing NaN); the bare plant only refuses non-finite states."""
         self.arm = arm
         self.wall = wall
+        self.max_joint_speed = max_joint_speed
         self.q1, self.q2 = (float(v) for v in as_vector(q0, 2, 'initial joint positions'))
         self.dq1, self.dq2 = (float(v) for v in as_vector(dq0, 2, 'initial joint velocities'))
         self.time = 0.0
@@ -64,10 +66,11 @@ class ArmPlant:
             q2 += h / 6.0 * (w2 + 2.0 * v2 + 2.0 * u2 + s2)
             w1 += h / 6.0 * (a1 + 2.0 * b1 + 2.0 * c1 + e1)
             w2 += h / 6.0 * (a2 + 2.0 * b2 + 2.0 * c2 + e2)
-        if not (math.isfinite(q1) and math.isfinite(q2) and abs(w1) < RUNAWAY_JOINT_SPEED
-                and abs(w2) < RUNAWAY_JOINT_SPEED):
+        limit = self.max_joint_speed
+        if not (math.isfinite(q1) and math.isfinite(q2) and abs(w1) <= limit and abs(w2) <= limit):
             raise DivergenceError(
                 f'the plant diverged at t = {self.time + dt:.4f} s (q = [{q1:.4g}, {q2:.4g}], '
-                f"q' = [{w1:.4g}, {w2:.4g}]); the loop is unstable: check the control rate, delay and gains")
+                f"q' = [{w1:.4g}, {w2:.4g}] rad/s, limit {limit:g}); the loop is unstable: check the control "
+                'rate, the delay and the gains')
         self.q1, self.q2, self.dq1, self.dq2 = q1, q2, w1, w2
         self.time += dt

@@ -1,8 +1,8 @@
 """The offline closed loop: sample, command, hold, integrate. The ROS graph in lockstep does the same sequence.
 
 At every sample t_k = k T: the simulator's state (q, q') and the wall force F(t_k) are measured, the reference is
-sampled at t_k, the law computes tau_k (Hogan reads F(t_k); the sensorless laws ignore it), the law's own state is
-advanced by T, and the plant integrates [t_k, t_k + T] with tau_k held.
+sampled at t_k, the law computes tau_k (Hogan reads F(t_k); the sensorless laws ignore it), the effort limiter clips
+it, the law's own state is advanced by T, and the plant integrates [t_k, t_k + T] with tau_k held.
 """
 
 import numpy as np
@@ -16,11 +16,12 @@ from fc_sim.core.scenario import Scenario
 def run_scenario(scenario: Scenario, progress=None, substeps: int | None = None) -> TimeSeries:
     """Run ``scenario`` to its end; ``progress(fraction)`` is called about 20 times. Raises DivergenceError."""
     law = scenario.law()
+    limiter = scenario.effort_limiter()
     reference = scenario.reference()
     arm_kinematics = scenario.plant_arm()
     wall = scenario.wall()
     q0, dq0 = scenario.initial_state()
-    plant = ArmPlant(arm_kinematics, wall, q0, dq0)
+    plant = ArmPlant(arm_kinematics, wall, q0, dq0, scenario.simulator['max_joint_speed'])
     period = scenario.control_period
     substeps = substeps or scenario.simulator['physics_substeps']
     steps = scenario.steps
@@ -38,8 +39,8 @@ def run_scenario(scenario: Scenario, progress=None, substeps: int | None = None)
         fx = wall.force_scalars(x, j11 * dq1 + j12 * dq2)
         ref = sample_reference(t)
         if adaptive:
-            weights[k, :, 0], weights[k, :, 1] = law._wx, law._wy  # noqa: SLF001 (read before advancing)
-        tau1, tau2 = torque_of(t, q1, q2, dq1, dq2, ref, fx, 0.0)
+            weights[k, :, 0], weights[k, :, 1] = law.weight_columns  # the weights this command used
+        tau1, tau2 = limiter.limit(*torque_of(t, q1, q2, dq1, dq2, ref, fx, 0.0), period)
         law.advance(period)
         rows[k] = (t, q1, q2, dq1, dq2, x, y, ref[0], ref[1], fx, 0.0, tau1, tau2, 0.0, 0.0)
         plant.step(tau1, tau2, period, substeps)

@@ -14,6 +14,7 @@ from fc_impedance.core.parameters import (
     ParameterSpec,
     arm_from_parameters,
     arm_parameter_specs,
+    effort_limiter_from_parameters,
     impedance_from_parameters,
     law_from_parameters,
     load_parameter_file,
@@ -32,9 +33,25 @@ SIMULATOR_SPECS = [
     ParameterSpec('initial_positions', [0.0022, 1.5019], 'q(0) (rad)', read_only=True),
     ParameterSpec('initial_velocities', [0.0, 0.0], "q'(0) (rad/s)", read_only=True),
     *arm_parameter_specs('arm', 'true (simulated) arm:'),
+    ParameterSpec('max_joint_speed', 10.0, 'a joint faster than this (rad/s) stops the run as diverged',
+                  1e-3, 1e6),
     ParameterSpec('wall.position_x', 0.95, 'the wall is the plane x = position_x (m)', -100.0, 100.0),
     ParameterSpec('wall.stiffness', 5.0e4, 'wall stiffness (N/m)', 0.0, 1e9),
     ParameterSpec('wall.damping', 0.0, 'wall damping (N s/m)', 0.0, 1e7),
+    # How the simulator node keeps time (the offline runner ignores these).
+    ParameterSpec('timing', 'lockstep', 'lockstep: advance only when the command for the current step has arrived '
+                  '(deterministic, needs publish_clock); realtime: step on a wall-clock timer, hold the last command',
+                  choices=('lockstep', 'realtime'), read_only=True),
+    ParameterSpec('publish_clock', True, 'publish /clock (sim time t_k = k / control_rate_hz); lockstep needs it',
+                  read_only=True),
+    ParameterSpec('lockstep_timeout_s', 5.0, 'wall seconds to wait for the command of a step (lockstep, and the '
+                  'first command in both modes) before failing with an error', 0.01, 1e6),
+    ParameterSpec('startup_timeout_s', 60.0, 'wall seconds to wait for a controller to be matched on /joint_states '
+                  'and /effort_controller/commands before failing; 0 waits forever', 0.0, 1e6),
+    ParameterSpec('command_timeout_s', 0.02, 'realtime: a command older than this (wall s) is stale; the simulator '
+                  'then applies zero torque and reports it, once per timeout episode', 1e-4, 1e3),
+    ParameterSpec('exit_when_finished', True, 'the simulator executable exits (code 0) once duration_s is reached; '
+                  'in-process bring-up stops on the finished flag instead'),
 ]
 
 NODE_NAMES = ('simulator', 'impedance_controller', 'trajectory')
@@ -69,6 +86,9 @@ class Scenario:
 
     def law(self):
         return law_from_parameters(self.controller)
+
+    def effort_limiter(self):
+        return effort_limiter_from_parameters(self.controller)
 
     def reference(self):
         return reference_from_parameters(self.trajectory)
@@ -160,6 +180,7 @@ def load_scenario(path, check_stability: bool = True) -> Scenario:
                 f"control_rate_hz differs between simulator ({scenario.simulator['control_rate_hz']:g}) and "
                 f"impedance_controller ({scenario.controller['control_rate_hz']:g}); set it once under /**")
         scenario.law()  # builds and validates the law (impedance SPD, Q SPD, basis, weights)
+        scenario.effort_limiter()
         scenario.initial_state()
         if check_stability:
             scenario.check_sampled_stability()
