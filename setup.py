@@ -19,6 +19,7 @@ setup(
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
         ('share/' + package_name + '/config', sorted(glob('config/*.yaml'))),
+        ('share/' + package_name + '/urdf', sorted(glob('urdf/*.urdf'))),
     ],
     # ROS convention: runtime Python deps are declared in package.xml (rosdep)
     # and, for the pip/venv workflow, pinned in requirements.txt.
@@ -44,6 +45,7 @@ setup(
             'fc-reproduce = fc_impedance.tools.reproduce:main',
             'fc-bringup = fc_impedance.tools.bringup:main',
             'fc-report = fc_impedance.tools.report:main',
+            'fc-tune-inertia = fc_impedance.tools.tune_inertia:main',
         ],
     },
 )

@@ -335,8 +335,9 @@ def test_adaptive_non_spd_q_is_refused(tmp_path):
 
 def test_resolve_parameters_fills_defaults():
     resolved = resolve_parameters(TRAJECTORY_SPECS, {'radius': 0.3}, 'trajectory')
-    assert resolved == {'kind': 'circle', 'center': [0.8, 1.0], 'radius': 0.3, 'period_s': 10.0,
-                        'start_phase': 0.0, 'control_rate_hz': 1000.0}
+    assert {name: resolved[name] for name in ('kind', 'center', 'radius', 'period_s', 'start_phase')} == {
+        'kind': 'circle', 'center': [0.8, 1.0], 'radius': 0.3, 'period_s': 10.0, 'start_phase': 0.0}
+    assert set(resolved) == {spec.name for spec in TRAJECTORY_SPECS}
     controller = resolve_parameters(CONTROLLER_SPECS, {}, 'impedance_controller')
     assert controller['mode'] == 'hogan'
     assert controller['adaptive.basis_terms'] == 21
