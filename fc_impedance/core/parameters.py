@@ -164,6 +164,10 @@ TRAJECTORY_SPECS = [
     ParameterSpec('period_s', 10.0, 'time for one lap (s)', 1e-3, 1e6),
     ParameterSpec('start_phase', 0.0, 'phase at t = 0 (rad); 0 starts at the bottom, centre - [0, radius]',
                   -100.0, 100.0),
+    ParameterSpec('lookahead_steps', 1, 'on sim time, the sample published on /clock t_k is the one for t_k + n '
+                  'periods (and those before it that no earlier tick covered): the reference is at the controller '
+                  'before the state it goes with, and the trajectory node is off the state -> command path',
+                  1, 10, read_only=True),
 ]
 
 

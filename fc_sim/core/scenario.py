@@ -50,6 +50,9 @@ SIMULATOR_SPECS = [
                   'and /effort_controller/commands before failing; 0 waits forever', 0.0, 1e6),
     ParameterSpec('command_timeout_s', 0.02, 'realtime: a command older than this (wall s) is stale; the simulator '
                   'then applies zero torque and reports it, once per timeout episode', 1e-4, 1e3),
+    ParameterSpec('wait_for_subscribers', 1, 'start (step 0) only once /joint_states has this many matched '
+                  'subscriptions: 1 for the controller, one more for each observer in another process that must see '
+                  'the run from its first step (a recorder, a test)', 1, 1000),
     ParameterSpec('exit_when_finished', True, 'the simulator executable exits (code 0) once duration_s is reached; '
                   'in-process bring-up stops on the finished flag instead'),
 ]

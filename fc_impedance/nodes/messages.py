@@ -1,0 +1,248 @@
+"""Messages <-> plain floats, for the 1 kHz loop.
+
+Writers return the serialized message, ready for ``Publisher.publish``: a template serialised once by rclpy with its
+numbers overwritten in place (``SerializedTemplate``), which costs a fraction of rclpy's conversion of a message
+object; subscribers receive ordinary messages. Readers return tuples of floats. Stamps travel as integer
+nanoseconds so that equal sim times compare exactly (``stamp_ns``); ``stamp_time`` turns them into the loop's
+seconds.
+
+- JointState: read by joint NAME (``JointStateReader``), never by position in the message.
+- Reference: trajectory_msgs/MultiDOFJointTrajectory with one point: transforms[0].translation = x_d,
+  velocities[0].linear = x_d', accelerations[0].linear = x_d'' (z = 0), header.stamp = t_k.
+- Wrench: geometry_msgs/WrenchStamped in frame 'world', the force the arm exerts on the wall.
+- Command: std_msgs/Float64MultiArray, one effort per joint in the order of ``joint_names`` (the shape of
+  ros2_control's JointGroupEffortController).
+"""
+
+import struct
+
+from geometry_msgs.msg import Transform, Twist, WrenchStamped
+from rclpy.serialization import serialize_message
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
+
+from fc_impedance.core.errors import ShapeError
+
+WORLD_FRAME = 'world'
+#: The single "joint" of the Cartesian reference trajectory.
+REFERENCE_JOINT = 'end_effector'
+
+NS_PER_S = 1_000_000_000
+
+
+def stamp_ns(stamp) -> int:
+    """builtin_interfaces/Time -> integer nanoseconds."""
+    return stamp.sec * NS_PER_S + stamp.nanosec
+
+
+def step_stamp_ns(k: int, rate_hz: float) -> int:
+    """Stamp of step k, t_k = k / rate, in integer ns: the one expression every node uses, so stamps agree."""
+    return round(k * (1e9 / rate_hz))
+
+
+def step_index(ns: int, rate_hz: float) -> int:
+    """The step whose stamp is nearest to ``ns``."""
+    return round(ns * rate_hz / 1e9)
+
+
+def stamp_time(ns: int, rate_hz: float) -> float:
+    """Time (s) of a stamp: k * (1 / rate) for a stamp of step k, the very float the offline runner uses for t_k
+    (``ns / 1e9`` may differ in the last bit), else ``ns / 1e9``."""
+    k = round(ns * rate_hz / 1e9)
+    return k * (1.0 / rate_hz) if round(k * (1e9 / rate_hz)) == ns else ns / 1e9
+
+
+class SerializedTemplate:
+    """A message as rclpy serialises it, with its numeric fields then written in place.
+
+    Publishing these bytes (``Publisher.publish`` takes serialized messages) skips rclpy's Python -> C conversion:
+    3 to 15 us a message here, the reference's nested sequences the dearest. The layout is rclpy's own: the message
+    is serialised once with sentinel values in the fields, and each field group is found where its sentinel went
+    (exactly once, or construction fails). Fields: groups of consecutive numbers with a struct format each, e.g.
+    ``'iI'`` for a stamp, ``'2d'`` for two doubles; the strings stay what they were at construction.
+    """
+
+    def __init__(self, msg, groups):
+        """``groups``: [(format, setter)] where ``setter(values)`` writes a tuple of that format into ``msg``."""
+        sentinels = []
+        for index, (fmt, setter) in enumerate(groups):
+            values = tuple(_sentinel(code, index, position) for position, code in enumerate(_codes(fmt)))
+            setter(values)
+            sentinels.append((fmt, values))
+        raw = serialize_message(msg)
+        byte_order = '<' if raw[1] & 1 else '>'  # CDR encapsulation: 0x0001 little endian, 0x0000 big endian
+        self._raw = bytearray(raw)
+        self._packers = []
+        for fmt, values in sentinels:
+            packer = struct.Struct(byte_order + fmt)
+            pattern = packer.pack(*values)
+            offset = raw.find(pattern)
+            if offset < 0 or raw.find(pattern, offset + 1) >= 0:
+                raise ShapeError(f'cannot locate the fields {fmt} of {type(msg).__name__} in its serialization')
+            self._packers.append((packer.pack_into, offset))
+
+    def fill(self, *groups) -> bytes:
+        """The serialized message with each group's values (tuples, in the order of construction)."""
+        raw = self._raw
+        for (pack_into, offset), values in zip(self._packers, groups, strict=True):
+            pack_into(raw, offset, *values)
+        return bytes(raw)
+
+
+def _codes(fmt: str) -> str:
+    count = ''.join(ch for ch in fmt if ch.isdigit())
+    code = fmt.lstrip('0123456789')
+    return code * int(count) if count else code
+
+
+def _sentinel(code: str, group: int, position: int):
+    """A value unlikely to occur by chance in a serialized message."""
+    if code == 'd':
+        return -1.2345678901234567e-201 * (1 + group * 16 + position)
+    return 0x5A3C0000 + group * 16 + position  # 'i' and 'I'
+
+
+def _stamp_setter(stamp):
+    def set_stamp_values(values):
+        stamp.sec, stamp.nanosec = values
+    return set_stamp_values
+
+
+class ClockWriter:
+    def __init__(self):
+        self.msg = Clock()
+        self._template = SerializedTemplate(self.msg, [('iI', _stamp_setter(self.msg.clock))])
+
+    def fill(self, ns: int) -> bytes:
+        return self._template.fill(divmod(ns, NS_PER_S))
+
+
+class JointStateWriter:
+    """Two joints: position, velocity and effort (the torque being applied)."""
+
+    def __init__(self, joint_names):
+        self.msg = JointState(name=list(joint_names), position=[0.0, 0.0], velocity=[0.0, 0.0], effort=[0.0, 0.0])
+        msg = self.msg
+
+        def setter(field):
+            def set_values(values):
+                setattr(msg, field, list(values))
+            return set_values
+        self._template = SerializedTemplate(msg, [('iI', _stamp_setter(msg.header.stamp)), ('2d', setter('position')),
+                                                  ('2d', setter('velocity')), ('2d', setter('effort'))])
+
+    def fill(self, ns, q1, q2, dq1, dq2, tau1, tau2) -> bytes:
+        return self._template.fill(divmod(ns, NS_PER_S), (q1, q2), (dq1, dq2), (tau1, tau2))
+
+
+class JointStateReader:
+    """Reads the two joints named ``joint_names`` out of a JointState, wherever they sit in the message."""
+
+    def __init__(self, joint_names):
+        self.joint_names = tuple(joint_names)
+        if len(self.joint_names) != 2:
+            raise ShapeError(f'joint_names must name the 2 joints, got {list(joint_names)}')
+        self._names = None
+        self._index = None
+
+    def indices(self, names):
+        """(i1, i2) of the two joints in ``names``; raises ShapeError naming what is missing. Cached per name list."""
+        if names != self._names:
+            missing = [n for n in self.joint_names if n not in names]
+            if missing:
+                raise ShapeError(f"JointState names {list(names)} lack joint(s) {', '.join(missing)}")
+            self._index = (names.index(self.joint_names[0]), names.index(self.joint_names[1]))
+            self._names = list(names)
+        return self._index
+
+    def read(self, msg):
+        """(stamp_ns, q1, q2, dq1, dq2) of ``msg``; ShapeError if a joint or a field entry is missing."""
+        i1, i2 = self.indices(msg.name)
+        position, velocity = msg.position, msg.velocity
+        try:
+            return stamp_ns(msg.header.stamp), position[i1], position[i2], velocity[i1], velocity[i2]
+        except IndexError:
+            raise ShapeError(f'JointState has {len(msg.name)} names but {len(position)} positions and '
+                             f'{len(velocity)} velocities') from None
+
+    def read_effort(self, msg):
+        """(tau1, tau2) of ``msg``; ShapeError if absent."""
+        i1, i2 = self.indices(msg.name)
+        try:
+            return msg.effort[i1], msg.effort[i2]
+        except IndexError:
+            raise ShapeError(f'JointState has {len(msg.name)} names but {len(msg.effort)} efforts') from None
+
+
+class ReferenceWriter:
+    def __init__(self):
+        self.msg = MultiDOFJointTrajectory(joint_names=[REFERENCE_JOINT], points=[MultiDOFJointTrajectoryPoint(
+            transforms=[Transform()], velocities=[Twist()], accelerations=[Twist()])])
+        self.msg.header.frame_id = WORLD_FRAME
+        point = self.msg.points[0]
+        vectors = (point.transforms[0].translation, point.velocities[0].linear, point.accelerations[0].linear)
+
+        def setter(vector):
+            def set_values(values):
+                vector.x, vector.y = values
+            return set_values
+        self._template = SerializedTemplate(self.msg, [('iI', _stamp_setter(self.msg.header.stamp))]
+                                            + [('2d', setter(vector)) for vector in vectors])
+
+    def fill(self, ns, sample) -> bytes:
+        """``sample`` is the 6-tuple (x_d, y_d, x_d', y_d', x_d'', y_d'') of ``Reference.sample_scalars``."""
+        return self._template.fill(divmod(ns, NS_PER_S), sample[0:2], sample[2:4], sample[4:6])
+
+
+def read_reference(msg):
+    """(stamp_ns, (x_d, y_d, x_d', y_d', x_d'', y_d'')) of a one-point MultiDOFJointTrajectory."""
+    try:
+        point = msg.points[0]
+        p, v, a = point.transforms[0].translation, point.velocities[0].linear, point.accelerations[0].linear
+    except IndexError:
+        raise ShapeError('reference must hold one point with a transform, a velocity and an acceleration') from None
+    return stamp_ns(msg.header.stamp), (p.x, p.y, v.x, v.y, a.x, a.y)
+
+
+class WrenchWriter:
+    def __init__(self):
+        self.msg = WrenchStamped()
+        self.msg.header.frame_id = WORLD_FRAME
+        force = self.msg.wrench.force
+
+        def set_force(values):
+            force.x, force.y = values
+        self._template = SerializedTemplate(self.msg, [('iI', _stamp_setter(self.msg.header.stamp)),
+                                                       ('2d', set_force)])
+
+    def fill(self, ns, fx, fy) -> bytes:
+        return self._template.fill(divmod(ns, NS_PER_S), (fx, fy))
+
+
+def read_wrench(msg):
+    """(stamp_ns, Fx, Fy)."""
+    force = msg.wrench.force
+    return stamp_ns(msg.header.stamp), force.x, force.y
+
+
+class CommandWriter:
+    def __init__(self):
+        self.msg = Float64MultiArray(data=[0.0, 0.0])
+        msg = self.msg
+
+        def set_data(values):
+            msg.data = list(values)
+        self._template = SerializedTemplate(msg, [('2d', set_data)])
+
+    def fill(self, tau1, tau2) -> bytes:
+        return self._template.fill((tau1, tau2))
+
+
+def read_command(msg):
+    """(tau1, tau2); ShapeError unless the command has exactly 2 entries."""
+    data = msg.data
+    if len(data) != 2:
+        raise ShapeError(f'effort command must hold 2 values (joint order of joint_names), got {len(data)}')
+    return data[0], data[1]

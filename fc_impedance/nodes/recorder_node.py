@@ -1,0 +1,383 @@
+"""The ``recorder`` node: records topics of the graph into a rosbag2 bag (metadata.yaml v9 + MCAP), losing nothing.
+
+Messages are taken raw (the serialized CDR bytes), stamped with the receive time on the node clock (sim time when
+``use_sim_time`` is set) and appended to the bag in the subscription callback; nothing is deserialised. Writing costs
+about 3 µs a message, so there is no queue or writer thread; the whole path, middleware included, costs about 30 µs
+of CPU a message: 20 000 messages/s over five topics used half a core, without loss (bench/bench_recorder.py).
+
+Topic types come from the ROS contract (design.md § 3) for the graph's topics, so those subscriptions exist from the
+start and the first messages are not lost waiting for discovery; any other configured topic is subscribed when the
+graph shows it (polled on a wall-clock timer, also under sim time). Each topic's connection is added to the bag at
+its first message, with the QoS its publishers offer.
+
+QoS of the subscriptions, per topic: KEEP_LAST with ``queue_depth`` (1000) slots; RELIABLE unless a publisher offers
+only BEST_EFFORT (then BEST_EFFORT, what that publisher sends anyway); VOLATILE unless every publisher is
+TRANSIENT_LOCAL (rosbag2's rule). The middleware stores arriving samples in the reader's history and acknowledges
+them independently of the Python thread, so the depth is what absorbs a stall of the recorder: 1000 slots are one
+second at 1 kHz per topic. The publishers' own depth (10 in the graph) does not limit this: bursts of 900 messages
+at 57 000 messages/s from a depth-10 writer were all recorded. A subscription made RELIABLE before its publisher
+appeared and then found to face a best-effort one is made again BEST_EFFORT. Losses the middleware reports (gaps
+seen by a best-effort reader) are counted, logged and written to ``custom_data``; an overflow of a reader history
+is not reported by Fast DDS, hence the deep queue.
+
+Readiness: ``~/status`` (latched DiagnosticStatus) says 'waiting' until every configured topic has a matched
+publisher, then 'recording' (``all_matched()`` in process), and 'closed' at the end. Data published before the
+recorder has matched a publisher is not in the bag (DDS discovery took up to a second here): start the run when the
+recorder says 'recording'.
+
+Closing: ``close()`` (also from ``destroy_node()`` and on context shutdown) flushes the bag and writes the summary
+and metadata.yaml. ``main()`` closes it on SIGINT (KeyboardInterrupt), SIGTERM (rclpy 7.1.6 shuts the context down:
+ExternalShutdownException), an exception in a callback, and after ``duration_s`` of node-clock time. After kill -9
+the bag lacks at most its last unwritten chunk (1 MiB); ``python -m fc_impedance.bags.recover`` rebuilds the rest.
+"""
+
+import importlib
+import json
+import signal
+import sys
+import threading
+import time
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import IntegerRange, ParameterDescriptor, ParameterType
+from rclpy.clock import Clock, ClockType
+from rclpy.event_handler import SubscriptionEventCallbacks
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException
+from rclpy.experimental import EventsExecutor
+from rclpy.logging import get_logger
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from fc_impedance.bags.writer import COMPRESSIONS, STORAGES, BagWriter, message_definition, qos_from_profile
+from fc_impedance.core.errors import ConfigurationError, FcImpedanceError
+
+#: Types of the graph's topics (design.md § 3), subscribed at start-up without waiting for discovery.
+CONTRACT_TOPIC_TYPES = {
+    '/joint_states': 'sensor_msgs/msg/JointState',
+    '/wall/wrench': 'geometry_msgs/msg/WrenchStamped',
+    '/effort_controller/commands': 'std_msgs/msg/Float64MultiArray',
+    '/reference': 'trajectory_msgs/msg/MultiDOFJointTrajectory',
+    '/clock': 'rosgraph_msgs/msg/Clock',
+    '/impedance_controller/status': 'diagnostic_msgs/msg/DiagnosticStatus',
+}
+DEFAULT_TOPICS = list(CONTRACT_TOPIC_TYPES)
+#: ~/status: reliable, transient local, depth 1 ("latched", as the graph's other status topics): 'waiting' until every
+#: topic has a matched publisher, then 'recording', then 'closed'; values: publishers and messages per topic.
+STATUS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def message_class(msgtype: str):
+    """The rclpy message class of 'pkg/msg/Type'."""
+    package, _, name = msgtype.split('/')
+    try:
+        return getattr(importlib.import_module(f'{package}.msg'), name)
+    except (ImportError, AttributeError):
+        raise ConfigurationError(f'message type {msgtype} is not installed: install the {package} '
+                                 'interface package') from None
+
+
+class Recorder(Node):
+    """Records ``topics`` into the new bag directory ``output``. Node name ``recorder``."""
+
+    def __init__(self, **kwargs):
+        super().__init__('recorder', **kwargs)
+        self._declare_parameters()
+        output = self.get_parameter('output').value
+        if not output:
+            raise ConfigurationError('parameter output is empty: set it to the bag directory to create, e.g. '
+                                     '--ros-args -p output:=runs/bag1')
+        topics = list(self.get_parameter('topics').value)
+        if not topics or not all(topics):
+            raise ConfigurationError(f'parameter topics must name at least one topic and no empty ones, got {topics}')
+        self._depth = self.get_parameter('queue_depth').value
+        duration = self.get_parameter('duration_s').value
+        self._duration_ns = int(duration * 1e9) if duration > 0.0 else None
+        self._stop_at_ns = None
+        self._last_write = time.monotonic()
+        self.finished = False
+        self._closed = False
+
+        self._node_clock = self.get_clock()
+        self._lock = threading.RLock()  # close() may come from another thread (a context shutdown) than callbacks
+        self._connections = {}     # topic -> bag connection, made at the first message
+        self._types = {}           # topic -> 'pkg/msg/Type' once subscribed
+        self._subs = {}   # topic -> Subscription
+        self._lost = {}            # topic -> messages the middleware reported lost
+        self._best_effort = set()  # topics with a BEST_EFFORT publisher
+        self._matched = {}         # topic -> publishers matched, as last polled
+        self._pending = []         # configured topics not yet subscribed
+        resolved = list(dict.fromkeys(self.resolve_topic_name(t) for t in topics))
+        known = {t: message_class(CONTRACT_TOPIC_TYPES[t]) for t in resolved if t in CONTRACT_TOPIC_TYPES}
+        self._writer = BagWriter(output, storage=self.get_parameter('storage').value,
+                                 compression=self.get_parameter('compression').value).open()
+        try:
+            sim_time = self.get_parameter('use_sim_time').value
+            self._writer.set_custom_data('fc_impedance.recorder', 'log time = receive time on the node clock '
+                                         f'(use_sim_time {str(sim_time).lower()})')
+            for topic in resolved:
+                if topic in known:
+                    self._subscribe(topic, CONTRACT_TOPIC_TYPES[topic], known[topic])
+                else:
+                    self._pending.append(topic)
+            self._status_pub = self.create_publisher(DiagnosticStatus, '~/status', STATUS_QOS)
+            self._phase = None
+            self._discovery = self.create_timer(self.get_parameter('discovery_period_s').value, self._discover,
+                                                clock=Clock(clock_type=ClockType.STEADY_TIME))
+        except BaseException:
+            self._writer.close()
+            raise
+        self.context.on_shutdown(self.close)
+        self._publish_status()
+        self.get_logger().info(f'recording {len(resolved)} topics into {self._writer.path} ({self._writer.storage}, '
+                               f'compression {self._writer.compression})'
+                               + (f'; waiting for {", ".join(self._pending)}' if self._pending else ''))
+
+    def _declare_parameters(self) -> None:
+        def fixed(description, **extra):
+            return ParameterDescriptor(description=description, read_only=True, **extra)
+
+        self.declare_parameter('output', '', fixed(
+            'bag directory to create; refused if it exists', type=ParameterType.PARAMETER_STRING))
+        self.declare_parameter('topics', DEFAULT_TOPICS, fixed(
+            'topics to record', type=ParameterType.PARAMETER_STRING_ARRAY))
+        self.declare_parameter('storage', 'mcap', fixed(
+            f'storage plugin: {", ".join(STORAGES)}', type=ParameterType.PARAMETER_STRING,
+            additional_constraints=f'one of {sorted(STORAGES)}'))
+        self.declare_parameter('compression', 'zstd', fixed(
+            'MCAP chunk compression (ignored for sqlite3)', type=ParameterType.PARAMETER_STRING,
+            additional_constraints=f'one of {list(COMPRESSIONS)}'))
+        self.declare_parameter('queue_depth', 1000, fixed(
+            'KEEP_LAST depth of each subscription (messages)', type=ParameterType.PARAMETER_INTEGER,
+            integer_range=[IntegerRange(from_value=1, to_value=1_000_000, step=1)]))
+        self.declare_parameter('discovery_period_s', 0.2, fixed(
+            'wall-clock period of the search for configured topics not yet subscribed (s)',
+            type=ParameterType.PARAMETER_DOUBLE))
+        self.declare_parameter('duration_s', 0.0, fixed(
+            'stop after this much node-clock time from the first message (s); 0: until stopped',
+            type=ParameterType.PARAMETER_DOUBLE))
+        period = self.get_parameter('discovery_period_s').value
+        if not period > 0.0:
+            raise ConfigurationError(f'discovery_period_s must be > 0, got {period}')
+        duration = self.get_parameter('duration_s').value
+        if not duration >= 0.0:
+            raise ConfigurationError(f'duration_s must be >= 0 (0: record until stopped), got {duration}')
+
+    # ---- subscriptions ---------------------------------------------------------------------------------------------
+    def _qos_for(self, topic: str) -> QoSProfile:
+        offered = [info.qos_profile for info in self.get_publishers_info_by_topic(topic)]
+        best_effort = topic in self._best_effort or any(
+            q.reliability == ReliabilityPolicy.BEST_EFFORT for q in offered)
+        latched = bool(offered) and all(q.durability == DurabilityPolicy.TRANSIENT_LOCAL for q in offered)
+        return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=self._depth,
+                          reliability=ReliabilityPolicy.BEST_EFFORT if best_effort else ReliabilityPolicy.RELIABLE,
+                          durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+
+    def _subscribe(self, topic: str, msgtype: str, cls=None) -> None:
+        events = SubscriptionEventCallbacks(
+            message_lost=lambda info, t=topic: self._on_lost(t, info),
+            incompatible_qos=lambda info, t=topic: self._on_incompatible_qos(t, info))
+        message_definition(msgtype)  # fails here, not at the first message, for a type without a definition
+        qos = self._qos_for(topic)
+        self._subs[topic] = self.create_subscription(
+            cls or message_class(msgtype), topic, self._callback(topic), qos, event_callbacks=events, raw=True)
+        self._types[topic] = msgtype
+        self.get_logger().info(f'subscribed {topic} [{msgtype}] ({qos.reliability.name.lower()}, '
+                               f'{qos.durability.name.lower()}, depth {qos.depth})')
+
+    def _callback(self, topic: str):
+        record = self._record
+
+        def on_message(data: bytes) -> None:
+            record(topic, data)
+
+        return on_message
+
+    def _record(self, topic: str, data: bytes) -> None:
+        """The hot path: stamp and append the serialized message. Nothing is decoded."""
+        stamp = self._node_clock.now().nanoseconds
+        with self._lock:
+            if self.finished:
+                return
+            if self._stop_at_ns is not None and stamp >= self._stop_at_ns:
+                self.finished = True
+                return
+            connection = self._connections.get(topic)
+            if connection is None:
+                connection = self._open_connection(topic, stamp)
+            self._writer.write(connection, stamp, data)
+            self._last_write = time.monotonic()
+
+    def _offered_qos(self, topic: str) -> list:
+        try:
+            return [qos_from_profile(info.qos_profile) for info in self.get_publishers_info_by_topic(topic)]
+        except Exception:  # the context is shut down already (SIGTERM): no graph to ask any more
+            return []
+
+    def _open_connection(self, topic: str, stamp: int):
+        if self._stop_at_ns is None and self._duration_ns is not None:
+            self._stop_at_ns = stamp + self._duration_ns
+        connection = self._writer.add_connection(topic, self._types[topic], offered_qos=self._offered_qos(topic))
+        self._connections[topic] = connection
+        return connection
+
+    def _on_lost(self, topic: str, info) -> None:
+        self._lost[topic] = self._lost.get(topic, 0) + info.total_count_change
+        self.get_logger().error(f'{topic}: the middleware lost {info.total_count_change} messages '
+                                f'({self._lost[topic]} so far): deepen the publisher history or queue_depth')
+
+    def _on_incompatible_qos(self, topic: str, info) -> None:
+        """A publisher offers BEST_EFFORT to our RELIABLE reader: the housekeeping timer subscribes again."""
+        if topic in self._subs and topic not in self._best_effort:
+            self.get_logger().warning(f'{topic}: a publisher offers only best effort; subscribing again best effort')
+            self._best_effort.add(topic)
+
+    def _discover(self) -> None:
+        """Wall-clock housekeeping: follow the matched publishers, adapt QoS, subscribe newly seen topics.
+
+        Polled rather than event-driven: with the EventsExecutor the 'matched' events of several subscriptions are
+        often never delivered (seen here with rclpy 7.1.6), and incompatible-QoS events may go the same way.
+        """
+        for topic, subscription in list(self._subs.items()):
+            matched = subscription.get_publisher_count()
+            before = self._matched.get(topic, 0)
+            if matched != before:
+                self._matched[topic] = matched
+                change = 'publisher matched' if matched > before else 'publisher left'
+                self.get_logger().info(f'{topic}: {change} ({matched} now)')
+            if (subscription.qos_profile.reliability == ReliabilityPolicy.RELIABLE and topic not in self._best_effort
+                    and self.count_publishers(topic) > matched and any(
+                        info.qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT
+                        for info in self.get_publishers_info_by_topic(topic))):
+                self._on_incompatible_qos(topic, None)
+            if topic in self._best_effort and subscription.qos_profile.reliability != ReliabilityPolicy.BEST_EFFORT:
+                self.destroy_subscription(subscription)
+                self._subscribe(topic, self._types[topic])
+        self._publish_status()
+        if not self._pending:
+            return
+        graph = dict(self.get_topic_names_and_types())
+        for topic in list(self._pending):
+            types = graph.get(topic)
+            if not types:
+                continue
+            self._pending.remove(topic)
+            if len(types) > 1:
+                self.get_logger().error(f'{topic} is published with several types {types}: not recorded')
+                continue
+            try:
+                self._subscribe(topic, types[0])
+            except FcImpedanceError as error:
+                self.get_logger().error(f'{topic} not recorded: {error}')
+
+    # ---- status ----------------------------------------------------------------------------------------------------
+    def all_matched(self) -> bool:
+        """Every configured topic is subscribed and has a matched publisher: from now on nothing published is missed.
+
+        Start the graph's run only then (fc-bringup: spin until this is true; other processes: wait for
+        ``/recorder/status`` to say 'recording'), or the first messages of a late-matched topic are not in the bag.
+        """
+        return not self._pending and all(self._matched.get(topic, 0) > 0 for topic in self._subs)
+
+    def _publish_status(self, phase: str | None = None) -> None:
+        phase = phase or ('recording' if self.all_matched() else 'waiting')
+        matched = tuple(sorted(self._matched.items()))
+        if (phase, matched) == self._phase:
+            return
+        self._phase = (phase, matched)
+        counts = self._writer.counts
+        values = [KeyValue(key='bag', value=str(self._writer.path))]
+        for topic in list(self._subs) + self._pending:
+            values.append(KeyValue(key=f'{topic} publishers', value=str(self._matched.get(topic, 0))))
+            values.append(KeyValue(key=f'{topic} messages', value=str(counts.get(topic, 0))))
+        level = DiagnosticStatus.WARN if self._lost else DiagnosticStatus.OK
+        self._status_pub.publish(DiagnosticStatus(level=level, name=self.get_fully_qualified_name(), message=phase,
+                                                  hardware_id='fc_impedance', values=values))
+
+    # ---- closing ---------------------------------------------------------------------------------------------------
+    @property
+    def counts(self) -> dict:
+        """Topic -> messages recorded so far."""
+        return self._writer.counts
+
+    def publisher_counts(self) -> dict:
+        """Topic -> publishers matched by its subscription, as the recorder's side of discovery sees them."""
+        return {topic: subscription.get_publisher_count() for topic, subscription in self._subs.items()}
+
+    def quiet_for(self, seconds: float) -> bool:
+        """No message recorded for ``seconds`` (wall): at the end of a run, spin until this is true before close(),
+        so that what is still in flight (the last state, /clock) reaches the bag."""
+        return time.monotonic() - self._last_write >= seconds
+
+    @property
+    def lost(self) -> dict:
+        """Topic -> messages the middleware reported lost (should stay empty)."""
+        return dict(self._lost)
+
+    @property
+    def bag_path(self):
+        return self._writer.path
+
+    def close(self) -> None:
+        """Write the bag's last chunk, summary and metadata.yaml. Idempotent; the node stops recording."""
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+            self.finished = True
+            self._close_bag()
+        if self.context.ok():
+            self._publish_status('closed')
+        counts = self._writer.counts
+        # After a signal the context is gone and the node logger's /rosout publisher with it: log to the console only.
+        logger = self.get_logger() if self.context.ok() else get_logger('recorder.bag')
+        logger.info(
+            f'closed bag {self._writer.path}: {sum(counts.values())} messages: '
+            + ', '.join(f'{topic}={count}' for topic, count in counts.items())
+            + (f'; LOST {self._lost}' if self._lost else '; no loss reported')
+            + (f'; never seen: {", ".join(self._pending)}' if self._pending else ''))
+
+    def _close_bag(self) -> None:
+        try:
+            for topic in self._types:
+                if topic not in self._connections:  # listed with 0 messages, as rosbag2 lists subscribed topics
+                    self._connections[topic] = self._writer.add_connection(
+                        topic, self._types[topic], offered_qos=self._offered_qos(topic))
+            if self._lost:
+                self._writer.set_custom_data('fc_impedance.lost_messages', json.dumps(self._lost, sort_keys=True))
+        finally:
+            self._writer.close()
+
+    def destroy_node(self):
+        self.close()
+        return super().destroy_node()
+
+
+def main(args=None):
+    rclpy.init(args=args)
+    recorder = None
+    try:
+        recorder = Recorder()
+        # EventsExecutor: about 4x less CPU per message than SingleThreadedExecutor and callbacks in arrival order.
+        # A spin_once loop, not spin(): EventsExecutor.spin() does not return on SIGINT or SIGTERM (design.md § 4).
+        executor = EventsExecutor()
+        executor.add_node(recorder)
+        while rclpy.ok() and not recorder.finished:
+            executor.spin_once(timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (FcImpedanceError, ParameterException) as error:
+        print(f'recorder: error: {error}', file=sys.stderr)
+        sys.exit(2)
+    finally:
+        if threading.current_thread() is threading.main_thread():
+            signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C must not cut the bag's closing short
+        if recorder is not None:
+            recorder.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()

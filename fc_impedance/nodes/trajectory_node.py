@@ -1,0 +1,138 @@
+"""``trajectory``: streams the reference x_d, x_d', x_d'' (fc_impedance.core.reference) on /reference.
+
+On sim time it publishes one sample per /clock message, each stamped with the time it is sampled at, one step
+ahead: with ``lookahead_steps`` n (default 1) the tick t_k brings the sample for t_k + n T (and, on the first tick or
+after a jump of the clock, those from t_k on). So the reference for a step is at the controller before the
+simulator's state for it, and the trajectory node is off the state -> command path: in lockstep still one reference
+per step, across processes one hop less per step, and in real time the simulator can publish /clock t_k after the
+command for t_k is in. (design.md had the sample for t_k published on the tick t_k; that puts the trajectory node on
+the path.) It listens to /clock with its own reliable subscription (qos.CLOCK_TRIGGER_QOS); rclpy's TimeSource
+reader is best effort. Off sim time it publishes on a wall timer at control_rate_hz, stamped with the wall clock and
+sampled at the time since its first tick.
+
+Parameters: TRAJECTORY_SPECS (kind, center, radius, period_s, start_phase, control_rate_hz, lookahead_steps); the
+shape can be changed while running (validated by building the new reference with the core builder; a rejected set
+changes nothing).
+"""
+
+import gc
+import sys
+
+import rclpy
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock as ClockMsg
+from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+from fc_impedance.core.errors import ConfigurationError
+from fc_impedance.core.parameters import TRAJECTORY_SPECS, reference_from_parameters
+from fc_impedance.nodes import CLOCK_TOPIC, REFERENCE_TOPIC, make_executor, parse_node_options, spin_while
+from fc_impedance.nodes.messages import ReferenceWriter, stamp_ns, step_index, step_stamp_ns
+from fc_impedance.nodes.qos import CLOCK_TRIGGER_QOS, REFERENCE_QOS
+from fc_impedance.nodes.ros_parameters import candidate_values, declare_specs, read_specs
+
+
+class TrajectoryNode(Node):
+    """Publishes the reference sample for every tick of the clock."""
+
+    def __init__(self, node_name: str = 'trajectory', **kwargs):
+        super().__init__(node_name, **kwargs)
+        declare_specs(self, TRAJECTORY_SPECS)
+        self._params = read_specs(self, TRAJECTORY_SPECS)
+        self._reference = self._build(self._params)
+        self._writer = ReferenceWriter()
+        self._publisher = self.create_publisher(MultiDOFJointTrajectory, REFERENCE_TOPIC, REFERENCE_QOS)
+        self.samples = 0
+        self._on_sim_time = bool(self.get_parameter('use_sim_time').value)
+        self._rate = self._params['control_rate_hz']
+        self._lookahead = self._params['lookahead_steps']
+        self._published_up_to = None  # step index of the latest sample published on sim time
+        self._last_tick = None        # step index of the latest /clock tick
+        if self._on_sim_time:
+            self.create_subscription(ClockMsg, CLOCK_TOPIC, self._on_clock, CLOCK_TRIGGER_QOS)
+        else:
+            self._wall = Clock(clock_type=ClockType.SYSTEM_TIME)
+            self._start_ns = None
+            self.create_timer(1.0 / self._params['control_rate_hz'], self._on_timer,
+                              clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.add_on_set_parameters_callback(self._validate_parameters)
+        self.add_post_set_parameters_callback(self._apply_parameters)
+
+    @staticmethod
+    def _build(params):
+        try:
+            return reference_from_parameters(params)
+        except ConfigurationError:
+            raise
+        except ValueError as error:
+            raise ConfigurationError(str(error)) from None
+
+    def _validate_parameters(self, parameters) -> SetParametersResult:
+        try:
+            self._build(candidate_values(self._params, TRAJECTORY_SPECS, parameters))
+        except ConfigurationError as error:
+            return SetParametersResult(successful=False, reason=str(error))
+        return SetParametersResult(successful=True)
+
+    def _apply_parameters(self, parameters) -> None:
+        params = candidate_values(self._params, TRAJECTORY_SPECS, parameters)
+        if params != self._params:
+            self._reference, self._params = self._build(params), params
+
+    def publish_sample(self, ns: int, t: float) -> None:
+        """Publish the reference at time ``t`` (s) stamped ``ns``."""
+        self._publisher.publish(self._writer.fill(ns, self._reference.sample_scalars(t)))
+        self.samples += 1
+
+    def _on_clock(self, msg) -> None:
+        """Publish the samples up to t_k + lookahead periods that no earlier tick covered (one in steady state)."""
+        ns = stamp_ns(msg.clock)
+        rate = self._rate
+        k = step_index(ns, rate)
+        last = self._published_up_to
+        if last is None or last < k or last > k + self._lookahead or k == self._last_tick:
+            first = k  # start, skipped ticks, a jump back (reset), or a repeated tick: the simulator's start-up
+            # handshake re-sends step 0 until answered, and the samples may have gone out before discovery matched
+        else:
+            first = last + 1
+        self._last_tick = k
+        period = 1.0 / rate
+        for j in range(first, k + self._lookahead + 1):
+            self.publish_sample(step_stamp_ns(j, rate), j * period)  # t_j as the offline runner computes it
+        self._published_up_to = k + self._lookahead
+
+    def _on_timer(self) -> None:
+        ns = self._wall.now().nanoseconds
+        if self._start_ns is None:
+            self._start_ns = ns
+        self.publish_sample(ns, (ns - self._start_ns) / 1e9)
+
+
+def main(args=None) -> int:
+    options = parse_node_options(args, 'trajectory', 'Reference trajectory node (circle or fixed point).')
+    rclpy.init(args=args)
+    try:
+        node = TrajectoryNode()
+    except (ConfigurationError, ParameterException) as error:
+        print(f'trajectory: {error}', file=sys.stderr, flush=True)
+        rclpy.try_shutdown()
+        return 2
+    executor = make_executor(options.executor, node.context)
+    executor.add_node(node)
+    gc.freeze()  # what start-up made is never scanned again: shorter collections inside the loop
+    try:
+        spin_while(executor, node.context.ok)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,393 @@
+"""fc-bringup: compose simulator, trajectory and impedance controller in one process, on one executor, and run a
+scenario to completion.
+
+    fc-bringup CONFIG.yaml [--duration S] [--timing lockstep|realtime] [--executor events|single] [--record BAG_DIR]
+
+The YAML goes to the nodes the ROS way (``--ros-args --params-file CONFIG.yaml`` on the shared context), so each node
+reads its own section; --duration and --timing override the simulator's parameters. The scenario is validated with
+fc_sim.core.scenario.load_scenario first: bad input exits 2 with one line. A run that fails (lockstep timeout,
+divergence) exits 1; a finished run prints a one-line summary and exits 0.
+
+``run_graph`` does the same from Python and returns the TimeSeries a collector node saw on the topics. ``Graph`` is
+the composition itself (nodes, executor, collector), for tests and benchmarks that act on the graph while it runs.
+
+Hook for more nodes (the recorder of issue 4): ``Graph(extra_node_factories=[...])`` or ``EXTRA_NODE_FACTORIES``;
+a factory is ``callable(context) -> rclpy.node.Node``, called after the core nodes exist and before anything spins,
+on the same context (so the node reads its section of the parameter file). ``--record BAG_DIR`` adds
+``recorder_factory(BAG_DIR)``.
+"""
+
+import argparse
+import gc
+import importlib
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticStatus
+from geometry_msgs.msg import WrenchStamped
+from rclpy.context import Context
+from rclpy.exceptions import ParameterException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+from fc_impedance.analysis.metrics import compute_metrics
+from fc_impedance.analysis.timeseries import TimeSeries
+from fc_impedance.core.errors import ConfigurationError, FcImpedanceError
+from fc_impedance.nodes import (
+    CLOCK_TOPIC,
+    COMMAND_TOPIC,
+    DEFAULT_EXECUTOR,
+    EXECUTORS,
+    JOINT_STATES_TOPIC,
+    LOOP_TOPICS,
+    REFERENCE_TOPIC,
+    SPIN_PERIOD_S,
+    WRENCH_TOPIC,
+    make_executor,
+    spin_while,
+)
+from fc_impedance.nodes.controller_node import ImpedanceControllerNode
+from fc_impedance.nodes.messages import (
+    JointStateReader,
+    read_command,
+    read_reference,
+    read_wrench,
+    step_stamp_ns,
+)
+from fc_impedance.nodes.qos import COMMAND_QOS, JOINT_STATE_QOS, REFERENCE_QOS, STATUS_QOS, WRENCH_QOS
+from fc_impedance.nodes.trajectory_node import TrajectoryNode
+from fc_impedance.tools.cli import UsageError, exits_cleanly
+from fc_sim.core.scenario import load_scenario
+from fc_sim.nodes.simulator_node import SimulatorNode
+
+TIMINGS = ('lockstep', 'realtime')
+#: Extra node factories every Graph adds (see the module docstring).
+EXTRA_NODE_FACTORIES = []
+#: Wall seconds a Graph waits for discovery to match every endpoint before it starts anyway.
+MATCH_TIMEOUT_S = 30.0
+
+
+class GraphError(FcImpedanceError):
+    """The graph did not run to the end (a node failed, or a deadline passed)."""
+
+
+class RecorderUnavailableError(UsageError):
+    """--record without the recorder node."""
+
+
+def recorder_factory(bag_dir):
+    """Factory of the recorder node (issue 4) writing to ``bag_dir``; RecorderUnavailableError until it exists."""
+    try:
+        recorder_node = importlib.import_module('fc_impedance.nodes.recorder_node')
+    except ImportError:
+        raise RecorderUnavailableError('recording needs the recorder node (issue 4)') from None
+    recorder_class = getattr(recorder_node, 'Recorder', None) or getattr(recorder_node, 'RecorderNode', None)
+    if recorder_class is None:
+        raise RecorderUnavailableError('fc_impedance.nodes.recorder_node has no Recorder node class')
+
+    def make(context):
+        return recorder_class(context=context, parameter_overrides=[Parameter('output', value=str(bag_dir))])
+    return make
+
+
+class Collector(Node):
+    """Stores what the loop topics carry, as floats keyed by stamp, for a TimeSeries of the run."""
+
+    def __init__(self, joint_names, context=None):
+        super().__init__('graph_collector', context=context)
+        self._reader = JointStateReader(joint_names)
+        self.states = {}       # ns -> (q1, q2, dq1, dq2, effort1, effort2)
+        self.references = {}   # ns -> (x_d, y_d)
+        self.wrenches = {}     # ns -> (Fx, Fy)
+        self.commands = []     # (tau1, tau2) in arrival order
+        self.controller_status = {}
+        self._latest_state = self._latest_wrench = -1
+        self.rejected = 0      # messages that were not of the loop's shape
+        self.create_subscription(JointState, JOINT_STATES_TOPIC, self._on_state, JOINT_STATE_QOS)
+        self.create_subscription(MultiDOFJointTrajectory, REFERENCE_TOPIC, self._on_reference, REFERENCE_QOS)
+        self.create_subscription(WrenchStamped, WRENCH_TOPIC, self._on_wrench, WRENCH_QOS)
+        self.create_subscription(Float64MultiArray, COMMAND_TOPIC, self._on_command, COMMAND_QOS)
+        self.create_subscription(DiagnosticStatus, '/impedance_controller/status', self._on_status, STATUS_QOS)
+
+    def _on_state(self, msg):
+        try:
+            ns, q1, q2, dq1, dq2 = self._reader.read(msg)
+            efforts = self._reader.read_effort(msg)
+        except FcImpedanceError:  # not a state of our two joints
+            self.rejected += 1
+            return
+        if ns < self._latest_state:  # the simulator was reset: a new episode
+            self.states.clear()
+            self.commands.clear()
+        self._latest_state = ns
+        self.states[ns] = (q1, q2, dq1, dq2, *efforts)
+
+    def _on_reference(self, msg):
+        try:
+            ns, sample = read_reference(msg)
+        except FcImpedanceError:
+            self.rejected += 1
+            return
+        self.references[ns] = sample[:2]  # a new episode overwrites, stamp by stamp
+
+    def _on_wrench(self, msg):
+        ns, fx, fy = read_wrench(msg)
+        if ns < self._latest_wrench:
+            self.wrenches.clear()
+        self._latest_wrench = ns
+        self.wrenches[ns] = (fx, fy)
+
+    def _on_command(self, msg):
+        try:
+            self.commands.append(read_command(msg))
+        except FcImpedanceError:
+            self.rejected += 1
+
+    def _on_status(self, msg):
+        self.controller_status = {value.key: value.value for value in msg.values}
+
+
+class Graph:
+    """Simulator, trajectory and controller (and a collector, and extra nodes) on one context and one executor.
+
+    Use as a context manager; ``run()`` spins until the simulator is done. Every node, the executor and the context
+    are destroyed by ``close()``.
+    """
+
+    def __init__(self, config_path, duration=None, timing=None, executor: str = DEFAULT_EXECUTOR,
+                 collect: bool = True, extra_node_factories=(), simulator_overrides=()):
+        self.config_path = Path(config_path)
+        self.scenario = load_scenario(self.config_path)  # ConfigurationError: one readable line
+        overrides = [Parameter(name, value=value) for name, value in simulator_overrides]
+        if duration is not None:
+            overrides.append(Parameter('duration_s', Parameter.Type.DOUBLE, float(duration)))
+        if timing is not None:
+            if timing not in TIMINGS:
+                raise UsageError(f"timing must be one of {', '.join(TIMINGS)}, got {timing!r}")
+            overrides.append(Parameter('timing', Parameter.Type.STRING, timing))
+        self.executor_kind = executor
+        self.context = Context()
+        rclpy.init(args=['--ros-args', '--params-file', str(self.config_path)], context=self.context)
+        self.nodes = []
+        self._detached = []
+        self.executor = None
+        try:
+            self.simulator = self._add(SimulatorNode(context=self.context, parameter_overrides=overrides))
+            self.trajectory = self._add(TrajectoryNode(context=self.context))
+            self.controller = self._add(ImpedanceControllerNode(context=self.context))
+            self.collector = (self._add(Collector(self.scenario.simulator['joint_names'], context=self.context))
+                              if collect else None)
+            for factory in (*EXTRA_NODE_FACTORIES, *extra_node_factories):
+                self._add(factory(self.context))
+            self.executor = make_executor(executor, self.context)
+            for node in self.nodes:
+                self.executor.add_node(node)
+        except ParameterException as error:  # e.g. a value of the wrong type in the file: rclpy refuses to declare
+            self.close()
+            raise ConfigurationError(f'{self.config_path}: {error}') from None
+        except BaseException:
+            self.close()
+            raise
+
+    def _add(self, node):
+        self.nodes.append(node)
+        return node
+
+    def add_node(self, node) -> None:
+        """Add a node (e.g. a test's client) to the graph's executor; it is destroyed with the graph."""
+        self._add(node)
+        self.executor.add_node(node)
+
+    def remove_node(self, node) -> None:
+        """Take a node off the executor (it stops answering); it is still destroyed with the graph."""
+        self.executor.remove_node(node)
+        self._detached.append(node)
+
+    # ---- running --------------------------------------------------------------------------------------------------
+    def matched(self) -> bool:
+        """Every publisher of the loop topics matched with every subscriber the graph knows, and every
+        subscription with a publisher (both directions: discovery can match one before the other)."""
+        topics = (*LOOP_TOPICS, CLOCK_TOPIC)
+        for node in self.nodes:
+            for publisher in node.publishers:
+                topic = publisher.topic_name
+                if topic in topics and publisher.get_subscription_count() < node.count_subscribers(topic):
+                    return False
+            for subscription in node.subscriptions:
+                topic = subscription.topic_name
+                if topic in topics and subscription.get_publisher_count() < max(1, node.count_publishers(topic)):
+                    return False
+        return True
+
+    def wait_matched(self, timeout_sec: float = MATCH_TIMEOUT_S) -> bool:
+        """Wait (without spinning: discovery runs in the middleware's threads) until ``matched()``."""
+        deadline = time.monotonic() + timeout_sec
+        while not self.matched():
+            if time.monotonic() > deadline:
+                return False
+            time.sleep(0.005)
+        return True
+
+    def spin_until(self, condition, timeout_sec: float | None = None) -> bool:
+        """Spin the executor until ``condition()``; False on timeout or shutdown."""
+        return spin_while(self.executor, lambda: not condition(), self.context, timeout_sec)
+
+    def run(self, timeout_sec: float | None = None) -> None:
+        """Wait for matching, then spin until the simulator is done (and the collector has the last messages).
+
+        Raises GraphError when the simulator failed or ``timeout_sec`` passed first."""
+        start = time.monotonic()
+        self.wait_matched()
+        if not self._spin_until_done(timeout_sec):
+            raise GraphError(f'the graph did not finish within {timeout_sec} s (simulator at step '
+                             f'{self.simulator.k}, {self.simulator.phase})')
+        if self.simulator.failed:
+            raise GraphError(f'simulator failed: {self.simulator.error}')
+        if self.collector is not None:
+            left = None if timeout_sec is None else max(1.0, timeout_sec - (time.monotonic() - start))
+            self.spin_until(self._collected, left)
+
+    def _spin_until_done(self, timeout_sec) -> bool:
+        """Spin until the simulator is done: spin_until_future_complete keeps the per-event loop in the
+        executor (the EventsExecutor's is C++: about 20 % more steps/s than a spin_once loop in Python)."""
+        deadline = None if timeout_sec is None else time.monotonic() + timeout_sec
+        while not self.simulator.done:
+            if not self.context.ok():
+                return False
+            chunk = SPIN_PERIOD_S * 10
+            if deadline is not None:
+                chunk = min(chunk, deadline - time.monotonic())
+                if chunk <= 0.0:
+                    return False
+            self.executor.spin_until_future_complete(self.simulator.done_future, timeout_sec=chunk)
+        return True
+
+    def _collected(self) -> bool:
+        steps = self.simulator.k
+        rate = self.scenario.simulator['control_rate_hz']
+        collector = self.collector
+        last = step_stamp_ns(steps, rate)
+        return (last in collector.states and step_stamp_ns(steps - 1, rate) in collector.references
+                and step_stamp_ns(steps - 1, rate) in collector.wrenches and len(collector.commands) >= steps)
+
+    @property
+    def steps_per_second(self) -> float:
+        sim = self.simulator
+        if sim.started_wall is None or sim.finished_wall is None:
+            return float('nan')
+        return sim.k / max(sim.finished_wall - sim.started_wall, 1e-9)
+
+    # ---- results --------------------------------------------------------------------------------------------------
+    def time_series(self) -> TimeSeries:
+        """Row k: state, reference and wrench stamped t_k, and the torque applied over [t_k, t_k+1) (the effort the
+        simulator reports with state k+1; the command answering t_k in lockstep)."""
+        if self.collector is None:
+            raise GraphError('this graph was built without a collector (collect=False)')
+        collector = self.collector
+        steps = self.simulator.k
+        rate = self.scenario.simulator['control_rate_hz']
+        stamps = [step_stamp_ns(k, rate) for k in range(steps + 1)]
+        missing = {name: sum(ns not in table for ns in stamps[:steps]) for name, table in
+                   (('joint states', collector.states), ('references', collector.references),
+                    ('wrenches', collector.wrenches))}
+        if stamps[steps] not in collector.states:
+            missing['final joint state'] = 1
+        if any(missing.values()):
+            raise GraphError('the collector missed messages: ' + ', '.join(f'{count} {name}' for name, count in
+                                                                         missing.items() if count))
+        states = np.array([collector.states[ns] for ns in stamps])
+        arm = self.scenario.plant_arm()
+        x = np.array([arm.kinematics_scalars(q1, q2, 0.0, 0.0)[:2] for q1, q2 in states[:steps, :2]])
+        return TimeSeries(
+            name=self.scenario.name, mode=self.controller.mode, t=np.array(stamps[:steps]) / 1e9,
+            q=states[:steps, 0:2].copy(), dq=states[:steps, 2:4].copy(), x=x,
+            x_d=np.array([collector.references[ns] for ns in stamps[:steps]]),
+            wrench=np.array([collector.wrenches[ns] for ns in stamps[:steps]]),
+            torque=states[1:, 4:6].copy(), h_hat=None, weights=None,
+            wall_position_x=float(self.simulator.get_parameter('wall.position_x').value))
+
+    # ---- teardown -------------------------------------------------------------------------------------------------
+    def close(self) -> None:
+        if self.executor is not None:
+            for node in self.nodes:
+                if node not in self._detached:
+                    self.executor.remove_node(node)
+            self.executor.shutdown()
+            self.executor = None
+        for node in reversed(self.nodes):
+            node.destroy_node()
+        self.nodes = []
+        self.context.try_shutdown()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def run_graph(config_path, duration=None, timing='lockstep', executor=DEFAULT_EXECUTOR, collect=True,
+              extra_node_factories=(), timeout_sec=None) -> TimeSeries | None:
+    """Run the scenario through the ROS graph in this process; the TimeSeries of what the topics carried
+    (None with collect=False). Raises ConfigurationError on bad input and GraphError when the run fails."""
+    with Graph(config_path, duration, timing, executor, collect, extra_node_factories) as graph:
+        graph.run(timeout_sec)
+        return graph.time_series() if collect else None
+
+
+def summary(graph: Graph, series: TimeSeries | None) -> str:
+    sim = graph.simulator
+    text = (f'{graph.scenario.name}: {sim.timing}, {graph.controller.mode}, {sim.k} steps '
+            f'({sim.k / graph.scenario.simulator["control_rate_hz"]:g} s) at {graph.steps_per_second:.0f} steps/s '
+            f'({graph.executor_kind} executor)')
+    if sim.timing == 'realtime':
+        latency = sim.latency_stats_us()
+        text += (f'; latency p50 {latency["p50"]:.0f} us, p99 {latency["p99"]:.0f} us, '
+                 f'{sim.missed_cycles} missed cycles of {sim.ticks}')
+    if series is not None:
+        metrics = compute_metrics(series)
+        text += (f'; peak contact force {metrics["peak_contact_force_n"]:.1f} N, tracking error at 0.1 s '
+                 f'{metrics["tracking_error_at_0p1s_m"] * 1000:.2f} mm')
+    if graph.controller.mode == 'adaptive':
+        text += f'; peak |w| {graph.controller.peak_abs_weight:.2f}'
+    return text
+
+
+def parse_args(argv):
+    parser = argparse.ArgumentParser(prog='fc-bringup', description=__doc__.splitlines()[0])
+    parser.add_argument('config', type=Path, help='scenario parameter file (config/<scenario>.yaml)')
+    parser.add_argument('--duration', type=float, default=None, help='override the simulator duration_s (s)')
+    parser.add_argument('--timing', choices=TIMINGS, default=None, help='override the simulator timing')
+    parser.add_argument('--executor', choices=EXECUTORS, default=DEFAULT_EXECUTOR,
+                        help=f'executor for all nodes (default: {DEFAULT_EXECUTOR}, the faster)')
+    parser.add_argument('--record', type=Path, default=None, metavar='BAG_DIR',
+                        help='record the loop topics into BAG_DIR (needs the recorder node)')
+    return parser.parse_args(argv)
+
+
+@exits_cleanly
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    if args.duration is not None and not args.duration > 0.0:
+        raise UsageError(f'--duration must be > 0 s, got {args.duration:g}')
+    load_scenario(args.config)  # validate before any ROS start-up
+    extra = [recorder_factory(args.record)] if args.record is not None else []
+    with Graph(args.config, args.duration, args.timing, args.executor, True, extra) as graph:
+        gc.freeze()  # what start-up made is never scanned again: shorter collections inside the loop
+        try:
+            graph.run()
+        except GraphError as error:
+            print(f'fc-bringup: {error}', file=sys.stderr)
+            return 1
+        print(summary(graph, graph.time_series()))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

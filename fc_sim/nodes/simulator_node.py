@@ -1,0 +1,481 @@
+"""``simulator``: the simulated arm and wall (fc_sim.core) behind the ROS contract of design.md § 3.
+
+Publishes /clock (t_k = k T, when ``publish_clock``), /joint_states (stamp t_k; position, velocity, effort = the
+torque being applied) and /wall/wrench (stamp t_k, frame world); takes /effort_controller/commands; services
+~/reset (std_srvs/Trigger: back to t = 0 and the initial state, handshake again) and ~/pause (std_srvs/SetBool);
+a latched DiagnosticStatus on ~/status (waiting, running, paused, finished, failed).
+
+Timing (parameter ``timing``):
+- lockstep: after publishing step k the simulator waits for the command; on its arrival it applies it with
+  zero-order hold (ArmPlant.step over one period, ``physics_substeps`` RK4 steps) and publishes step k+1 from the
+  subscription callback. This is the sequence of fc_sim.core.runner.run_scenario, so the numbers are the offline
+  runner's. No command within ``lockstep_timeout_s`` (wall) fails the run with an error naming topic and step.
+- realtime: a wall-clock timer at control_rate_hz steps the plant with the last command held; a command older than
+  ``command_timeout_s`` is replaced by zero torque (reported once per timeout episode). Latency state -> command and
+  cycles without a fresh command are measured. /clock t_k goes out when the command for t_k is in (at the latest at
+  the next tick), so that its readers are off the state -> command path.
+Start-up, both modes: wait until /joint_states has ``wait_for_subscribers`` matched subscriptions and the command
+topic a matched publisher, publish step 0 and re-send it every RESEND_PERIOD_S until the first command arrives
+(discovery may have matched only one direction). When duration_s is reached the simulator publishes the final state
+(t = duration), stops stepping and reports 'finished' (``finished``; the executable then waits for the subscribers'
+acknowledgements and exits when ``exit_when_finished``).
+"""
+
+import gc
+import math
+import sys
+import time
+from collections import deque
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+from geometry_msgs.msg import WrenchStamped
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.task import Future
+from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import SetBool, Trigger
+
+from fc_impedance.core.errors import ConfigurationError, FcImpedanceError
+from fc_impedance.core.parameters import arm_from_parameters
+from fc_impedance.nodes import (
+    CLOCK_TOPIC,
+    COMMAND_TOPIC,
+    JOINT_STATES_TOPIC,
+    WRENCH_TOPIC,
+    make_executor,
+    parse_node_options,
+    spin_while,
+)
+from fc_impedance.nodes.messages import ClockWriter, JointStateWriter, WrenchWriter, step_stamp_ns
+from fc_impedance.nodes.qos import CLOCK_PUBLISHER_QOS, COMMAND_QOS, JOINT_STATE_QOS, STATUS_QOS, WRENCH_QOS
+from fc_impedance.nodes.ros_parameters import candidate_values, declare_specs, read_specs
+from fc_sim.core.contact import Wall
+from fc_sim.core.plant import ArmPlant
+from fc_sim.core.scenario import SIMULATOR_SPECS
+
+#: Re-send period of step 0 during the start-up handshake (wall s).
+RESEND_PERIOD_S = 0.1
+#: Period of the supervisor timer: matching, re-sends, timeouts, status (wall s).
+SUPERVISOR_PERIOD_S = 0.02
+STATUS_PERIOD_S = 0.5
+#: After a reset, commands arriving within this time are from the old episode and are dropped (wall s).
+RESET_QUIET_S = 0.1
+#: Latency samples kept (the most recent; real time).
+LATENCY_SAMPLES = 100_000
+
+WAITING, HANDSHAKE, RUNNING, FINISHED, FAILED = 'waiting', 'handshake', 'running', 'finished', 'failed'
+
+
+class SimulatorNode(Node):
+    """Integrates the plant; publishes state, wrench and clock; steps in lockstep or on a wall timer."""
+
+    def __init__(self, node_name: str = 'simulator', **kwargs):
+        super().__init__(node_name, **kwargs)
+        declare_specs(self, SIMULATOR_SPECS)
+        self._params = read_specs(self, SIMULATOR_SPECS)
+        params = self._params
+        self.timing = params['timing']
+        self._lockstep = self.timing == 'lockstep'
+        if self.timing == 'lockstep' and not params['publish_clock']:
+            raise ConfigurationError('timing lockstep needs publish_clock true: the nodes on sim time follow /clock')
+        self._rate = params['control_rate_hz']
+        self._steps = int(round(params['duration_s'] * self._rate))
+        self._period = 1.0 / self._rate
+        self._substeps = params['physics_substeps']
+        self._arm = arm_from_parameters(params, 'arm')
+        self._wall = self._build_wall(params)
+        self._q0, self._dq0 = self._initial_state(params)
+        self._wall_clock = Clock(clock_type=ClockType.STEADY_TIME)
+        if params['publish_clock'] and self.get_parameter('use_sim_time').value:
+            # The simulator is the clock: following its own /clock back would cost a message per step and serve
+            # nothing (its stamps come from the step count, its timers run on the steady clock).
+            self.set_parameters([Parameter('use_sim_time', value=False)])
+
+        self._clock_pub = (self.create_publisher(ClockMsg, CLOCK_TOPIC, CLOCK_PUBLISHER_QOS)
+                           if params['publish_clock'] else None)
+        self._state_pub = self.create_publisher(JointState, JOINT_STATES_TOPIC, JOINT_STATE_QOS)
+        self._wrench_pub = self.create_publisher(WrenchStamped, WRENCH_TOPIC, WRENCH_QOS)
+        self._status_pub = self.create_publisher(DiagnosticStatus, '~/status', STATUS_QOS)
+        self._command_sub = self.create_subscription(Float64MultiArray, COMMAND_TOPIC, self._on_command, COMMAND_QOS)
+        self.create_service(Trigger, '~/reset', self._on_reset)
+        self.create_service(SetBool, '~/pause', self._on_pause)
+        self._clock_writer = ClockWriter()
+        self._state_writer = JointStateWriter(params['joint_names'])
+        self._wrench_writer = WrenchWriter()
+        self._status = DiagnosticStatus(name=self.get_fully_qualified_name(), hardware_id='fc_sim')
+        self._tick_timer = None
+        self._reset_state()
+        self.create_timer(SUPERVISOR_PERIOD_S, self._supervise, clock=self._wall_clock)
+        self.add_on_set_parameters_callback(self._validate_parameters)
+        self.add_post_set_parameters_callback(self._apply_parameters)
+        self.get_logger().info(f"{self.timing} at {self._rate:g} Hz for {params['duration_s']:g} s "
+                               f"({self.steps or 'unlimited'} steps)")
+
+    # ---- configuration --------------------------------------------------------------------------------------------
+    @staticmethod
+    def _build_wall(params) -> Wall:
+        return Wall(params['wall.position_x'], params['wall.stiffness'], params['wall.damping'])
+
+    @staticmethod
+    def _initial_state(params):
+        q0, dq0 = params['initial_positions'], params['initial_velocities']
+        for name, value in (('initial_positions', q0), ('initial_velocities', dq0)):
+            if len(value) != 2:
+                raise ConfigurationError(f'simulator parameter {name} needs 2 values, got {value!r}')
+        return q0, dq0
+
+    @property
+    def steps(self) -> int:
+        """Steps of the scenario (0: unlimited)."""
+        return self._steps
+
+    def _validate_parameters(self, parameters) -> SetParametersResult:
+        try:
+            self._build_wall(candidate_values(self._params, SIMULATOR_SPECS, parameters))
+        except ValueError as error:
+            return SetParametersResult(successful=False, reason=str(error))
+        return SetParametersResult(successful=True)
+
+    def _apply_parameters(self, parameters) -> None:
+        params = candidate_values(self._params, SIMULATOR_SPECS, parameters)
+        self._params = params
+        self._steps = int(round(params['duration_s'] * self._rate))
+        self._wall = self._build_wall(params)
+        self.plant.wall = self._wall
+        self.plant.max_joint_speed = params['max_joint_speed']
+
+    # ---- state ----------------------------------------------------------------------------------------------------
+    def _reset_state(self) -> None:
+        params = self._params
+        self.plant = ArmPlant(self._arm, self._wall, self._q0, self._dq0, params['max_joint_speed'])
+        self.k = 0
+        self.phase = WAITING
+        self.paused = False
+        self.error = ''
+        self._applied = (0.0, 0.0)
+        self._held = None               # lockstep: command received while paused
+        self._created = time.monotonic()
+        self._not_before = 0.0          # no step 0 before this (after a reset)
+        self._first_sent = 0.0
+        self._last_sent = 0.0
+        self._last_publish = 0.0        # monotonic time of the last state published (lockstep timeout)
+        self._last_publish_ns = 0       # perf_counter_ns of the same (latency)
+        self._last_status = 0.0
+        # Real time.
+        self._command = (0.0, 0.0)
+        self._command_time = 0.0
+        self._fresh = False
+        self._answered = True
+        self._clock_pending = None      # real time: stamp of a /clock still to publish
+        self._in_timeout = False
+        # Statistics.
+        self.commands = 0
+        self.ignored_commands = 0
+        self.resends = 0
+        self.missed_cycles = 0
+        self.ticks = 0
+        self.command_timeouts = 0
+        self.latencies_ns = deque(maxlen=LATENCY_SAMPLES)
+        self.started_wall = None         # monotonic time of the first command (stepping starts)
+        self.finished_wall = None
+        #: Completed (with the phase) when the run is finished or failed: spin_until_future_complete on it.
+        self.done_future = Future()
+
+    @property
+    def finished(self) -> bool:
+        return self.phase == FINISHED
+
+    @property
+    def failed(self) -> bool:
+        return self.phase == FAILED
+
+    @property
+    def done(self) -> bool:
+        return self.phase in (FINISHED, FAILED)
+
+    @property
+    def should_exit(self) -> bool:
+        return self.done and self._params['exit_when_finished']
+
+    def _fail(self, message: str) -> None:
+        self.error = message
+        self.phase = FAILED
+        self._stop_ticks()
+        self.get_logger().error(message)
+        self.publish_status()
+        self.done_future.set_result(FAILED)
+
+    def _finish(self) -> None:
+        self.phase = FINISHED
+        self.finished_wall = time.monotonic()
+        self._stop_ticks()
+        self.get_logger().info(f'finished at t = {self.k * self._period:.6g} s after {self.k} steps')
+        self.publish_status()
+        self.done_future.set_result(FINISHED)
+
+    def _stop_ticks(self) -> None:
+        if self._tick_timer is not None:
+            self.destroy_timer(self._tick_timer)
+            self._tick_timer = None
+
+    # ---- publishing -----------------------------------------------------------------------------------------------
+    def _publish_step(self, clock: bool = True) -> None:
+        """State, wrench and (unless deferred) clock of step k.
+
+        The clock goes last: its readers (the trajectory node, the TimeSources) are not on the path state -> command,
+        since the trajectory node published the reference for t_k on an earlier tick, and in one process the executor
+        handles events in order. In real time the clock is deferred until the command for t_k is in (or the next
+        tick), which takes its readers off the path altogether."""
+        ns = step_stamp_ns(self.k, self._rate)
+        plant = self.plant
+        fx, fy = plant.contact_wrench_scalars()
+        self._state_pub.publish(self._state_writer.fill(ns, plant.q1, plant.q2, plant.dq1, plant.dq2,
+                                                        *self._applied))
+        self._wrench_pub.publish(self._wrench_writer.fill(ns, fx, fy))
+        if self._clock_pub is not None:
+            if clock:
+                self._clock_pub.publish(self._clock_writer.fill(ns))
+            else:
+                self._clock_pending = ns
+        self._last_publish = time.monotonic()
+        self._last_publish_ns = time.perf_counter_ns()
+        self._answered = False
+
+    def _advance(self, tau1: float, tau2: float) -> None:
+        """Apply (tau1, tau2) over one period, then publish the next step or finish."""
+        try:
+            self.plant.step(tau1, tau2, self._period, self._substeps)
+        except FcImpedanceError as error:  # DivergenceError
+            self._fail(str(error))
+            return
+        self._applied = (tau1, tau2)
+        self.k += 1
+        finished = self._steps and self.k >= self._steps
+        self._publish_step(clock=self._lockstep or finished)
+        if finished:
+            self._finish()
+
+    def _publish_pending_clock(self) -> None:
+        if self._clock_pending is not None:
+            self._clock_pub.publish(self._clock_writer.fill(self._clock_pending))
+            self._clock_pending = None
+
+    # ---- commands -------------------------------------------------------------------------------------------------
+    def _on_command(self, msg) -> None:
+        data = msg.data
+        if len(data) != 2:
+            self.get_logger().warning(f'ignoring command with {len(data)} values (need 2, joint order of '
+                                      'joint_names)', throttle_duration_sec=5.0)
+            return
+        phase = self.phase
+        if phase == RUNNING:
+            pass
+        elif phase == HANDSHAKE:
+            self._start_running()
+        else:
+            self.ignored_commands += 1
+            return
+        self.commands += 1
+        if self._lockstep:
+            if self.paused:
+                self._held = (data[0], data[1])
+            else:
+                self._advance(data[0], data[1])
+            return
+        now = time.perf_counter_ns()
+        if not self._answered:
+            self.latencies_ns.append(now - self._last_publish_ns)
+            self._answered = True
+        self._command = (data[0], data[1])
+        self._command_time = time.monotonic()
+        self._fresh = True
+        self._publish_pending_clock()
+        if self._in_timeout:
+            self._in_timeout = False
+            self.get_logger().info('commands are back')
+
+    def _start_running(self) -> None:
+        self.phase = RUNNING
+        self.started_wall = time.monotonic()
+        self.get_logger().info(f'first command after {self.resends} re-send(s) of step 0: running')
+        if self.timing == 'realtime':
+            self._tick_timer = self.create_timer(self._period, self._tick, clock=self._wall_clock)
+        self.publish_status()
+
+    def _tick(self) -> None:
+        """Real time: one period with the last command held (zero torque once it is older than the timeout)."""
+        if self.paused or self.phase != RUNNING:
+            return
+        self._publish_pending_clock()  # no command since the last tick: sim time must go on all the same
+        self.ticks += 1
+        if not self._fresh:
+            self.missed_cycles += 1
+        self._fresh = False
+        tau1, tau2 = self._command
+        if time.monotonic() - self._command_time > self._params['command_timeout_s']:
+            tau1 = tau2 = 0.0
+            if not self._in_timeout:
+                self._in_timeout = True
+                self.command_timeouts += 1
+                self.get_logger().error(
+                    f"no command on {COMMAND_TOPIC} for {self._params['command_timeout_s']:g} s at step {self.k}: "
+                    'applying zero torque until commands return')
+                self.publish_status()
+        self._advance(tau1, tau2)
+
+    # ---- supervisor: start-up, re-sends, timeouts, status ---------------------------------------------------------
+    def _supervise(self) -> None:
+        now = time.monotonic()
+        phase = self.phase
+        if phase == WAITING:
+            if now < self._not_before:
+                pass
+            elif (self._state_pub.get_subscription_count() >= self._params['wait_for_subscribers']
+                  and self._command_sub.get_publisher_count() >= 1):
+                self.phase = HANDSHAKE
+                self._publish_step()
+                self._first_sent = self._last_sent = now
+                self.publish_status()
+            else:
+                limit = self._params['startup_timeout_s']
+                if limit > 0.0 and now - self._created > limit:
+                    self._fail(f"no controller matched within {limit:g} s: {JOINT_STATES_TOPIC} has "
+                               f"{self._state_pub.get_subscription_count()} of the "
+                               f"{self._params['wait_for_subscribers']} subscriber(s) it waits for, {COMMAND_TOPIC} "
+                               f"{self._command_sub.get_publisher_count()} publisher(s)")
+        elif phase == HANDSHAKE:
+            limit = self._params['lockstep_timeout_s']
+            if now - self._first_sent > limit:
+                self._fail(f'no command on {COMMAND_TOPIC} for step 0 (t = 0 s) within {limit:g} s of publishing '
+                           f'it ({self.resends} re-sends): is the controller running and getting {JOINT_STATES_TOPIC}'
+                           ' and /reference?')
+            elif now - self._last_sent >= RESEND_PERIOD_S:
+                self._publish_step()
+                self._last_sent = now
+                self.resends += 1
+        elif phase == RUNNING and self.timing == 'lockstep' and not self.paused:
+            limit = self._params['lockstep_timeout_s']
+            if now - self._last_publish > limit:
+                self._fail(f'no command on {COMMAND_TOPIC} for step {self.k} (t = {self.k * self._period:.6g} s) '
+                           f'within {limit:g} s: the controller stopped answering')
+        if now - self._last_status >= STATUS_PERIOD_S:
+            self.publish_status()
+
+    # ---- services -------------------------------------------------------------------------------------------------
+    def _on_reset(self, request, response):
+        self._stop_ticks()
+        self._reset_state()
+        self._not_before = time.monotonic() + RESET_QUIET_S
+        self.get_logger().info('reset: back to t = 0 and the initial state')
+        self.publish_status()
+        response.success, response.message = True, 'reset to t = 0; waiting for the controller'
+        return response
+
+    def _on_pause(self, request, response):
+        pause = bool(request.data)
+        if pause == self.paused:
+            response.success, response.message = True, 'already paused' if pause else 'already running'
+            return response
+        self.paused = pause
+        if not pause:
+            self._last_publish = time.monotonic()   # the lockstep timeout restarts
+            self._command_time = time.monotonic()    # real time: the held command is not stale
+            if self._held is not None:
+                held, self._held = self._held, None
+                self._advance(*held)
+        self.get_logger().info('paused' if pause else 'resumed')
+        self.publish_status()
+        response.success, response.message = True, 'paused' if pause else 'resumed'
+        return response
+
+    def flush(self, timeout_sec: float = 2.0) -> bool:
+        """Wait until the subscribers have acknowledged what was published (before the process exits)."""
+        timeout = Duration(seconds=timeout_sec)
+        publishers = [self._state_pub, self._wrench_pub, self._status_pub]
+        if self._clock_pub is not None:
+            publishers.append(self._clock_pub)
+        return all([publisher.wait_for_all_acked(timeout) for publisher in publishers])
+
+    # ---- status ---------------------------------------------------------------------------------------------------
+    def latency_stats_us(self) -> dict:
+        """p50, p99 and max of the state -> command latency (real time), microseconds."""
+        values = sorted(self.latencies_ns)
+        if not values:
+            return {'p50': math.nan, 'p99': math.nan, 'max': math.nan, 'samples': 0}
+
+        def pick(fraction):
+            return values[min(len(values) - 1, int(round(fraction * (len(values) - 1))))] / 1000.0
+        return {'p50': pick(0.5), 'p99': pick(0.99), 'max': values[-1] / 1000.0, 'samples': len(values)}
+
+    def status_values(self) -> dict:
+        values = {
+            'state': 'paused' if self.paused and not self.done else self.phase,
+            'timing': self.timing,
+            'step': self.k,
+            'sim_time_s': self.k * self._period,
+            'steps': self.steps,
+            'commands': self.commands,
+            'ignored_commands': self.ignored_commands,
+            'resends': self.resends,
+        }
+        if self.timing == 'realtime':
+            values.update(ticks=self.ticks, missed_cycles=self.missed_cycles, command_timeouts=self.command_timeouts,
+                          in_command_timeout=self._in_timeout)
+            if self.done:  # percentiles sort every sample: only once, at the end
+                latency = self.latency_stats_us()
+                values.update(latency_p50_us=round(latency['p50'], 1), latency_p99_us=round(latency['p99'], 1),
+                              latency_max_us=round(latency['max'], 1))
+        if self.started_wall is not None:
+            end = self.finished_wall if self.finished_wall is not None else time.monotonic()
+            values['steps_per_s'] = round(self.k / max(end - self.started_wall, 1e-9), 1)
+        return values
+
+    def publish_status(self) -> None:
+        status = self._status
+        if self.failed:
+            status.level, status.message = DiagnosticStatus.ERROR, f'failed: {self.error}'
+        elif self._in_timeout:
+            status.level, status.message = DiagnosticStatus.WARN, 'command timeout: applying zero torque'
+        else:
+            status.level = DiagnosticStatus.OK
+            status.message = 'paused' if self.paused and not self.done else self.phase
+        status.values = [KeyValue(key=key, value=str(value)) for key, value in self.status_values().items()]
+        self._status_pub.publish(status)
+        self._last_status = time.monotonic()
+
+
+def main(args=None) -> int:
+    options = parse_node_options(args, 'simulator', 'Simulated two-link arm against a wall (lockstep or real time).')
+    rclpy.init(args=args)
+    try:
+        node = SimulatorNode()
+    except (ConfigurationError, ParameterException) as error:
+        print(f'simulator: {error}', file=sys.stderr, flush=True)
+        rclpy.try_shutdown()
+        return 2
+    executor = make_executor(options.executor, node.context)
+    executor.add_node(node)
+    gc.freeze()  # what start-up made is never scanned again: shorter collections inside the loop
+    try:
+        spin_while(executor, lambda: node.context.ok() and not node.should_exit)
+        if node.should_exit:
+            node.flush()  # the final state and status reach their subscribers before the process ends
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 1 if node.failed else 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

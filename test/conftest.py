@@ -1,0 +1,89 @@
+"""Session-wide ROS isolation and the fixtures of the ROS tests.
+
+DDS stays on loopback (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, always) and on a domain of this session (a random
+ROS_DOMAIN_ID unless one is set, e.g. by `make test`), so concurrent sessions on the host never see each other's
+nodes. Both are set at import, before any test initialises rclpy, and are inherited by the subprocesses.
+
+Each ROS test gets a private rclpy Context (``ros_context``: ``rclpy.init(context=ctx)`` ... ``ctx.try_shutdown()``)
+and an executor on it; ``ros_nodes`` destroys the nodes it made in a fixed order (executor first, then nodes, then
+the context). Waiting is always on a condition with a deadline (``spin_until``), never a fixed sleep.
+"""
+
+import os
+import random
+import time
+from pathlib import Path
+
+import pytest
+
+os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+if not os.environ.get('ROS_DOMAIN_ID', '').strip():
+    os.environ['ROS_DOMAIN_ID'] = str(random.SystemRandom().randint(1, 101))  # valid with the default port map
+
+CONFIG = Path(__file__).resolve().parents[1] / 'config'
+#: Generous deadline for conditions that depend on discovery or on a loaded machine (s).
+DEADLINE_S = 60.0
+
+
+def spin_until(executor, condition, timeout_sec: float = DEADLINE_S) -> bool:
+    """spin_once until ``condition()`` or the deadline; returns ``condition()``."""
+    deadline = time.monotonic() + timeout_sec
+    while not condition():
+        left = deadline - time.monotonic()
+        if left <= 0.0:
+            return bool(condition())
+        executor.spin_once(timeout_sec=min(0.05, left))
+    return True
+
+
+def wait_future(executor, future, timeout_sec: float = DEADLINE_S):
+    """The result of an rclpy Future, spinning ``executor``; fails the test on timeout."""
+    assert spin_until(executor, future.done, timeout_sec), f'no answer within {timeout_sec} s'
+    return future.result()
+
+
+@pytest.fixture
+def ros_context():
+    import rclpy
+
+    context = rclpy.Context()
+    rclpy.init(args=[], context=context)
+    yield context
+    context.try_shutdown()
+
+
+class NodeSet:
+    """Nodes of one test on one executor; ``close`` removes and destroys them (then the executor)."""
+
+    def __init__(self, context, executor_kind='events'):
+        from fc_impedance.nodes import make_executor
+
+        self.context = context
+        self.executor = make_executor(executor_kind, context)
+        self.nodes = []
+
+    def add(self, node):
+        self.nodes.append(node)
+        self.executor.add_node(node)
+        return node
+
+    def spin_until(self, condition, timeout_sec: float = DEADLINE_S) -> bool:
+        return spin_until(self.executor, condition, timeout_sec)
+
+    def wait(self, future, timeout_sec: float = DEADLINE_S):
+        return wait_future(self.executor, future, timeout_sec)
+
+    def close(self):
+        for node in self.nodes:
+            self.executor.remove_node(node)
+        self.executor.shutdown()
+        for node in reversed(self.nodes):
+            node.destroy_node()
+        self.nodes = []
+
+
+@pytest.fixture
+def ros_nodes(ros_context):
+    nodes = NodeSet(ros_context)
+    yield nodes
+    nodes.close()

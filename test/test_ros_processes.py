@@ -1,0 +1,139 @@
+"""The nodes as separate processes (the console scripts), in both timing modes.
+
+Lockstep: the three processes close the loop by themselves, the simulator exits 0 when the scenario is done, and
+the state it reaches is the offline runner's. Real time: they run the scenario on the wall clock. The controller and
+the trajectory node shut down cleanly on SIGINT (exit 0). Every process is ended by the test (SIGINT, then kill).
+
+Parameter overrides name the node (``-p simulator:duration_s:=1.0``): a plain ``-p duration_s:=1.0`` does not beat
+the simulator's own section of the parameter file (rcl gives node-specific file entries precedence over global
+command-line ones).
+"""
+
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from conftest import CONFIG, DEADLINE_S, spin_until
+from diagnostic_msgs.msg import DiagnosticStatus
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+
+from fc_impedance.core.errors import ShapeError
+from fc_impedance.nodes import JOINT_STATES_TOPIC
+from fc_impedance.nodes.messages import JointStateReader
+from fc_impedance.nodes.qos import JOINT_STATE_QOS, STATUS_QOS
+from fc_sim.core.runner import run_scenario
+from fc_sim.core.scenario import load_scenario
+
+pytestmark = pytest.mark.ros
+
+BIN = Path(sys.executable).parent
+EXECUTABLES = ('simulator', 'impedance_controller', 'trajectory')
+
+
+@pytest.fixture
+def launch(tmp_path):
+    """Start console scripts; on teardown SIGINT whatever still runs, wait, then kill."""
+    if not all((BIN / name).exists() for name in EXECUTABLES):
+        pytest.skip(f'console scripts missing from {BIN}: run `make venv`')
+    processes = []
+
+    def start(name, *args):
+        log = open(tmp_path / f'{name}.log', 'w')  # noqa: SIM115 (closed at teardown)
+        process = subprocess.Popen([str(BIN / name), *args], stdout=log, stderr=subprocess.STDOUT, text=True)
+        process.log_path, process.log = tmp_path / f'{name}.log', log
+        processes.append(process)
+        return process
+
+    yield start
+    for process in processes:
+        if process.poll() is None:
+            process.send_signal(signal.SIGINT)
+    for process in processes:
+        try:
+            process.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait()
+        process.log.close()
+
+
+class Listener(Node):
+    def __init__(self, context):
+        super().__init__('test_listener', context=context)
+        self.states = {}
+        self.status = {}
+        self._reader = JointStateReader(['joint1', 'joint2'])
+        self.create_subscription(JointState, JOINT_STATES_TOPIC, self._on_state, JOINT_STATE_QOS)
+        self.create_subscription(DiagnosticStatus, '/simulator/status', self._on_status, STATUS_QOS)
+
+    def _on_state(self, msg):
+        try:
+            ns, *state = self._reader.read(msg)
+            self.states[ns] = (*state, *self._reader.read_effort(msg))
+        except ShapeError:
+            pass  # not the simulator's (a node of another session on the same domain would be a test-setup error)
+
+    def _on_status(self, msg):
+        self.status = {value.key: value.value for value in msg.values}
+
+
+def _log(process) -> str:
+    process.log.flush()
+    return process.log_path.read_text()
+
+
+def _stop_cleanly(processes):
+    for process in processes:
+        process.send_signal(signal.SIGINT)
+    for process in processes:
+        assert process.wait(timeout=30) == 0, _log(process)
+
+
+def _run(launch, ros_nodes, config, *simulator_args):
+    """Controller, trajectory and simulator processes; the simulator waits for the test's listener too."""
+    listener = ros_nodes.add(Listener(ros_nodes.context))
+    ros_args = ['--ros-args', '--params-file', str(config)]
+    others = [launch('impedance_controller', *ros_args), launch('trajectory', *ros_args)]
+    simulator = launch('simulator', *ros_args, '-p', 'simulator:wait_for_subscribers:=2', *simulator_args)
+    assert spin_until(ros_nodes.executor, lambda: simulator.poll() is not None, 120.0), _log(simulator)
+    assert simulator.returncode == 0, _log(simulator)
+    assert 'finished at t = 1 s after 1000 steps' in _log(simulator)
+    # Everything the simulator published reached the listener before it exited (it waits for the acks).
+    assert spin_until(ros_nodes.executor, lambda: len(listener.states) == 1001, DEADLINE_S), len(listener.states)
+    _stop_cleanly(others)
+    return listener
+
+
+def test_three_processes_close_the_loop_in_lockstep_and_match_the_offline_run(launch, ros_nodes):
+    config = CONFIG / 'case1_force_cancel.yaml'
+    listener = _run(launch, ros_nodes, config, '-p', 'simulator:duration_s:=1.0')
+    scenario = load_scenario(config)
+    scenario.simulator['duration_s'] = 1.0
+    expected = run_scenario(scenario)
+    last = listener.states[999_000_000]  # t = 0.999 s: q, q' of the offline run's last row, bit for bit
+    np.testing.assert_array_equal(last[:4], [*expected.q[-1], *expected.dq[-1]])
+    final = listener.states[1_000_000_000]  # the final state carries the last torque applied
+    np.testing.assert_array_equal(final[4:], expected.torque[-1])
+
+
+def test_three_processes_run_in_real_time(launch, ros_nodes, tmp_path):
+    document = yaml.safe_load((CONFIG / 'case1_force_cancel.yaml').read_text())
+    document['impedance_controller']['ros__parameters']['impedance'].update(damping=[20.0, 20.0],
+                                                                            stiffness=[200.0, 200.0])
+    config = tmp_path / 'soft.yaml'  # tolerant of the delays of a loaded machine
+    config.write_text(yaml.safe_dump(document))
+    listener = _run(launch, ros_nodes, config, '-p', 'simulator:duration_s:=1.0', '-p', 'simulator:timing:=realtime')
+    efforts = np.array([state[4:] for _, state in sorted(listener.states.items())])
+    assert np.all(np.isfinite(efforts)) and np.count_nonzero(efforts[1:, 0]) > 500  # the controller's torques
+
+
+def test_a_bad_parameter_exits_2_with_one_line(launch):
+    process = launch('simulator', '--ros-args', '-p', 'timing:=sometimes')
+    assert process.wait(timeout=DEADLINE_S) == 2
+    lines = [line for line in _log(process).splitlines() if line.strip()]
+    assert lines[-1].startswith('simulator:') and 'timing' in lines[-1]
