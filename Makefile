@@ -55,10 +55,22 @@ $(STAMP): requirements.txt setup.py setup.cfg | $(VPY)
 venv: $(STAMP)
 
 # --- targets ------------------------------------------------------------------
-# For now the demo is the offline reproduction; it becomes the ROS bring-up
-# (fc-bringup: simulator + controller + trajectory + recorder) later.
+# The main job: the paper's section 5 through the ROS stack.
+#  1. fc-reproduce: the offline runner (the reference), with its figures
+#  2. fc-bringup --record: each scenario through the ROS graph (simulator,
+#     trajectory, impedance controller, recorder) in lockstep, into a rosbag2 bag
+#  3. fc-report: metrics, figures and report from the bags, beside the offline
+#     values; prints the claims table and the report's path
+DEMO      ?= runs/demo
+SCENARIOS ?= case1_hogan case1_force_cancel case2_adaptive
 demo: venv
-	$(VENV)/bin/fc-reproduce --out runs/reproduce
+	@if [ -e $(DEMO) ]; then echo "make demo: replacing the previous $(DEMO)"; rm -rf $(DEMO); fi
+	$(VENV)/bin/fc-reproduce --out $(DEMO)/offline
+	@for s in $(SCENARIOS); do \
+	  echo "== $$s through the ROS graph, recorded to $(DEMO)/bags/$$s"; \
+	  $(VENV)/bin/fc-bringup config/$$s.yaml --record $(DEMO)/bags/$$s --log-level warn || exit 1; \
+	done
+	$(VENV)/bin/fc-report $(addprefix $(DEMO)/bags/,$(SCENARIOS)) --offline $(DEMO)/offline --out $(DEMO)/report
 
 test: venv
 	@echo "ROS_DOMAIN_ID=$(ROS_DOMAIN_ID) ROS_AUTOMATIC_DISCOVERY_RANGE=$(ROS_AUTOMATIC_DISCOVERY_RANGE)"

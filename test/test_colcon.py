@@ -1,6 +1,6 @@
 """colcon builds the package as an ament_python package: executables in lib/fc_impedance (where `ros2 run` looks)
-and the package in the ament index. Skipped when colcon is not installed; installs nothing itself
-(`.venv/bin/pip install -r requirements-colcon.txt` provides it)."""
+and the package in the ament index. requirements.txt installs colcon into the venv; the test installs nothing
+itself and is skipped where colcon is missing (a venv made without requirements.txt)."""
 
 import shutil
 import subprocess
@@ -12,8 +12,8 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 COLCON = shutil.which('colcon', path=str(Path(sys.executable).parent)) or shutil.which('colcon')
 
-pytestmark = pytest.mark.skipif(COLCON is None, reason='colcon is not installed (pip install -r '
-                                'requirements-colcon.txt into the venv to run this check)')
+pytestmark = pytest.mark.skipif(COLCON is None, reason='colcon is not installed (make venv installs it '
+                                'from requirements.txt)')
 
 
 def test_colcon_build_installs_the_executables_and_the_ament_index_entry(tmp_path):

@@ -31,6 +31,14 @@ class TimeSeries:
         """|x - x_d| (m) per sample."""
         return np.linalg.norm(self.x - self.x_d, axis=1)
 
+    def head(self, rows: int) -> 'TimeSeries':
+        """The first ``rows`` samples (e.g. a recording's final state at t = duration, which no run logs offline)."""
+        values = {f.name: getattr(self, f.name) for f in fields(self)}
+        for name, value in values.items():
+            if isinstance(value, np.ndarray):
+                values[name] = value[:rows]
+        return TimeSeries(**values)
+
     def save_npz(self, path) -> None:
         arrays = {f.name: getattr(self, f.name) for f in fields(self) if isinstance(getattr(self, f.name), np.ndarray)}
         np.savez(path, name=self.name, mode=self.mode, wall_position_x=self.wall_position_x, **arrays)

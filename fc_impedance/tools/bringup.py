@@ -20,6 +20,7 @@ on the same context (so the node reads its section of the parameter file). ``--r
 import argparse
 import gc
 import importlib
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -71,6 +72,8 @@ TIMINGS = ('lockstep', 'realtime')
 EXTRA_NODE_FACTORIES = []
 #: Wall seconds a Graph waits for discovery to match every endpoint before it starts anyway.
 MATCH_TIMEOUT_S = 30.0
+#: At the end of a recorded run, the recorder has written everything once nothing arrived for this long (wall s).
+RECORDER_QUIET_S = 0.2
 
 
 class GraphError(FcImpedanceError):
@@ -161,7 +164,7 @@ class Graph:
     """
 
     def __init__(self, config_path, duration=None, timing=None, executor: str = DEFAULT_EXECUTOR,
-                 collect: bool = True, extra_node_factories=(), simulator_overrides=()):
+                 collect: bool = True, extra_node_factories=(), simulator_overrides=(), log_level: str | None = None):
         self.config_path = Path(config_path)
         self.scenario = load_scenario(self.config_path)  # ConfigurationError: one readable line
         overrides = [Parameter(name, value=value) for name, value in simulator_overrides]
@@ -173,7 +176,10 @@ class Graph:
             overrides.append(Parameter('timing', Parameter.Type.STRING, timing))
         self.executor_kind = executor
         self.context = Context()
-        rclpy.init(args=['--ros-args', '--params-file', str(self.config_path)], context=self.context)
+        ros_args = ['--ros-args', '--params-file', str(self.config_path)]
+        if log_level is not None:
+            ros_args += ['--log-level', log_level]
+        rclpy.init(args=ros_args, context=self.context)
         self.nodes = []
         self._detached = []
         self.executor = None
@@ -238,12 +244,20 @@ class Graph:
         """Spin the executor until ``condition()``; False on timeout or shutdown."""
         return spin_while(self.executor, lambda: not condition(), self.context, timeout_sec)
 
+    def recorders(self) -> list:
+        """The recorder nodes of the graph (``--record``)."""
+        return [node for node in self.nodes if callable(getattr(node, 'all_matched', None))]
+
     def run(self, timeout_sec: float | None = None) -> None:
-        """Wait for matching, then spin until the simulator is done (and the collector has the last messages).
+        """Wait for matching (the recorders' too), then spin until the simulator is done, the collector has the last
+        messages and the recorders have written what was still in flight.
 
         Raises GraphError when the simulator failed or ``timeout_sec`` passed first."""
         start = time.monotonic()
         self.wait_matched()
+        recorders = self.recorders()
+        if recorders and not self.spin_until(lambda: all(r.all_matched() for r in recorders), MATCH_TIMEOUT_S):
+            raise GraphError('the recorder did not match the graph\'s publishers in time; nothing was run')
         if not self._spin_until_done(timeout_sec):
             raise GraphError(f'the graph did not finish within {timeout_sec} s (simulator at step '
                              f'{self.simulator.k}, {self.simulator.phase})')
@@ -252,6 +266,8 @@ class Graph:
         if self.collector is not None:
             left = None if timeout_sec is None else max(1.0, timeout_sec - (time.monotonic() - start))
             self.spin_until(self._collected, left)
+        if recorders:  # the last state and /clock may still be in flight to the recorder
+            self.spin_until(lambda: all(r.quiet_for(RECORDER_QUIET_S) for r in recorders), 10.0)
 
     def _spin_until_done(self, timeout_sec) -> bool:
         """Spin until the simulator is done: spin_until_future_complete keeps the per-event loop in the
@@ -332,6 +348,14 @@ class Graph:
         self.close()
 
 
+def save_scenario_beside_bag(config_path: Path, bag_dir: Path) -> Path:
+    """Copy the parameter file into the bag directory (fc-report reads the arm and the wall from it). rosbag2 reads
+    only the files metadata.yaml lists, so the bag stays a valid bag."""
+    target = bag_dir / 'scenario.yaml'
+    shutil.copyfile(config_path, target)
+    return target
+
+
 def run_graph(config_path, duration=None, timing='lockstep', executor=DEFAULT_EXECUTOR, collect=True,
               extra_node_factories=(), timeout_sec=None) -> TimeSeries | None:
     """Run the scenario through the ROS graph in this process; the TimeSeries of what the topics carried
@@ -366,6 +390,8 @@ def parse_args(argv):
     parser.add_argument('--timing', choices=TIMINGS, default=None, help='override the simulator timing')
     parser.add_argument('--executor', choices=EXECUTORS, default=DEFAULT_EXECUTOR,
                         help=f'executor for all nodes (default: {DEFAULT_EXECUTOR}, the faster)')
+    parser.add_argument('--log-level', choices=('debug', 'info', 'warn', 'error', 'fatal'), default=None,
+                        help='ROS log level of all nodes (default: info)')
     parser.add_argument('--record', type=Path, default=None, metavar='BAG_DIR',
                         help='record the loop topics into BAG_DIR (needs the recorder node)')
     return parser.parse_args(argv)
@@ -377,8 +403,13 @@ def main(argv=None) -> int:
     if args.duration is not None and not args.duration > 0.0:
         raise UsageError(f'--duration must be > 0 s, got {args.duration:g}')
     load_scenario(args.config)  # validate before any ROS start-up
+    if args.record is not None and args.record.exists():
+        raise UsageError(f'{args.record} exists; the recorder never overwrites a bag: choose a new directory')
+    if args.record is not None:
+        args.record.parent.mkdir(parents=True, exist_ok=True)
     extra = [recorder_factory(args.record)] if args.record is not None else []
-    with Graph(args.config, args.duration, args.timing, args.executor, True, extra) as graph:
+    with Graph(args.config, args.duration, args.timing, args.executor, True, extra,
+               log_level=args.log_level) as graph:
         gc.freeze()  # what start-up made is never scanned again: shorter collections inside the loop
         try:
             graph.run()
@@ -386,6 +417,9 @@ def main(argv=None) -> int:
             print(f'fc-bringup: {error}', file=sys.stderr)
             return 1
         print(summary(graph, graph.time_series()))
+    if args.record is not None:
+        save_scenario_beside_bag(args.config, args.record)
+        print(f'bag: {args.record}')
     return 0
 
 

@@ -1,0 +1,63 @@
+"""Issue 4, end to end: the paper's scenarios recorded through the ROS graph (fc-bringup --record), read back with
+the bag reader by fc-report, equal the offline runner within 1e-6 relative, and bad bags fail with one line."""
+
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+
+from fc_impedance.tools import bringup, report, reproduce
+
+CONFIG = Path(__file__).resolve().parents[1] / 'config'
+SCENARIOS = ('case1_hogan', 'case1_force_cancel', 'case2_adaptive')
+
+pytestmark = pytest.mark.ros
+
+
+@pytest.fixture(scope='module')
+def recorded(tmp_path_factory):
+    """Bags of the three scenarios (full 10 s, lockstep) and the offline reproduction beside them."""
+    root = tmp_path_factory.mktemp('demo')
+    for name in SCENARIOS:
+        assert bringup.main([str(CONFIG / f'{name}.yaml'), '--record', str(root / 'bags' / name)]) == 0
+    assert reproduce.main(['--out', str(root / 'offline'), '--no-figures', '--jobs', '1']) == 0
+    return root
+
+
+def test_bags_hold_the_scenario_and_a_complete_bag(recorded):
+    for name in SCENARIOS:
+        bag = recorded / 'bags' / name
+        assert (bag / 'metadata.yaml').is_file() and (bag / 'scenario.yaml').is_file()
+        assert (bag / 'scenario.yaml').read_text() == (CONFIG / f'{name}.yaml').read_text()
+
+
+def test_metrics_from_bags_equal_the_offline_runner(recorded, capfd):
+    out = recorded / 'report'
+    bags = [str(recorded / 'bags' / name) for name in SCENARIOS]
+    code = report.main([*bags, '--offline', str(recorded / 'offline'), '--out', str(out), '--no-figures'])
+    printed = capfd.readouterr().out
+    assert code == 0, printed
+    graph = json.loads((out / 'metrics.json').read_text())
+    offline = json.loads((recorded / 'offline' / 'metrics.json').read_text())
+    differences = graph['_comparisons']['offline_vs_graph_relative_difference']
+    assert set(differences) == set(SCENARIOS)
+    assert max(differences.values()) <= 1e-6
+    for name in SCENARIOS:
+        assert graph[name]['samples'] == offline[name]['samples'] == 10000
+        assert graph[name]['peak_contact_force_n'] == pytest.approx(offline[name]['peak_contact_force_n'], rel=1e-6)
+    assert 0.0 < graph['case2_adaptive']['max_abs_weight'] < 1e3
+    rows = [line for line in (out / 'report.md').read_text().splitlines() if line.startswith('|')]
+    assert rows and not [row for row in rows if '❌' in row]
+
+
+def test_bag_errors_are_one_line(recorded, tmp_path, capsys):
+    assert report.main([str(tmp_path), '--out', str(tmp_path / 'out')]) == 2
+    assert 'not a bag directory' in capsys.readouterr().err
+    truncated = tmp_path / 'truncated'
+    shutil.copytree(recorded / 'bags' / 'case1_hogan', truncated)
+    mcap = next(truncated.glob('*.mcap'))
+    mcap.write_bytes(mcap.read_bytes()[: mcap.stat().st_size // 3])
+    assert report.main([str(truncated), '--out', str(tmp_path / 'out2'), '--no-figures']) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and 'Traceback' not in err
