@@ -12,6 +12,7 @@
   <maintainer email="maintainers@fc-impedance.invalid">fc_impedance maintainers</maintainer>
   <license>Apache-2.0</license>
 
+  <exec_depend>ament_index_python</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
@@ -27,8 +28,11 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <!-- rosbags and mcap (recorder, bag reader) and urdf_parser_py (tests) have no rosdep keys on every platform:
+       they come from pip, pinned in requirements.txt. -->
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>urdfdom_py</test_depend>
 
   <export>
     <build_type>ament_python</build_type>
