@@ -20,6 +20,7 @@ setup(
         ('share/' + package_name, ['package.xml']),
         ('share/' + package_name + '/config', sorted(glob('config/*.yaml'))),
         ('share/' + package_name + '/urdf', sorted(glob('urdf/*.urdf'))),
+        ('share/' + package_name + '/rviz', sorted(glob('rviz/*.rviz'))),
     ],
     # ROS convention: runtime Python deps are declared in package.xml (rosdep)
     # and, for the pip/venv workflow, pinned in requirements.txt.
@@ -42,6 +43,9 @@ setup(
             'impedance_controller = fc_impedance.nodes.controller_node:main',
             'trajectory = fc_impedance.nodes.trajectory_node:main',
             'recorder = fc_impedance.nodes.recorder_node:main',
+            'fault_injector = fc_impedance.nodes.fault_injector_node:main',
+            'description = fc_impedance.nodes.description_node:main',
+            'visualizer = fc_impedance.nodes.visualizer_node:main',
             'fc-reproduce = fc_impedance.tools.reproduce:main',
             'fc-bringup = fc_impedance.tools.bringup:main',
             'fc-report = fc_impedance.tools.report:main',

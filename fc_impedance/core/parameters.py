@@ -154,6 +154,29 @@ CONTROLLER_SPECS = [
                   'check (N/m); 0 checks free space only', 0.0, 1e9),
     ParameterSpec('stability.min_decay_rate', 1.0, 'margin of the sampled-stability check: slowest sampled mode '
                   'must decay at least this fast (1/s)', 0.0, 1e6),
+    # Fault tolerance (issue 5): what the controller does with bad, stale or late inputs.
+    ParameterSpec('state_timeout_s', 0.5, 'no valid joint state for this long (wall s): the controller stops '
+                  'commanding and reports stale until states return; 0 disables', 0.0, 1e6),
+    ParameterSpec('joint_states.max_lead_s', 0.01, 'a joint state stamped further ahead of the clock than this (s; '
+                  'at least 2 control periods) is rejected as a stamp jump', 0.0, 1e6),
+    ParameterSpec('joint_states.allow_extra_joints', False, 'accept joint states that name joints besides '
+                  'joint_names (else they are rejected as unknown names)'),
+    ParameterSpec('latency.check', True, 'compare the age of each joint state (clock - stamp) with the delay the '
+                  'gains tolerate (sampled-stability check with delay) and go to the safe state beyond it'),
+    ParameterSpec('latency.recover_steps', 0, 'leave the latency safe state after this many consecutive states '
+                  'young enough; 0: stay until the ~/reset_fault service is called', 0, 1_000_000_000),
+    ParameterSpec('safe_state', 'hold', 'command in the safe state: hold (gravity of the model minus joint '
+                  'damping) or zero (no effort)', choices=('hold', 'zero')),
+    ParameterSpec('safe_state_damping', 2.0, 'joint damping of the hold safe state (N m s/rad)', 0.0, 1e6),
+    ParameterSpec('wrench.timeout_s', 0.05, 'hogan: a step waits this long (wall s) for the wrench with its stamp '
+                  'before the sensor counts as failed', 1e-4, 1e3),
+    ParameterSpec('wrench.fallback', 'force_cancel', 'hogan with a failed force sensor (wrench missing or non-finite): '
+                  'force_cancel (the same law without the force term) or none (stop commanding)',
+                  choices=('force_cancel', 'none')),
+    ParameterSpec('wrench.recover', False, 'return from the fallback to hogan once valid wrenches arrive again '
+                  '(else the fallback holds until ~/reset_fault or a change of mode)'),
+    ParameterSpec('wrench_estimate.cutoff_hz', 50.0, 'low-pass cutoff of the sensorless wrench estimate published '
+                  'on ~/wrench_estimate (Hz, below half the control rate)', 1e-3, 1e6),
 ]
 
 TRAJECTORY_SPECS = [

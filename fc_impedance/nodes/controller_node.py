@@ -1,25 +1,54 @@
 """``impedance_controller``: one command per control step from the core's control laws.
 
 Subscribes /joint_states (read by joint name), /reference and, in hogan mode only, /wall/wrench; publishes
-/effort_controller/commands and a DiagnosticStatus on ~/status (5 Hz wall, latched): mode, steps, compute time of
-the last and the slowest step (us), ignored duplicates, re-sent answers, rejected and skipped states, effort
-saturations, and the adaptive weights (Frobenius norm, largest |w| now and over the episode).
+/effort_controller/commands, in the sensorless modes the wrench estimate on ~/wrench_estimate (WrenchStamped, frame
+world; fc_impedance.core.wrench_estimate, computed only while someone subscribes), a DiagnosticStatus on ~/status
+(5 Hz wall, latched) and its health on /diagnostics (1 Hz wall). Service ~/reset_fault (std_srvs/Trigger) leaves
+the latency safe state and the wrench fallback.
 
 Step rule (lockstep and real time on sim time): the controller answers a stamp t_k exactly once, when it holds a
 joint state, a reference and (hogan) a wrench all stamped t_k: tau = limiter(law.torque_scalars(t_k, ...)), then
-law.advance(t_k - t_{k-1}) (one period on the first step), then it publishes. A repeated state with a stamp already
-answered is ignored, so the simulator never gets two commands for one step, with one exception for the start-up
-handshake: if the same stamp comes back RESEND_AFTER_S (wall) after the answer, that answer was evidently lost
-(discovery had matched only one direction) and is sent again. A stamp older than the last one answered starts a new
-episode (the simulator was reset): the laws and the effort limiter start over. Off sim time (wall stamps, which
-never agree between nodes) it answers every new state with the latest reference and wrench. States that went
-unanswered (in real time: the loop fell behind the control period) are counted, logged and in the status.
+law.advance(t_k - t_{k-1}) (one period on the first step and after a stop; at most MAX_ADVANCE_PERIODS), then it
+publishes. A repeated state with a stamp already answered is ignored, so the simulator never gets two commands for
+one step, with one exception for the start-up handshake: if the same stamp comes back RESEND_AFTER_S (wall) after
+the answer, that answer was evidently lost (discovery had matched only one direction) and is sent again. A stamp
+that goes back to t = 0 starts a new episode (the simulator was reset): the laws and the effort limiter start over.
+Off sim time (wall stamps, which never agree between nodes) it answers every new state with the latest reference
+and wrench. States that went unanswered (in real time: the loop fell behind the control period) are counted, logged
+and in the status.
 
-Parameters: CONTROLLER_SPECS (fc_impedance.core.parameters). ``mode``, the gains and the adaptive settings can be
-changed while running; each set is validated like the core does (the laws are built with the core builders, the
-sampled-stability check is required) and a rejected set returns the reason and changes nothing. Switching mode takes
-effect at the next step and creates or destroys the /wall/wrench subscription; there is one law per mode, so the
-adaptive weights survive a switch away and back.
+Fault tolerance (issue 5):
+- Joint states are refused, counted by kind in the status and logged (throttled) when their names are missing,
+  repeated or unknown (``joint_states.allow_extra_joints``), their sequences do not have one entry per name, a
+  value of the two joints is not finite, the stamp goes back (other than to t = 0) or leads the clock by more than
+  ``joint_states.max_lead_s`` (a jump). A non-finite reference is refused too; a non-finite wrench is a failed
+  sensor (below).
+- Stale states: no valid state for ``state_timeout_s`` (wall; a supervisor timer checks) and the controller stops
+  commanding and reports it; when valid states return it starts over from them (one period of law integration, the
+  rate limit from the first new command), so the adaptive weights never take a step over the gap.
+- Latency: the age of each state is clock - stamp (sim time: /clock is the simulator's t_k, published right after
+  state k, so an undelayed state reads 0 and one delayed by d periods reads d periods). Beyond what the gains
+  tolerate, ``tolerated_delay_steps`` (the sampled-stability check with the delay, for the current law, rate and
+  contact stiffness, computed when the parameters are set) plus half a period, the controller goes to the safe
+  state: ``safe_state`` hold commands the gravity of its model minus joint damping (``safe_state_damping``), zero
+  commands nothing; ERROR with the reason in the status and on /diagnostics. The safe state is latched until
+  ~/reset_fault, or until ``latency.recover_steps`` consecutive states are young enough again; the laws do not run
+  in it (the adaptive weights are kept) and restart from the next normal step. ``latency.check`` false only
+  reports. In lockstep the safe command is the answer to each state, so the loop goes on; in real time the measured
+  age can be up to a period short (the simulator defers /clock until the command for t_k is in).
+- Hogan without its sensor: a step that waits longer than ``wrench.timeout_s`` (wall) for the wrench with its stamp,
+  or a non-finite wrench, switches to ``wrench.fallback`` (force_cancel: the same law without the force term, the
+  paper's sensorless law; none: no command) at that very step, WARN in the status and a log line; with
+  ``wrench.recover`` the next step after a valid wrench arrives is hogan again, else ~/reset_fault (or a mode change)
+  ends the fallback.
+- Every command is clipped by the effort limiter (``effort_limits``, ``max_effort_rate``): never non-finite, never
+  beyond the limits; saturations and steps near a singularity (the laws' damped inverse) are counted and reported.
+
+Parameters: CONTROLLER_SPECS (fc_impedance.core.parameters). ``mode``, the gains, the adaptive settings and the
+fault settings can be changed while running; each set is validated like the core does (the laws are built with the
+core builders, the sampled-stability check is required) and a rejected set returns the reason and changes nothing.
+Switching mode takes effect at the next step and creates or destroys the /wall/wrench subscription; there is one law
+per mode, so the adaptive weights survive a switch away and back.
 """
 
 import gc
@@ -29,15 +58,17 @@ import time
 
 import numpy as np
 import rclpy
-from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from fc_impedance.core.errors import ConfigurationError, FcImpedanceError
@@ -49,7 +80,8 @@ from fc_impedance.core.parameters import (
     impedance_from_parameters,
     law_from_parameters,
 )
-from fc_impedance.core.sampling import require_sampled_stability
+from fc_impedance.core.sampling import require_sampled_stability, tolerated_delay_steps
+from fc_impedance.core.wrench_estimate import ContactWrenchEstimator
 from fc_impedance.nodes import (
     COMMAND_TOPIC,
     JOINT_STATES_TOPIC,
@@ -59,15 +91,40 @@ from fc_impedance.nodes import (
     parse_node_options,
     spin_while,
 )
-from fc_impedance.nodes.messages import CommandWriter, JointStateReader, read_reference, read_wrench, stamp_time
-from fc_impedance.nodes.qos import COMMAND_QOS, JOINT_STATE_QOS, REFERENCE_QOS, STATUS_QOS, WRENCH_QOS
+from fc_impedance.nodes.diagnostics import ERROR, OK, WARN, DiagnosticsPublisher, key_values
+from fc_impedance.nodes.messages import (
+    CommandWriter,
+    InvalidMessageError,
+    JointStateReader,
+    WrenchWriter,
+    read_reference,
+    read_wrench,
+    stamp_time,
+)
+from fc_impedance.nodes.qos import COMMAND_QOS, JOINT_STATE_QOS, REFERENCE_QOS, STATUS_QOS, STREAM_DEPTH, WRENCH_QOS
 from fc_impedance.nodes.ros_parameters import candidate_values, declare_specs, read_specs
 
 #: A repeated stamp this long (wall s) after its answer means the answer was lost: send it again.
 RESEND_AFTER_S = 0.5
 STATUS_PERIOD_S = 0.2
-#: References kept for states still to come (sim time).
+#: Period of the supervisor timer: stale states, wrench timeouts, estimate subscribers (wall s).
+SUPERVISOR_PERIOD_S = 0.01
+#: References and wrenches kept for states still to come (sim time).
 REFERENCE_BUFFER = 64
+#: The laws integrate at most this many periods at once (a longer gap in the states is not time they have seen).
+MAX_ADVANCE_PERIODS = 5.0
+#: Before the first wrench of a subscription arrives, a step waits at least this long for it (wall s): discovery
+#: may still be matching the sensor's publisher (a mode switch to hogan, another process).
+WRENCH_FIRST_TIMEOUT_S = 2.0
+#: Margin of the latency check beyond the tolerated delay (periods).
+LATENCY_MARGIN_PERIODS = 0.5
+#: Rejections, saturations and singular steps keep the health at WARN this long after the last one (wall s).
+HEALTH_MEMORY_S = 2.0
+#: ~/wrench_estimate: a per-step stream like the commands (reliable, volatile: a late subscriber gets the next one).
+ESTIMATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=STREAM_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
+                          durability=DurabilityPolicy.VOLATILE)
+#: Joint-state rejection kinds (the counters in the status).
+REJECTION_KINDS = ('names', 'length', 'non_finite', 'stamp_back', 'stamp_jump')
 
 
 def contact_apparent_mass_bound(arm, samples: int = 36) -> float:
@@ -91,48 +148,94 @@ class ImpedanceControllerNode(Node):
         self._params = read_specs(self, CONTROLLER_SPECS)
         self._arm = arm_from_parameters(self._params, 'model')  # read-only: shared by the three laws
         self._apparent_mass = contact_apparent_mass_bound(self._arm)
-        self._laws, self._limiter = self._build(self._params)  # raises ConfigurationError, with the reason
+        self._laws, self._limiter, self._estimator = self._build(self._params)  # ConfigurationError, with the reason
         self._law = self._laws[self._params['mode']]
         self._rate = self._params['control_rate_hz']
         self._period = 1.0 / self._rate
         self._on_sim_time = bool(self.get_parameter('use_sim_time').value)
+        self._clock = self.get_clock()
+        self._l1l2 = self._arm.l1 * self._arm.l2  # |det J| = l1 l2 |sin q2|
 
-        self._joint_reader = JointStateReader(self._params['joint_names'])
+        self._joint_reader = JointStateReader(self._params['joint_names'],
+                                              self._params['joint_states.allow_extra_joints'])
         self._command = CommandWriter()
+        self._estimate_writer = WrenchWriter()
         # Latest inputs: stamps in integer ns.
         self._state = None          # (ns, q1, q2, dq1, dq2), not yet answered
+        self._state_wall = 0.0      # monotonic time it arrived
         self._references = {}       # ns -> 6-tuple, sim time: samples may arrive ahead of their state
         self._reference = None      # latest 6-tuple (wall time)
-        self._wrench = None         # (ns, fx, fy)
+        self._wrenches = {}         # ns -> (fx, fy), sim time
+        self._wrench = None         # latest (ns, fx, fy) (wall time)
         self._last_ns = None        # stamp last answered
         self._last_t = 0.0          # its time (s)
         self._last_answer_wall = 0.0
         self._last_tau = (0.0, 0.0)
+        self._restart = False       # the next step integrates the laws over one period (after a gap or the safe state)
+        self._restart_limiter = False  # ... and the rate limit starts from its command (after a stop)
         # Loop statistics (status).
         self.steps = 0
         self.ignored_duplicates = 0
         self.resent_commands = 0
         self.rejected_states = 0
+        self.rejections = dict.fromkeys(REJECTION_KINDS, 0)
+        self.last_rejection = ''
+        self.rejected_inputs = 0    # references and wrenches
         self.skipped_steps = 0
         self.episodes = 1
         self.last_compute_us = 0.0
         self.max_compute_us = 0.0
         self.peak_abs_weight = 0.0
+        self.singular_steps = 0
+        self.near_singularity = False
         self._error = ''
+        # Stale states.
+        self._last_valid_wall = None
+        self.stale = False
+        self.stale_episodes = 0
+        # Latency.
+        self.last_age_ns = 0
+        self.max_age_ns = 0
+        self.fault = ''             # reason of the latched safe state ('' when none)
+        self.fault_since_ns = None
+        self.latency_faults = 0
+        self.safe_steps = 0
+        self._young_streak = 0
+        # Hogan's sensor.
+        self.wrench_fallback = False
+        self.wrench_fallbacks = 0
+        self.wrench_fallback_since_ns = None
+        self.wrench_fallback_reason = ''
+        self.wrench_fallback_steps = 0
+        self._wrench_back = False
+        self._wrench_seen = False   # a wrench arrived on the current subscription
+        # Health memory (wall time of the last event).
+        self._last_reject_wall = -math.inf
+        self._last_saturation_wall = -math.inf
+        self._saturations_seen = 0
+        self._last_singular_wall = -math.inf
+        self._apply_safety_settings(self._params)
 
         self._command_pub = self.create_publisher(Float64MultiArray, COMMAND_TOPIC, COMMAND_QOS)
         self.create_subscription(JointState, JOINT_STATES_TOPIC, self._on_joint_state, JOINT_STATE_QOS)
         self.create_subscription(MultiDOFJointTrajectory, REFERENCE_TOPIC, self._on_reference, REFERENCE_QOS)
         self._wrench_sub = None
         self._update_wrench_subscription()
+        self._estimate_pub = self.create_publisher(WrenchStamped, '~/wrench_estimate', ESTIMATE_QOS)
+        self._estimate_wanted = False
+        self.create_service(Trigger, '~/reset_fault', self._on_reset_fault)
         self._status_pub = self.create_publisher(DiagnosticStatus, '~/status', STATUS_QOS)
         self._status = DiagnosticStatus(name=self.get_fully_qualified_name(), hardware_id='fc_impedance')
-        self.create_timer(STATUS_PERIOD_S, self.publish_status, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.create_timer(STATUS_PERIOD_S, self.publish_status, clock=steady)
+        self.create_timer(SUPERVISOR_PERIOD_S, self._supervise, clock=steady)
+        self.diagnostics = DiagnosticsPublisher(self, 'fc_impedance', self.health)
 
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
         self.get_logger().info(f"mode {self.mode} at {self._params['control_rate_hz']:g} Hz, "
-                               f"{'sim time' if self._on_sim_time else 'wall time'}")
+                               f"{'sim time' if self._on_sim_time else 'wall time'}; tolerates "
+                               f'{self.tolerated_delay_steps} period(s) of state delay')
 
     # ---- parameters -----------------------------------------------------------------------------------------------
     @property
@@ -148,23 +251,52 @@ class ImpedanceControllerNode(Node):
         """The adaptive law's weights (beta x 2), whichever mode is active."""
         return self._laws['adaptive'].weights
 
-    def _build(self, params):
-        """Laws of all modes and the effort limiter from ``params``; the sampled-stability check of its mode.
+    @property
+    def tolerated_delay_steps(self) -> int:
+        """Whole periods of state delay the gains of the law in use tolerate (the hogan fallback's when in it)."""
+        return self._tolerated['force_cancel' if self.wrench_fallback else self.mode]
 
-        Raises ConfigurationError (the core's messages) when anything is invalid."""
+    def _stability_kwargs(self, params, mode):
+        return dict(min_decay_rate=params['stability.min_decay_rate'],
+                    wall_stiffness=params['stability.contact_stiffness'], apparent_mass=self._apparent_mass,
+                    force_feedback=mode == 'hogan')
+
+    def _build(self, params):
+        """Laws of all modes, the effort limiter and the wrench estimator from ``params``; the sampled-stability
+        check of its mode. Raises ConfigurationError (the core's messages) when anything is invalid."""
         try:
             laws = {mode: law_from_parameters(params, mode=mode, arm=self._arm) for mode in MODES}
             limiter = effort_limiter_from_parameters(params)
-            require_sampled_stability(
-                impedance_from_parameters(params), 1.0 / params['control_rate_hz'],
-                min_decay_rate=params['stability.min_decay_rate'],
-                wall_stiffness=params['stability.contact_stiffness'], apparent_mass=self._apparent_mass,
-                force_feedback=params['mode'] == 'hogan')
+            impedance = impedance_from_parameters(params)
+            period = 1.0 / params['control_rate_hz']
+            require_sampled_stability(impedance, period, **self._stability_kwargs(params, params['mode']))
+            estimator = ContactWrenchEstimator(impedance, self._arm, period, params['wrench_estimate.cutoff_hz'],
+                                               mode='force_cancel' if params['mode'] == 'hogan' else params['mode'])
         except ConfigurationError:
             raise
         except ValueError as error:  # the core's other domain errors (ImpedanceError, NonFiniteError, ...)
             raise ConfigurationError(str(error)) from None
-        return laws, limiter
+        return laws, limiter, estimator
+
+    def _apply_safety_settings(self, params) -> None:
+        """Cache what the per-step path reads, and the delay the gains tolerate (sampled check with delay)."""
+        impedance = impedance_from_parameters(params)
+        period = 1.0 / params['control_rate_hz']
+        # hogan feeds the force back; force_cancel and adaptive do not (same check; the hogan fallback uses the latter).
+        without = tolerated_delay_steps(impedance, period, **self._stability_kwargs(params, 'force_cancel'))
+        with_force = tolerated_delay_steps(impedance, period, **self._stability_kwargs(params, 'hogan'))
+        self._tolerated = {'hogan': with_force, 'force_cancel': without, 'adaptive': without}
+        margin = LATENCY_MARGIN_PERIODS * period
+        self._age_bounds = {mode: round((steps * period + margin) * 1e9) for mode, steps in self._tolerated.items()}
+        self._max_lead_ns = round(max(params['joint_states.max_lead_s'], 2.0 * period) * 1e9)
+        self._latency_check = params['latency.check']
+        self._recover_steps = params['latency.recover_steps']
+        self._wrench_timeout = params['wrench.timeout_s']
+        self._state_timeout = params['state_timeout_s']
+        self._singular_threshold = params['singularity.threshold']
+
+    def _age_bound_ns(self) -> int:
+        return self._age_bounds['force_cancel' if self.wrench_fallback else self.mode]
 
     def _validate_parameters(self, parameters) -> SetParametersResult:
         try:
@@ -177,7 +309,7 @@ class ImpedanceControllerNode(Node):
         params = candidate_values(self._params, CONTROLLER_SPECS, parameters)
         if params == self._params:
             return
-        fresh, limiter = self._build(params)
+        fresh, limiter, estimator = self._build(params)
         # Stateless laws are replaced; the adaptive law keeps its weights and takes the new settings.
         adaptive = self._laws['adaptive']
         new = fresh['adaptive']
@@ -188,31 +320,38 @@ class ImpedanceControllerNode(Node):
         adaptive.set_impedance(new.impedance)
         fresh['adaptive'] = adaptive
         limiter.previous = self._limiter.previous
+        limiter.saturation_count = self._limiter.saturation_count
         old_mode = self.mode
         self._laws, self._limiter, self._params = fresh, limiter, params
+        self._estimator = estimator  # it restarts its difference quotient from the next sample
         self._law = self._laws[params['mode']]
-        self._update_wrench_subscription()
+        self._apply_safety_settings(params)
+        self._joint_reader.allow_extra_joints = params['joint_states.allow_extra_joints']
         if self.mode != old_mode:
             self.get_logger().info(f'mode {old_mode} -> {self.mode} from the next step')
+            self._end_wrench_fallback('mode changed')
+        self._update_wrench_subscription()
         if self._state is not None:
             self._try_step()  # a pending step may have been waiting for a wrench the new mode does not need
 
     def _update_wrench_subscription(self) -> None:
         if self._law.needs_wrench and self._wrench_sub is None:
             self._wrench = None
+            self._wrenches = {}
+            self._wrench_seen = False
             self._wrench_sub = self.create_subscription(WrenchStamped, WRENCH_TOPIC, self._on_wrench, WRENCH_QOS)
         elif not self._law.needs_wrench and self._wrench_sub is not None:
             self.destroy_subscription(self._wrench_sub)
             self._wrench_sub = None
             self._wrench = None
+            self._wrenches = {}
 
-    # ---- the loop -------------------------------------------------------------------------------------------------
+    # ---- inputs ---------------------------------------------------------------------------------------------------
     def _on_joint_state(self, msg) -> None:
         try:
-            state = self._joint_reader.read(msg)
-        except FcImpedanceError as error:
-            self.rejected_states += 1
-            self.get_logger().warning(f'ignoring joint state: {error}', throttle_duration_sec=5.0)
+            state = self._joint_reader.read_checked(msg)
+        except InvalidMessageError as error:
+            self._reject(error.kind, str(error))
             return
         ns = state[0]
         last = self._last_ns
@@ -221,15 +360,47 @@ class ImpedanceControllerNode(Node):
                 self._on_duplicate()
                 return
             if ns < last:
+                if ns != 0:
+                    self._reject('stamp_back', f'JointState stamp {ns / 1e9:.6f} s is older than the last one '
+                                               f'answered ({last / 1e9:.6f} s)')
+                    return
                 self._new_episode(ns)
+        now = self._clock.now().nanoseconds
+        if now > 0 and ns - now > self._max_lead_ns:  # now == 0: no /clock yet, nothing to compare with
+            self._reject('stamp_jump', f'JointState stamp {ns / 1e9:.6f} s is {(ns - now) / 1e9:.6g} s ahead of the '
+                                       f'clock ({now / 1e9:.6f} s; at most {self._max_lead_ns / 1e9:g} s)')
+            return
+        wall = time.monotonic()
+        self._last_valid_wall = wall
+        if self.stale:
+            self._end_stale(ns)
         self._state = state
+        self._state_wall = wall
+        if now > 0 and (self._last_ns is not None or self.episodes == 1):  # after a reset the clock may still be
+            self._check_age(now - ns, ns)                                   # the old episode's for the first state
         self._try_step()
+
+    def _reject(self, kind: str, reason: str) -> None:
+        self.rejected_states += 1
+        self.rejections[kind] += 1
+        self.last_rejection = reason
+        self._last_reject_wall = time.monotonic()
+        self.get_logger().warning(f'rejected joint state ({kind}, {self.rejected_states} in all): {reason}',
+                                  throttle_duration_sec=1.0)
+
+    def _reject_input(self, what: str, reason: str) -> None:
+        self.rejected_inputs += 1
+        self._last_reject_wall = time.monotonic()
+        self.get_logger().warning(f'rejected {what}: {reason}', throttle_duration_sec=1.0)
 
     def _on_reference(self, msg) -> None:
         try:
             ns, sample = read_reference(msg)
         except FcImpedanceError as error:
-            self.get_logger().warning(f'ignoring reference: {error}', throttle_duration_sec=5.0)
+            self._reject_input('reference', str(error))
+            return
+        if not math.isfinite(sum(sample)):
+            self._reject_input('reference', f'non-finite sample {list(sample)} at t = {ns / 1e9:.6f} s')
             return
         references = self._references
         references[ns] = sample
@@ -241,7 +412,19 @@ class ImpedanceControllerNode(Node):
             self._try_step()
 
     def _on_wrench(self, msg) -> None:
-        self._wrench = read_wrench(msg)
+        ns, fx, fy = read_wrench(msg)
+        self._wrench_seen = True
+        wrenches = self._wrenches
+        wrenches[ns] = (fx, fy)  # a non-finite one is kept: the step it belongs to falls back at once
+        self._wrench = (ns, fx, fy)
+        if len(wrenches) > REFERENCE_BUFFER:
+            for old in sorted(wrenches)[:-REFERENCE_BUFFER // 2]:
+                del wrenches[old]
+        if self.wrench_fallback and not self._wrench_back and ns > self.wrench_fallback_since_ns \
+                and math.isfinite(fx) and math.isfinite(fy):
+            self._wrench_back = True
+            if self._params['wrench.recover']:
+                self.get_logger().info(f'{WRENCH_TOPIC} is back (t = {ns / 1e9:.6f} s): hogan from the next step')
         if self._state is not None:
             self._try_step()
 
@@ -259,69 +442,264 @@ class ImpedanceControllerNode(Node):
             if isinstance(law, AdaptiveLaw):
                 law.reset()
         self._limiter.reset()
+        self._estimator.reset()
         self._last_ns = None
         self._references = {key: value for key, value in self._references.items() if key >= ns}
+        self._wrenches = {key: value for key, value in self._wrenches.items() if key >= ns}
         self.episodes += 1
         self.peak_abs_weight = 0.0
 
+    # ---- faults ---------------------------------------------------------------------------------------------------
+    def _check_age(self, age_ns: int, ns: int) -> None:
+        """The latency check: the state about to be acted on against the delay the gains tolerate."""
+        if age_ns < 0:
+            age_ns = 0  # lockstep: /clock t_k follows state k
+        self.last_age_ns = age_ns
+        if age_ns > self.max_age_ns:
+            self.max_age_ns = age_ns
+        bound = self._age_bound_ns()
+        if age_ns <= bound:
+            if self.fault and self._recover_steps > 0:
+                self._young_streak += 1
+                if self._young_streak >= self._recover_steps:
+                    self._clear_fault(f'{self._young_streak} states in a row younger than {bound / 1e6:.3g} ms')
+            return
+        self._young_streak = 0
+        tolerated = self.tolerated_delay_steps
+        reason = (f'joint state t = {ns / 1e9:.4f} s is {age_ns / 1e6:.3g} ms old; the gains tolerate {tolerated} '
+                  f'period(s) ({tolerated * self._period * 1e3:.3g} ms) at {self._rate:g} Hz')
+        if not self._latency_check:
+            self.get_logger().warning(f'{reason} (latency.check is off: not acting)', throttle_duration_sec=1.0)
+            return
+        if not self.fault:
+            until = (f'{self._recover_steps} young states in a row' if self._recover_steps > 0
+                     else '~/reset_fault')
+            self.fault = f"{reason}: safe state ({self._params['safe_state']}) until {until}"
+            self.fault_since_ns = ns
+            self.latency_faults += 1
+            self.get_logger().error(self.fault)
+            self.publish_status()
+
+    def _clear_fault(self, why: str) -> None:
+        self.get_logger().info(f'leaving the safe state ({why}): control resumes from the next state')
+        self.fault = ''
+        self.fault_since_ns = None
+        self._young_streak = 0
+        self._restart = True
+
+    def _on_reset_fault(self, request, response):
+        cleared = []
+        if self.fault:
+            self._clear_fault('~/reset_fault')
+            cleared.append('latency safe state')
+        if self.wrench_fallback:
+            self._end_wrench_fallback('~/reset_fault')
+            cleared.append('wrench fallback')
+        self._error = ''
+        response.success = True
+        response.message = f"cleared: {', '.join(cleared)}" if cleared else 'no fault to clear'
+        return response
+
+    def _start_wrench_fallback(self, ns: int, reason: str) -> bool:
+        """The force sensor failed for step ``ns``: fall back (True) or, with wrench.fallback none, do not (False)."""
+        if self._params['wrench.fallback'] == 'none':
+            if self._error != reason:
+                self.get_logger().error(f'{reason}; wrench.fallback is none: no command')
+            self._error = reason
+            return False
+        self.wrench_fallback = True
+        self.wrench_fallbacks += 1
+        self.wrench_fallback_since_ns = ns
+        self.wrench_fallback_reason = reason
+        self._wrench_back = False
+        self._restart_estimator()
+        self.get_logger().warning(f'{reason}: hogan falls back to force_cancel from t = {ns / 1e9:.6f} s'
+                                  f"{' until the wrench is back' if self._params['wrench.recover'] else ''}")
+        self.publish_status()
+        return True
+
+    def _end_wrench_fallback(self, why: str) -> None:
+        if self.wrench_fallback:
+            self.get_logger().info(f'wrench fallback ends ({why})')
+        self.wrench_fallback = False
+        self._wrench_back = False
+        self.wrench_fallback_since_ns = None
+        self.wrench_fallback_reason = ''
+
+    def _restart_estimator(self) -> None:
+        self._estimator.reset()
+
+    def _go_stale(self, idle_s: float) -> None:
+        self.stale = True
+        self.stale_episodes += 1
+        self._state = None
+        last = '' if self._last_ns is None else f' (last answered t = {self._last_ns / 1e9:.6f} s)'
+        self.get_logger().warning(f'no valid joint state on {JOINT_STATES_TOPIC} for {idle_s:.3g} s{last}: not '
+                                  'commanding until they return')
+        self.publish_status()
+
+    def _end_stale(self, ns: int) -> None:
+        self.stale = False
+        self._restart = self._restart_limiter = True
+        self.get_logger().info(f'joint states are back (t = {ns / 1e9:.6f} s): control starts over from them')
+
+    def _supervise(self) -> None:
+        """Wall-clock checks (lockstep time stands still while a step waits): wrench timeout, stale states."""
+        now = time.monotonic()
+        state = self._state
+        timeout = self._wrench_timeout if self._wrench_seen else max(self._wrench_timeout, WRENCH_FIRST_TIMEOUT_S)
+        if (state is not None and self._law.needs_wrench and not self.wrench_fallback and not self.fault
+                and now - self._state_wall > timeout):
+            ns = state[0]
+            has_reference = (ns in self._references) if self._on_sim_time else self._reference is not None
+            if has_reference:  # it is the wrench the step waits for
+                if self._start_wrench_fallback(ns, f'no wrench on {WRENCH_TOPIC} for t = {ns / 1e9:.6f} s within '
+                                                   f'{timeout:g} s'):
+                    self._try_step()
+        if (self._state_timeout > 0.0 and not self.stale and self._last_valid_wall is not None
+                and now - self._last_valid_wall > self._state_timeout):
+            self._go_stale(now - self._last_valid_wall)
+        wanted = self._estimate_pub.get_subscription_count() > 0
+        if wanted and not self._estimate_wanted:
+            self._restart_estimator()
+        self._estimate_wanted = wanted
+
+    # ---- the loop -------------------------------------------------------------------------------------------------
     def _try_step(self) -> None:
-        state, wrench = self._state, self._wrench
-        law = self._law
+        state = self._state
         ns = state[0]
+        if self.fault:
+            self._answer_safe(state)
+            return
+        law = self._law
         if self._on_sim_time:
             reference = self._references.get(ns)
             if reference is None:
                 return
-            if law.needs_wrench and (wrench is None or wrench[0] != ns):
-                return
         else:
             reference = self._reference
-            if reference is None or (law.needs_wrench and wrench is None):
+            if reference is None:
                 return
+        fx = fy = 0.0
+        if law.needs_wrench:
+            if self.wrench_fallback and self._wrench_back and self._params['wrench.recover']:
+                self._end_wrench_fallback(f'{WRENCH_TOPIC} is back')
+            if not self.wrench_fallback:
+                if self._on_sim_time:
+                    wrench = self._wrenches.get(ns)
+                else:
+                    wrench = None if self._wrench is None else self._wrench[1:]
+                if wrench is None:
+                    return  # wait for it; the supervisor falls back after wrench.timeout_s
+                fx, fy = wrench
+                if not (math.isfinite(fx) and math.isfinite(fy)) and not self._start_wrench_fallback(
+                        ns, f'non-finite wrench [{fx}, {fy}] on {WRENCH_TOPIC} at t = {ns / 1e9:.6f} s'):
+                    self._state = None
+                    return
+            if self.wrench_fallback:
+                law = self._laws['force_cancel']
+                fx = fy = 0.0
         last = self._last_ns
         if last is None and self._command_pub.get_subscription_count() < 1:
             return  # start-up: nobody would hear the answer yet; the simulator re-sends the state
         _, q1, q2, dq1, dq2 = state
-        fx, fy = (wrench[1], wrench[2]) if law.needs_wrench else (0.0, 0.0)
         t = stamp_time(ns, self._rate)
-        period = self._period
-        dt = period if last is None else t - self._last_t
-        if dt > 1.5 * period:
-            self._fell_behind(round(dt / period) - 1, t)
-        elif abs(dt - period) < 1e-9 * period:
-            dt = period  # one step: exactly the runner's period, not t_k - t_k-1 rounded
+        dt = self._step_dt(t)
         started = time.perf_counter_ns()
         try:
             if isinstance(law, AdaptiveLaw):
                 self._track_weights(law)
             tau1, tau2 = self._limiter.limit(*law.torque_scalars(t, q1, q2, dq1, dq2, reference, fx, fy), dt)
-        except FcImpedanceError as error:  # non-finite torque, strict singularity: no command is sent
-            self._state = None
-            self._error = str(error)
-            self.get_logger().error(f'no command for t = {ns / 1e9:.6f} s: {error}', throttle_duration_sec=1.0)
+        except FcImpedanceError as error:  # a non-finite torque (or a strict singularity): the safe command instead
+            self._error = f'law failed at t = {ns / 1e9:.6f} s: {error}'
+            self.get_logger().error(f'{self._error}; sending the safe command', throttle_duration_sec=1.0)
+            self._answer_safe(state)
             return
-        law.advance(dt)
+        law.advance(min(dt, MAX_ADVANCE_PERIODS * self._period))
         elapsed = (time.perf_counter_ns() - started) / 1000.0
-        self._command_pub.publish(self._command.fill(tau1, tau2))
-        self._last_answer_wall = time.monotonic()
-        self._references.pop(ns, None)
-        self._state = None
-        self._last_ns = ns
-        self._last_t = t
-        self._last_tau = (tau1, tau2)
-        self.steps += 1
+        self._publish_answer(ns, t, tau1, tau2)
+        if law is not self._law:
+            self.wrench_fallback_steps += 1
+        if isinstance(law, AdaptiveLaw):
+            near = abs(self._l1l2 * math.sin(q2)) < self._singular_threshold  # the law uses J^T only: no spike
+        else:
+            near = law.near_singularity
+        self.near_singularity = near
+        if near:
+            self.singular_steps += 1
+            self._last_singular_wall = time.monotonic()
+        if self._estimate_wanted and not law.needs_wrench:
+            self._publish_estimate(law.mode, ns, t, q1, q2, dq1, dq2, reference)
         self.last_compute_us = elapsed
         if elapsed > self.max_compute_us:
             self.max_compute_us = elapsed
         if self._error:
             self._error = ''
 
+    def _step_dt(self, t: float) -> float:
+        """Time since the last answer: one period at the start and after a stop (stale states, safe state)."""
+        period = self._period
+        if self._last_ns is None:
+            return period
+        if self._restart:
+            self._restart = False
+            if self._restart_limiter:
+                self._restart_limiter = False
+                self._limiter.reset()
+            self._restart_estimator()
+            return period
+        dt = t - self._last_t
+        if dt > 1.5 * period:
+            self._fell_behind(round(dt / period) - 1, t)
+        elif abs(dt - period) < 1e-9 * period:
+            dt = period  # one step: exactly the runner's period, not t_k - t_k-1 rounded
+        return dt
+
+    def _publish_answer(self, ns: int, t: float, tau1: float, tau2: float) -> None:
+        self._command_pub.publish(self._command.fill(tau1, tau2))
+        self._last_answer_wall = time.monotonic()
+        self._references.pop(ns, None)
+        self._wrenches.pop(ns, None)
+        self._state = None
+        self._last_ns = ns
+        self._last_t = t
+        self._last_tau = (tau1, tau2)
+        self.steps += 1
+
+    def _answer_safe(self, state) -> None:
+        """The safe command for ``state``: the model's gravity minus joint damping (hold) or zero, limited."""
+        ns, q1, q2, dq1, dq2 = state
+        if self._params['safe_state'] == 'hold':
+            g1, g2 = self._arm.dynamics_scalars(q1, q2, 0.0, 0.0)[5:7]
+            damping = self._params['safe_state_damping']
+            tau1, tau2 = g1 - damping * dq1, g2 - damping * dq2
+        else:
+            tau1 = tau2 = 0.0
+        t = stamp_time(ns, self._rate)
+        dt = self._period if self._last_ns is None else max(t - self._last_t, self._period)
+        tau1, tau2 = self._limiter.limit(tau1, tau2, dt)
+        self._publish_answer(ns, t, tau1, tau2)
+        self.safe_steps += 1
+        self._restart = True  # the laws start over when normal control resumes
+
+    def _publish_estimate(self, mode, ns, t, q1, q2, dq1, dq2, reference) -> None:
+        estimator = self._estimator
+        if estimator.mode != mode:
+            estimator.set_mode(mode)
+            estimator.reset()
+        try:
+            fx, fy = estimator.update_scalars(t, q1, q2, dq1, dq2, reference)
+        except FcImpedanceError:  # at a singularity the Cartesian inertia is undefined: start over after it
+            estimator.reset()
+            return
+        self._estimate_pub.publish(self._estimate_writer.fill(ns, fx, fy))
+
     def _fell_behind(self, skipped: int, t: float) -> None:
-        """States went unanswered (real time: the loop was slower than the control period)."""
+        """States went unanswered (real time: the loop was slower than the control period; or states lost)."""
         self.skipped_steps += skipped
-        self.get_logger().warning(f'fell behind: {skipped} step(s) before t = {t:.6f} s went unanswered '
-                                  f'({self.skipped_steps} in all); the loop needs its command within one period',
-                                  throttle_duration_sec=1.0)
+        self.get_logger().warning(f'{skipped} step(s) before t = {t:.6f} s went unanswered ({self.skipped_steps} in '
+                                  'all): their states were lost, refused or late (in real time the loop needs its '
+                                  'command within one period)', throttle_duration_sec=1.0)
 
     def _track_weights(self, law) -> None:
         wx, wy = law.weight_columns
@@ -339,26 +717,71 @@ class ImpedanceControllerNode(Node):
             'ignored_duplicates': self.ignored_duplicates,
             'resent_commands': self.resent_commands,
             'rejected_states': self.rejected_states,
+            **{f'rejected_{kind}': count for kind, count in self.rejections.items()},
+            'last_rejection': self.last_rejection,
+            'rejected_inputs': self.rejected_inputs,
             'skipped_steps': self.skipped_steps,
             'episodes': self.episodes,
             'saturations': self._limiter.saturation_count,
+            'saturated': self._limiter.saturated,
+            'effort_limits': [self._limiter.limit1, self._limiter.limit2],
+            'near_singularity': self.near_singularity,
+            'singular_steps': self.singular_steps,
+            'stale': self.stale,
+            'stale_episodes': self.stale_episodes,
+            'state_age_ms': round(self.last_age_ns / 1e6, 3),
+            'max_state_age_ms': round(self.max_age_ns / 1e6, 3),
+            'tolerated_delay_steps': self.tolerated_delay_steps,
+            'latency_fault': bool(self.fault),
+            'latency_faults': self.latency_faults,
+            'safe_steps': self.safe_steps,
             'wrench_subscription': self.has_wrench_subscription,
+            'wrench_fallback': self.wrench_fallback,
+            'wrench_fallbacks': self.wrench_fallbacks,
+            'wrench_fallback_steps': self.wrench_fallback_steps,
         }
+        if self.wrench_fallback:
+            values['wrench_fallback_since_s'] = self.wrench_fallback_since_ns / 1e9
         wx, wy = self._laws['adaptive'].weight_columns  # kept while another mode is active
         values['weights_norm'] = round(math.sqrt(sum(w * w for w in wx) + sum(w * w for w in wy)), 6)
         values['max_abs_weight'] = max(max(map(abs, wx)), max(map(abs, wy)))
         values['peak_abs_weight'] = self.peak_abs_weight
         return values
 
+    def health(self):
+        """(level, message, values): the worst current condition first."""
+        now = time.monotonic()
+        count = self._limiter.saturation_count
+        if count != self._saturations_seen:
+            self._saturations_seen = count
+            self._last_saturation_wall = now
+        if self.fault:
+            level, message = ERROR, self.fault
+        elif self._error:
+            level, message = ERROR, self._error
+        elif self.stale:
+            level, message = WARN, (f'stale: no valid joint state on {JOINT_STATES_TOPIC} for more than '
+                                    f'{self._state_timeout:g} s; not commanding')
+        elif self.wrench_fallback:
+            level, message = WARN, (f'hogan without its force sensor ({self.wrench_fallback_reason}): force_cancel '
+                                    f'since t = {self.wrench_fallback_since_ns / 1e9:.6f} s')
+        elif now - self._last_reject_wall < HEALTH_MEMORY_S:
+            level, message = WARN, (f'{self.rejected_states} joint state(s) and {self.rejected_inputs} other '
+                                    f'input(s) rejected; last: {self.last_rejection or "an input"}')
+        elif now - self._last_saturation_wall < HEALTH_MEMORY_S:
+            level, message = WARN, f'effort saturated ({count} commands clipped to the limits)'
+        elif now - self._last_singular_wall < HEALTH_MEMORY_S:
+            level, message = WARN, f'near a singularity ({self.singular_steps} steps with the damped inverse)'
+        elif self._last_ns is None and self.steps == 0:
+            level, message = OK, f'{self.mode}: waiting for joint states'
+        else:
+            level, message = OK, f'{self.mode}: {self.steps} steps'
+        return level, message, self.status_values()
+
     def publish_status(self) -> None:
         status = self._status
-        if self._error:
-            status.level, status.message = DiagnosticStatus.ERROR, self._error
-        elif self.rejected_states:
-            status.level, status.message = DiagnosticStatus.WARN, f'{self.rejected_states} joint states rejected'
-        else:
-            status.level, status.message = DiagnosticStatus.OK, f'{self.mode}: {self.steps} steps'
-        status.values = [KeyValue(key=key, value=str(value)) for key, value in self.status_values().items()]
+        status.level, status.message, values = self.health()
+        status.values = key_values(values)
         self._status_pub.publish(status)
 
 

@@ -6,7 +6,10 @@ object; subscribers receive ordinary messages. Readers return tuples of floats. 
 nanoseconds so that equal sim times compare exactly (``stamp_ns``); ``stamp_time`` turns them into the loop's
 seconds.
 
-- JointState: read by joint NAME (``JointStateReader``), never by position in the message.
+- JointState: read by joint NAME (``JointStateReader``), never by position in the message. ``read_checked`` is
+  the controller's strict reading: it refuses (``InvalidMessageError`` with a ``kind`` for the counters) missing,
+  duplicated or (unless allowed) unknown names, sequences whose length is not the number of names, and
+  non-finite values of the two joints.
 - Reference: trajectory_msgs/MultiDOFJointTrajectory with one point: transforms[0].translation = x_d,
   velocities[0].linear = x_d', accelerations[0].linear = x_d'' (z = 0), header.stamp = t_k.
 - Wrench: geometry_msgs/WrenchStamped in frame 'world', the force the arm exerts on the wall.
@@ -14,6 +17,7 @@ seconds.
   ros2_control's JointGroupEffortController).
 """
 
+import math
 import struct
 
 from geometry_msgs.msg import Transform, Twist, WrenchStamped
@@ -23,7 +27,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
 
-from fc_impedance.core.errors import ShapeError
+from fc_impedance.core.errors import FcImpedanceError, ShapeError
 
 WORLD_FRAME = 'world'
 #: The single "joint" of the Cartesian reference trajectory.
@@ -137,15 +141,38 @@ class JointStateWriter:
         return self._template.fill(divmod(ns, NS_PER_S), (q1, q2), (dq1, dq2), (tau1, tau2))
 
 
-class JointStateReader:
-    """Reads the two joints named ``joint_names`` out of a JointState, wherever they sit in the message."""
+class InvalidMessageError(FcImpedanceError):
+    """A message the loop refuses; ``kind`` names the defect (a key of the rejection counters)."""
 
-    def __init__(self, joint_names):
+    def __init__(self, kind: str, message: str):
+        super().__init__(message)
+        self.kind = kind
+
+
+class JointStateReader:
+    """Reads the two joints named ``joint_names`` out of a JointState, wherever they sit in the message.
+
+    ``allow_extra_joints``: whether ``read_checked`` accepts names other than ``joint_names`` (a /joint_states that
+    aggregates more joints); ``read`` always ignores them."""
+
+    def __init__(self, joint_names, allow_extra_joints: bool = False):
         self.joint_names = tuple(joint_names)
         if len(self.joint_names) != 2:
             raise ShapeError(f'joint_names must name the 2 joints, got {list(joint_names)}')
+        self._allow_extra_joints = bool(allow_extra_joints)
         self._names = None
         self._index = None
+        self._checked_names = None
+        self._checked_index = None
+
+    @property
+    def allow_extra_joints(self) -> bool:
+        return self._allow_extra_joints
+
+    @allow_extra_joints.setter
+    def allow_extra_joints(self, value: bool) -> None:
+        self._allow_extra_joints = bool(value)
+        self._checked_names = None  # check the names again with the new setting
 
     def indices(self, names):
         """(i1, i2) of the two joints in ``names``; raises ShapeError naming what is missing. Cached per name list."""
@@ -166,6 +193,41 @@ class JointStateReader:
         except IndexError:
             raise ShapeError(f'JointState has {len(msg.name)} names but {len(position)} positions and '
                              f'{len(velocity)} velocities') from None
+
+    def _check_names(self, names):
+        """Indices of the two joints in ``names``; InvalidMessageError('names') unless each is there exactly once
+        (and, unless allowed, nothing else is)."""
+        problems = []
+        missing = [n for n in self.joint_names if n not in names]
+        if missing:
+            problems.append(f"lack joint(s) {', '.join(missing)}")
+        repeated = sorted({n for n in names if names.count(n) > 1})
+        if repeated:
+            problems.append(f"repeat {', '.join(repeated)}")
+        unknown = [n for n in names if n not in self.joint_names]
+        if unknown and not self.allow_extra_joints:
+            problems.append(f"name unknown joint(s) {', '.join(unknown)} (expected {', '.join(self.joint_names)})")
+        if problems:
+            raise InvalidMessageError('names', f"JointState names {list(names)} {'; '.join(problems)}")
+        self._checked_index = (names.index(self.joint_names[0]), names.index(self.joint_names[1]))
+        self._checked_names = list(names)
+        return self._checked_index
+
+    def read_checked(self, msg):
+        """(stamp_ns, q1, q2, dq1, dq2) of a JointState the loop can use, else InvalidMessageError: kind 'names',
+        'length' (position or velocity not one entry per name) or 'non_finite' (NaN/inf in a joint's values)."""
+        names = msg.name
+        i1, i2 = self._checked_index if names == self._checked_names else self._check_names(names)
+        position, velocity = msg.position, msg.velocity
+        count = len(names)
+        if len(position) != count or len(velocity) != count:
+            raise InvalidMessageError('length', f'JointState has {count} names but {len(position)} positions and '
+                                                f'{len(velocity)} velocities')
+        q1, q2, dq1, dq2 = position[i1], position[i2], velocity[i1], velocity[i2]
+        if not (math.isfinite(q1) and math.isfinite(q2) and math.isfinite(dq1) and math.isfinite(dq2)):
+            raise InvalidMessageError('non_finite', f'JointState holds non-finite values: position [{q1}, {q2}], '
+                                                    f'velocity [{dq1}, {dq2}] of {", ".join(self.joint_names)}')
+        return stamp_ns(msg.header.stamp), q1, q2, dq1, dq2
 
     def read_effort(self, msg):
         """(tau1, tau2) of ``msg``; ShapeError if absent."""

@@ -10,6 +10,9 @@ the path.) It listens to /clock with its own reliable subscription (qos.CLOCK_TR
 reader is best effort. Off sim time it publishes on a wall timer at control_rate_hz, stamped with the wall clock and
 sampled at the time since its first tick.
 
+Health on /diagnostics (1 Hz wall): OK while samples go out, WARN when no /clock tick came for CLOCK_SILENCE_S (sim
+time: the simulator is paused, finished or gone).
+
 Parameters: TRAJECTORY_SPECS (kind, center, radius, period_s, start_phase, control_rate_hz, lookahead_steps); the
 shape can be changed while running (validated by building the new reference with the core builder; a rejected set
 changes nothing).
@@ -17,6 +20,7 @@ changes nothing).
 
 import gc
 import sys
+import time
 
 import rclpy
 from rcl_interfaces.msg import SetParametersResult
@@ -30,9 +34,13 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 from fc_impedance.core.errors import ConfigurationError
 from fc_impedance.core.parameters import TRAJECTORY_SPECS, reference_from_parameters
 from fc_impedance.nodes import CLOCK_TOPIC, REFERENCE_TOPIC, make_executor, parse_node_options, spin_while
+from fc_impedance.nodes.diagnostics import OK, WARN, DiagnosticsPublisher
 from fc_impedance.nodes.messages import ReferenceWriter, stamp_ns, step_index, step_stamp_ns
 from fc_impedance.nodes.qos import CLOCK_TRIGGER_QOS, REFERENCE_QOS
 from fc_impedance.nodes.ros_parameters import candidate_values, declare_specs, read_specs
+
+#: On sim time, no /clock tick for this long (wall s) is reported (WARN).
+CLOCK_SILENCE_S = 2.0
 
 
 class TrajectoryNode(Node):
@@ -51,6 +59,7 @@ class TrajectoryNode(Node):
         self._lookahead = self._params['lookahead_steps']
         self._published_up_to = None  # step index of the latest sample published on sim time
         self._last_tick = None        # step index of the latest /clock tick
+        self._last_tick_wall = None   # monotonic time of it
         if self._on_sim_time:
             self.create_subscription(ClockMsg, CLOCK_TOPIC, self._on_clock, CLOCK_TRIGGER_QOS)
         else:
@@ -60,6 +69,20 @@ class TrajectoryNode(Node):
                               clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
+        self.diagnostics = DiagnosticsPublisher(self, 'fc_impedance', self.health)
+
+    def health(self):
+        """(level, message, values) for /diagnostics."""
+        values = {'kind': self._params['kind'], 'samples': self.samples,
+                  'timing': 'sim time (/clock)' if self._on_sim_time else 'wall timer'}
+        if self._on_sim_time:
+            if self._last_tick is None:
+                return OK, 'waiting for /clock', values
+            values['last_tick_s'] = self._last_tick / self._rate
+            silent = time.monotonic() - self._last_tick_wall
+            if silent > CLOCK_SILENCE_S:
+                return WARN, f'no /clock tick for {silent:.1f} s (simulator paused, finished or gone)', values
+        return OK, f'{self.samples} reference samples published', values
 
     @staticmethod
     def _build(params):
@@ -99,6 +122,7 @@ class TrajectoryNode(Node):
         else:
             first = last + 1
         self._last_tick = k
+        self._last_tick_wall = time.monotonic()
         period = 1.0 / rate
         for j in range(first, k + self._lookahead + 1):
             self.publish_sample(step_stamp_ns(j, rate), j * period)  # t_j as the offline runner computes it

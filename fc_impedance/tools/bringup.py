@@ -164,7 +164,8 @@ class Graph:
     """
 
     def __init__(self, config_path, duration=None, timing=None, executor: str = DEFAULT_EXECUTOR,
-                 collect: bool = True, extra_node_factories=(), simulator_overrides=(), log_level: str | None = None):
+                 collect: bool = True, extra_node_factories=(), simulator_overrides=(), log_level: str | None = None,
+                 extra_ros_args=()):
         self.config_path = Path(config_path)
         self.scenario = load_scenario(self.config_path)  # ConfigurationError: one readable line
         overrides = [Parameter(name, value=value) for name, value in simulator_overrides]
@@ -179,6 +180,7 @@ class Graph:
         ros_args = ['--ros-args', '--params-file', str(self.config_path)]
         if log_level is not None:
             ros_args += ['--log-level', log_level]
+        ros_args += list(extra_ros_args)  # e.g. ['-r', 'impedance_controller:/joint_states:=/faulty'] (issue 5)
         rclpy.init(args=ros_args, context=self.context)
         self.nodes = []
         self._detached = []

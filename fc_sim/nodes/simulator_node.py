@@ -3,7 +3,13 @@
 Publishes /clock (t_k = k T, when ``publish_clock``), /joint_states (stamp t_k; position, velocity, effort = the
 torque being applied) and /wall/wrench (stamp t_k, frame world); takes /effort_controller/commands; services
 ~/reset (std_srvs/Trigger: back to t = 0 and the initial state, handshake again) and ~/pause (std_srvs/SetBool);
-a latched DiagnosticStatus on ~/status (waiting, running, paused, finished, failed).
+a latched DiagnosticStatus on ~/status (waiting, running, paused, finished, failed) and its health on /diagnostics
+(1 Hz wall: OK, WARN on a command timeout or rejected commands, ERROR when the run failed).
+
+Malformed commands (not 2 values, or a value that is NaN or infinite) are rejected: counted (``rejected_commands``),
+logged (throttled), never applied; in lockstep the simulator goes on waiting for a valid command for the step. The
+plant never integrates a non-finite state: a runaway (a joint faster than ``max_joint_speed``) stops the run with a
+DivergenceError naming the time and the state ('failed').
 
 Timing (parameter ``timing``):
 - lockstep: after publishing step k the simulator waits for the command; on its arrival it applies it with
@@ -28,7 +34,7 @@ import time
 from collections import deque
 
 import rclpy
-from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
@@ -54,6 +60,7 @@ from fc_impedance.nodes import (
     parse_node_options,
     spin_while,
 )
+from fc_impedance.nodes.diagnostics import ERROR, OK, WARN, DiagnosticsPublisher, key_values
 from fc_impedance.nodes.messages import ClockWriter, JointStateWriter, WrenchWriter, step_stamp_ns
 from fc_impedance.nodes.qos import CLOCK_PUBLISHER_QOS, COMMAND_QOS, JOINT_STATE_QOS, STATUS_QOS, WRENCH_QOS
 from fc_impedance.nodes.ros_parameters import candidate_values, declare_specs, read_specs
@@ -114,6 +121,7 @@ class SimulatorNode(Node):
         self._tick_timer = None
         self._reset_state()
         self.create_timer(SUPERVISOR_PERIOD_S, self._supervise, clock=self._wall_clock)
+        self.diagnostics = DiagnosticsPublisher(self, 'fc_sim', self.health)
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
         self.get_logger().info(f"{self.timing} at {self._rate:g} Hz for {params['duration_s']:g} s "
@@ -179,6 +187,9 @@ class SimulatorNode(Node):
         # Statistics.
         self.commands = 0
         self.ignored_commands = 0
+        self.rejected_commands = 0
+        self.last_rejection = ''
+        self._last_reject_wall = -math.inf
         self.resends = 0
         self.missed_cycles = 0
         self.ticks = 0
@@ -269,11 +280,21 @@ class SimulatorNode(Node):
             self._clock_pending = None
 
     # ---- commands -------------------------------------------------------------------------------------------------
+    def _reject_command(self, reason: str) -> None:
+        self.rejected_commands += 1
+        self.last_rejection = reason
+        self._last_reject_wall = time.monotonic()
+        then = f'still waiting for the command of step {self.k}' if self._lockstep else 'holding the last one'
+        self.get_logger().warning(f'rejected command ({self.rejected_commands} in all): {reason}; {then}',
+                                  throttle_duration_sec=1.0)
+
     def _on_command(self, msg) -> None:
         data = msg.data
         if len(data) != 2:
-            self.get_logger().warning(f'ignoring command with {len(data)} values (need 2, joint order of '
-                                      'joint_names)', throttle_duration_sec=5.0)
+            self._reject_command(f'{len(data)} values on {COMMAND_TOPIC} (need 2, joint order of joint_names)')
+            return
+        if not (math.isfinite(data[0]) and math.isfinite(data[1])):
+            self._reject_command(f'non-finite effort [{data[0]}, {data[1]}] on {COMMAND_TOPIC}')
             return
         phase = self.phase
         if phase == RUNNING:
@@ -424,6 +445,8 @@ class SimulatorNode(Node):
             'steps': self.steps,
             'commands': self.commands,
             'ignored_commands': self.ignored_commands,
+            'rejected_commands': self.rejected_commands,
+            'last_rejection': self.last_rejection,
             'resends': self.resends,
         }
         if self.timing == 'realtime':
@@ -438,16 +461,22 @@ class SimulatorNode(Node):
             values['steps_per_s'] = round(self.k / max(end - self.started_wall, 1e-9), 1)
         return values
 
+    def health(self):
+        """(level, message, values) of the simulator (~/status and /diagnostics)."""
+        if self.failed:
+            level, message = ERROR, f'failed: {self.error}'
+        elif self._in_timeout:
+            level, message = WARN, 'command timeout: applying zero torque'
+        elif time.monotonic() - self._last_reject_wall < 2.0:
+            level, message = WARN, f'{self.rejected_commands} command(s) rejected; last: {self.last_rejection}'
+        else:
+            level, message = OK, 'paused' if self.paused and not self.done else self.phase
+        return level, message, self.status_values()
+
     def publish_status(self) -> None:
         status = self._status
-        if self.failed:
-            status.level, status.message = DiagnosticStatus.ERROR, f'failed: {self.error}'
-        elif self._in_timeout:
-            status.level, status.message = DiagnosticStatus.WARN, 'command timeout: applying zero torque'
-        else:
-            status.level = DiagnosticStatus.OK
-            status.message = 'paused' if self.paused and not self.done else self.phase
-        status.values = [KeyValue(key=key, value=str(value)) for key, value in self.status_values().items()]
+        status.level, status.message, values = self.health()
+        status.values = key_values(values)
         self._status_pub.publish(status)
         self._last_status = time.monotonic()
 

@@ -1,0 +1,709 @@
+"""Fault tolerance through the ROS graph (issue 5): real nodes, real executors, a fault injector in the loop.
+
+The ``fault_injector`` node sits between the simulator and the controller (the controller's /joint_states or
+/wall/wrench is remapped onto the injector's output; no node's code changes). Lockstep keeps every run
+deterministic: a step whose state the injector withholds is answered by its zero-order hold (the command applied
+last), so 'delay d' means the command of step k comes from the state of step k - d.
+
+Figures (printed per fault; run with -s to see them): tracking error, peak contact force, largest torque, steps to
+the safe state or to the fallback.
+"""
+
+import json
+import math
+import time
+
+import numpy as np
+import pytest
+from conftest import CONFIG, DEADLINE_S
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from geometry_msgs.msg import WrenchStamped
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.parameter_client import AsyncParameterClient
+from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import SetBool, Trigger
+from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+from fc_impedance.analysis.metrics import compute_metrics
+from fc_impedance.core.arm import TwoLinkArm
+from fc_impedance.core.faults import FaultConfig, FaultInjector, StateSample
+from fc_impedance.core.parameters import CONTROLLER_SPECS, law_from_parameters, resolve_parameters
+from fc_impedance.nodes import CLOCK_TOPIC, COMMAND_TOPIC, JOINT_STATES_TOPIC, REFERENCE_TOPIC, WRENCH_TOPIC
+from fc_impedance.nodes.controller_node import ESTIMATE_QOS, ImpedanceControllerNode
+from fc_impedance.nodes.diagnostics import DIAGNOSTICS_QOS, DIAGNOSTICS_TOPIC
+from fc_impedance.nodes.fault_injector_node import FaultInjectorNode
+from fc_impedance.nodes.messages import ClockWriter, JointStateWriter, ReferenceWriter, WrenchWriter, read_wrench
+from fc_impedance.nodes.qos import (
+    CLOCK_PUBLISHER_QOS,
+    COMMAND_QOS,
+    JOINT_STATE_QOS,
+    REFERENCE_QOS,
+    STATUS_QOS,
+    WRENCH_QOS,
+)
+from fc_impedance.tools.bringup import Graph, GraphError
+from fc_sim.core.plant import ArmPlant
+from fc_sim.core.runner import run_scenario
+from fc_sim.core.scenario import load_scenario
+from fc_sim.nodes.simulator_node import SimulatorNode
+
+pytestmark = pytest.mark.ros
+
+SCENARIOS = {'hogan': 'case1_hogan', 'force_cancel': 'case1_force_cancel', 'adaptive': 'case2_adaptive'}
+#: Long enough for the contact peak (about 2.47 s).
+DURATION_S = 2.6
+FAULTS = {
+    'drop 10 %': {'drop_rate': 0.1, 'seed': 1},
+    'delay 1 period': {'delay_steps': 1},
+    'noise 1 mrad': {'noise_std': 1e-3, 'seed': 1},
+}
+TOPICS = {'joint_states': JOINT_STATES_TOPIC, 'wrench': WRENCH_TOPIC}
+
+
+def figures(series) -> dict:
+    metrics = compute_metrics(series)
+    free = (series.t > 0.2) & (series.wrench[:, 0] <= 0.0)
+    return {'free_space_rms_error_mm': round(metrics['free_space_rms_error_m'] * 1e3, 4),
+            'max_free_space_error_mm': round(float(series.tracking_error[free].max()) * 1e3, 3),
+            'peak_contact_force_n': round(metrics['peak_contact_force_n'], 2),
+            'max_abs_torque_nm': [round(v, 1) for v in metrics['max_abs_torque_nm']]}
+
+
+def report(title, values) -> None:
+    print(f'[issue 5] {title}: {json.dumps(values)}')
+
+
+def fault_graph(mode, duration, state_faults=None, wrench_faults=None, controller=None, trajectory=None,
+                simulator=(), name=None):
+    """The scenario of ``mode`` with a fault injector on the joint states and/or the wrench, and parameter
+    overrides for the controller and the trajectory (``-p node:name:=value``)."""
+    ros_args, factories = [], []
+    for stream, faults in (('joint_states', state_faults), ('wrench', wrench_faults)):
+        if faults is None:
+            continue
+        ros_args += ['-r', f'impedance_controller:{TOPICS[stream]}:={TOPICS[stream]}_faulty']
+        overrides = [Parameter('stream', value=stream)] + [Parameter(k, value=v) for k, v in faults.items()]
+        factories.append(lambda context, o=overrides, s=stream: FaultInjectorNode(
+            f'fault_injector_{s}', context=context, parameter_overrides=o))
+    for node, values in (('impedance_controller', controller or {}), ('trajectory', trajectory or {})):
+        ros_args += [arg for key, value in values.items() for arg in ('-p', f'{node}:{key}:={json.dumps(value)}')]
+    # The collector and, with a state injector, the injector (connected once the controller is) on /joint_states.
+    subscribers = 1 + (state_faults is not None)
+    return Graph(CONFIG / f'{name or SCENARIOS[mode]}.yaml', duration=duration, extra_node_factories=factories,
+                 extra_ros_args=ros_args, simulator_overrides=[('wait_for_subscribers', subscribers), *simulator])
+
+
+class Run:
+    """What a finished graph leaves for the checks (its nodes are destroyed, their counters stay readable)."""
+
+    def __init__(self, graph):
+        self.simulator, self.controller = graph.simulator, graph.controller
+        self.injectors = {n.stream: n for n in graph.nodes if isinstance(n, FaultInjectorNode)}
+        self.steps_per_second = graph.steps_per_second
+
+    def injector(self, stream='joint_states'):
+        return self.injectors[stream]
+
+
+def run_series(mode, duration=DURATION_S, **kwargs):
+    with fault_graph(mode, duration, **kwargs) as graph:
+        graph.run(timeout_sec=120)
+        return graph.time_series(), Run(graph)
+
+
+def assert_safe_commands(series, limits=(1000.0, 1000.0)):
+    assert np.all(np.isfinite(series.torque)) and np.all(np.isfinite(series.q))
+    assert np.all(np.abs(series.torque) <= np.asarray(limits) + 1e-12)
+
+
+@pytest.fixture(scope='module')
+def fault_free():
+    """Each mode's run without faults (the reference for the figures)."""
+    return {mode: run_series(mode)[0] for mode in SCENARIOS}
+
+
+# ---- the loop under dropped, delayed and noisy joint states ---------------------------------------------------
+
+@pytest.mark.parametrize('fault', list(FAULTS))
+@pytest.mark.parametrize('mode', list(SCENARIOS))
+def test_the_loop_stays_stable_under_dropped_delayed_and_noisy_states(fault_free, mode, fault):
+    series, graph = run_series(mode, state_faults=FAULTS[fault])
+    controller, counts = graph.controller, graph.injector().injector.counts
+    clean = figures(fault_free[mode])
+    faulty = figures(series)
+    report(f'{mode}, {fault}', {**faulty, 'fault_free': clean, 'skipped_steps': controller.skipped_steps,
+                                'max_state_age_ms': controller.max_age_ns / 1e6, 'held_steps': counts['holds']})
+    assert graph.simulator.finished and not controller.fault and controller.safe_steps == 0
+    assert_safe_commands(series)
+    # Bounded tracking: in free space at most 1 mm (max) and 0.5 mm (rms) worse than without the fault.
+    assert faulty['max_free_space_error_mm'] < clean['max_free_space_error_mm'] + 1.0
+    assert faulty['free_space_rms_error_mm'] < clean['free_space_rms_error_mm'] + 0.5
+    assert faulty['peak_contact_force_n'] == pytest.approx(clean['peak_contact_force_n'], rel=0.06)
+    if fault.startswith('drop'):
+        assert controller.skipped_steps == counts['dropped'] > 200  # each drop: one step on the held command
+    if fault.startswith('delay'):
+        assert controller.max_age_ns == 1_000_000 and controller.tolerated_delay_steps == 1
+        if mode == 'force_cancel':  # design.md § 1: one period of delay still matches the paper (157.7 N)
+            assert faulty['peak_contact_force_n'] == pytest.approx(157.7, abs=0.1)
+
+
+def test_duplicated_reordered_and_corrupted_states_are_refused_and_the_loop_goes_on(fault_free):
+    faults = {'duplicate_rate': 0.05, 'reorder_rate': 0.03, 'corrupt_rate': 0.05, 'seed': 4, 'start_s': 0.05}
+    series, graph = run_series('force_cancel', state_faults=faults)
+    controller, node = graph.controller, graph.injector()
+    counts, kinds = node.injector.counts, node.injector.corrupted_kinds
+    report('force_cancel, duplicates 5 % + reorders 3 % + corruptions 5 %',
+           {**figures(series), 'rejections': controller.rejections, 'injected': kinds,
+            'ignored_duplicates': controller.ignored_duplicates})
+    assert graph.simulator.finished and controller.safe_steps == 0
+    assert_safe_commands(series)
+    assert controller.ignored_duplicates == counts['duplicated'] > 50
+    assert controller.rejections['stamp_back'] == counts['reordered'] + kinds.get('stamp_back', 0)
+    for kind, refused in (('names', 'names'), ('length', 'length'), ('stamp_jump', 'stamp_jump')):
+        assert controller.rejections[refused] == kinds.get(kind, 0) > 0, kind
+    assert controller.rejections['non_finite'] == kinds.get('nan', 0) + kinds.get('inf', 0) > 0
+    assert controller.rejected_states == sum(controller.rejections.values())
+    assert figures(series)['peak_contact_force_n'] == pytest.approx(
+        figures(fault_free['force_cancel'])['peak_contact_force_n'], rel=0.02)
+
+
+# ---- latency beyond what the gains tolerate -------------------------------------------------------------------
+
+@pytest.mark.parametrize('delay', [2, 5])
+def test_latency_beyond_the_tolerated_delay_diverges_unchecked_and_goes_to_the_safe_state_checked(delay):
+    with fault_graph('force_cancel', 1.0, state_faults={'delay_steps': delay},
+                     controller={'latency.check': False}) as graph:
+        with pytest.raises(GraphError, match='diverged'):
+            graph.run(timeout_sec=120)
+        diverged_at = graph.simulator.k
+    listener = DiagnosticsListener()
+    with fault_graph('force_cancel', 1.0, state_faults={'delay_steps': delay}) as graph:
+        listener.attach(graph)
+        graph.run(timeout_sec=120)
+        series = graph.time_series()
+        controller = graph.controller
+        since_step = round(controller.fault_since_ns / 1e6)
+        # The first state the controller sees is step 0, at step `delay`: the safe state from there on.
+        assert graph.spin_until(lambda: listener.level('impedance_controller') == DiagnosticStatus.ERROR, 5.0)
+        message = listener.message('impedance_controller')
+    report(f'force_cancel, delay {delay} periods', {
+        'check off: diverged at step': diverged_at, 'check on: safe state from state step': since_step,
+        'at loop step': since_step + delay, 'safe_steps': controller.safe_steps,
+        'max |tau|': [round(v, 2) for v in np.abs(series.torque).max(axis=0)],
+        'max |dq| rad/s': round(float(np.abs(series.dq).max()), 3), 'reason': controller.fault})
+    assert diverged_at < 300  # design.md § 1: two periods of delay diverge within 0.2 s
+    assert graph.simulator.finished and since_step == 0 and controller.safe_steps == controller.steps
+    assert f'is {delay} ms old; the gains tolerate 1 period(s) (1 ms) at 1000 Hz' in controller.fault
+    assert 'safe state (hold)' in message and f'{delay} ms old' in message
+    assert_safe_commands(series)
+    assert np.abs(series.dq).max() < 1.0  # held: gravity and joint damping, nothing runs away
+
+
+def test_a_latency_fault_is_latched_until_reset_or_recovers_after_young_states():
+    faults = {'delay_steps': 3, 'start_s': 0.3, 'end_s': 0.4}
+    with fault_graph('force_cancel', 1.2, state_faults=faults) as graph:
+        node = Node('test_reset_fault', context=graph.context)
+        graph.add_node(node)
+        reset = node.create_client(Trigger, '/impedance_controller/reset_fault')
+        assert graph.wait_matched()
+        assert graph.spin_until(lambda: graph.simulator.k >= 600, DEADLINE_S)
+        controller = graph.controller
+        assert controller.fault and controller.fault_since_ns == 300_000_000  # latched after the delay ended
+        assert reset.wait_for_service(timeout_sec=DEADLINE_S)
+        future = reset.call_async(Trigger.Request())
+        assert graph.spin_until(future.done, DEADLINE_S) and future.result().success
+        assert 'latency safe state' in future.result().message
+        graph.run(timeout_sec=120)
+        series = graph.time_series()
+        latched = (controller.latency_faults, controller.fault)
+    with fault_graph('force_cancel', 1.2, state_faults=faults, controller={'latency.recover_steps': 50}) as graph:
+        graph.run(timeout_sec=120)
+        recovered = graph.time_series()
+        controller = graph.controller
+        steps_in_safe_state = controller.safe_steps
+        assert controller.latency_faults == 1 and not controller.fault
+    tail = series.t > 1.0
+    report('force_cancel, delay 3 periods from 0.3 to 0.4 s', {
+        'latched: error at the end (mm)': round(float(series.tracking_error[-1]) * 1e3, 3),
+        'recover_steps 50: safe steps': steps_in_safe_state,
+        'recover_steps 50: error at the end (mm)': round(float(recovered.tracking_error[-1]) * 1e3, 3)})
+    assert latched == (1, '')
+    # States 0.300 to 0.396 s came 3 periods old (97; the last three went stale when the delay ended), then 49 young
+    # ones; the 50th is answered by the law again.
+    assert steps_in_safe_state == 97 + 49
+    for run in (series, recovered):  # back on the reference once control resumed
+        assert_safe_commands(run)
+        assert run.tracking_error[tail].max() < 5e-3
+
+
+# ---- the force sensor fails during contact in hogan mode ------------------------------------------------------
+
+@pytest.mark.parametrize('failure', ['wrench lost', 'wrench NaN'])
+def test_wrench_failure_in_contact_falls_back_to_force_cancel(fault_free, failure):
+    onset = 1.6  # in contact since 1.35 s
+    faults = ({'drop_rate': 1.0, 'start_s': onset} if failure == 'wrench lost'
+              else {'corrupt_rate': 1.0, 'corruptions': ['nan'], 'start_s': onset})
+    series, graph = run_series('hogan', wrench_faults=faults)
+    controller = graph.controller
+    fallback_step = round(controller.wrench_fallback_since_ns / 1e6)
+    force_cancel, hogan = fault_free['force_cancel'], fault_free['hogan']
+    after = series.t >= onset
+    peak, peak_fc = series.wrench[after, 0].max(), force_cancel.wrench[after, 0].max()
+    pressed = after & (force_cancel.wrench[:, 0] > 20.0)
+    deviation = np.abs(series.wrench[pressed, 0] - force_cancel.wrench[pressed, 0]) / force_cancel.wrench[pressed, 0]
+    report(f'hogan, {failure} at {onset} s', {
+        'first step without a valid wrench': round(onset * 1000), 'fallback at step': fallback_step,
+        'steps after detection': fallback_step - round(onset * 1000), 'peak force after (N)': round(float(peak), 2),
+        'force_cancel run (N)': round(float(peak_fc), 2), 'hogan run (N)': round(float(hogan.wrench[:, 0].max()), 2),
+        'max relative deviation from the force_cancel run': float(deviation.max()),
+        'reason': controller.wrench_fallback_reason})
+    assert graph.simulator.finished and controller.wrench_fallback and controller.wrench_fallbacks == 1
+    assert fallback_step == round(onset * 1000)  # the very step whose wrench failed: within one period
+    assert controller.wrench_fallback_steps == len(series.t) + 1 - fallback_step  # and every step after
+    assert abs(peak - peak_fc) <= 0.2 * peak_fc and deviation.max() < 0.2
+    assert_safe_commands(series)
+    expected = 'no wrench on /wall/wrench' if failure == 'wrench lost' else 'non-finite wrench'
+    assert expected in controller.wrench_fallback_reason and controller.health()[0] == DiagnosticStatus.WARN
+
+
+def test_hogan_returns_from_the_fallback_when_configured_and_the_sensor_recovers(fault_free):
+    series, graph = run_series('hogan', wrench_faults={'drop_rate': 1.0, 'start_s': 1.6, 'end_s': 1.9},
+                               controller={'wrench.recover': True})
+    controller = graph.controller
+    assert graph.simulator.finished and not controller.wrench_fallback and controller.wrench_fallbacks == 1
+    # 1.6 s to 1.9 s: the step of 1.9 s too, as its wrench (the first one back) arrives after its state.
+    assert controller.wrench_fallback_steps == 301
+    late = series.t > 2.2
+    hogan = fault_free['hogan']
+    assert np.abs(series.wrench[late, 0] - hogan.wrench[late, 0]).max() < 0.05 * hogan.wrench[:, 0].max()
+
+
+# ---- stale states ---------------------------------------------------------------------------------------------
+
+def test_stale_states_stop_commanding_and_the_loop_resumes_cleanly():
+    """Pausing the simulator starves the controller: stale after state_timeout_s; resumed without a jump: the run is
+    the offline one to the last bit (the torques depend on the adaptive weights: they were not disturbed)."""
+    with fault_graph('adaptive', 0.6, controller={'state_timeout_s': 0.15}) as graph:
+        node = Node('test_pause', context=graph.context)
+        graph.add_node(node)
+        pause = node.create_client(SetBool, '/simulator/pause')
+        assert graph.wait_matched() and pause.wait_for_service(timeout_sec=DEADLINE_S)
+        assert graph.spin_until(lambda: graph.simulator.k >= 300, DEADLINE_S)
+        future = pause.call_async(SetBool.Request(data=True))
+        assert graph.spin_until(future.done, DEADLINE_S)
+        controller = graph.controller
+        assert graph.spin_until(lambda: controller.stale, DEADLINE_S)
+        level, message, _ = controller.health()
+        assert level == DiagnosticStatus.WARN and message.startswith('stale: no valid joint state')
+        steps = controller.steps
+        future = pause.call_async(SetBool.Request(data=False))
+        assert graph.spin_until(future.done, DEADLINE_S)
+        graph.run(timeout_sec=120)
+        series = graph.time_series()
+        assert not controller.stale and controller.stale_episodes == 1 and controller.steps > steps
+    np.testing.assert_array_equal(series.torque, offline('case2_adaptive', 0.6).torque)  # the weights as well
+
+
+# ---- singularities --------------------------------------------------------------------------------------------
+
+def _singular_cases():
+    arm = TwoLinkArm()
+    stretched = (1.5 / math.sqrt(2), 1.5 / math.sqrt(2))  # q = [pi/4, 0]: the arm straight, det J = 0
+    inward = (1.48 / math.sqrt(2), 1.48 / math.sqrt(2))
+    radius = 1.5 - math.hypot(0.75, 0.75)  # a circle that touches the edge of the workspace
+    phase = 3 * math.pi / 4 - 0.5          # ... 0.8 s after the start
+    start = (0.75 + radius * math.sin(phase), 0.75 - radius * math.cos(phase))
+    return {
+        'singular start, held': ([math.pi / 4, 0.0], {'kind': 'fixed_point', 'center': list(stretched)}, {}),
+        'singular start, leaving it': ([math.pi / 4, 0.0], {'kind': 'fixed_point', 'center': list(inward)},
+                                       {'singularity.threshold': 0.2, 'singularity.max_damping': 0.2}),
+        'path through the singularity': ([float(v) for v in arm.inverse_kinematics(start)],
+                                         {'kind': 'circle', 'center': [0.75, 0.75], 'radius': radius,
+                                          'start_phase': phase}, {}),
+    }
+
+
+SINGULAR_CASES = _singular_cases()
+
+
+@pytest.mark.parametrize('case', list(SINGULAR_CASES))
+@pytest.mark.parametrize('mode', ['force_cancel', 'hogan'])
+def test_singularities_give_no_nan_and_no_torque_beyond_the_limits(mode, case):
+    q0, trajectory, singularity = SINGULAR_CASES[case]
+    limits = [30.0, 15.0]
+    series, graph = run_series(mode, 1.6, trajectory=trajectory, controller={'effort_limits': limits, **singularity},
+                               simulator=[('initial_positions', q0), ('wall.position_x', 5.0)])
+    controller = graph.controller
+    sin_q2 = np.abs(np.sin(series.q[:, 1]))
+    report(f'{mode}, {case}', {'min |sin q2|': float(sin_q2.min()), 'singular_steps': controller.singular_steps,
+                               'max |tau|': [round(v, 2) for v in np.abs(series.torque).max(axis=0)],
+                               'max |dq|': round(float(np.abs(series.dq).max()), 3),
+                               'max error (mm)': round(float(series.tracking_error.max()) * 1e3, 3),
+                               'within 1 mm from (s)': float(series.t[np.nonzero(series.tracking_error >= 1e-3)[0][-1]
+                                                                       + 1]) if series.tracking_error.max() >= 1e-3
+                               else 0.0})
+    assert graph.simulator.finished
+    assert_safe_commands(series, limits)
+    assert controller.singular_steps > 0 and sin_q2.min() < 1e-3
+    assert series.tracking_error[-100:].max() < 1e-3  # on target at the end
+
+
+# ---- bad input to running nodes -------------------------------------------------------------------------------
+
+class FakeSimulator(Node):
+    """Hand-made joint states, references and wrenches for a controller; counts its commands."""
+
+    def __init__(self, context):
+        super().__init__('fake_simulator', context=context)
+        self.commands = []
+        self.states = self.create_publisher(JointState, JOINT_STATES_TOPIC, JOINT_STATE_QOS)
+        self.references = self.create_publisher(MultiDOFJointTrajectory, REFERENCE_TOPIC, REFERENCE_QOS)
+        self.wrenches = self.create_publisher(WrenchStamped, WRENCH_TOPIC, WRENCH_QOS)
+        self.clock = self.create_publisher(ClockMsg, CLOCK_TOPIC, CLOCK_PUBLISHER_QOS)
+        self.command_subscription = self.create_subscription(
+            Float64MultiArray, COMMAND_TOPIC, lambda msg: self.commands.append(tuple(msg.data)), COMMAND_QOS)
+        self._state = JointStateWriter(['joint1', 'joint2'])
+        self._reference = ReferenceWriter()
+        self._wrench = WrenchWriter()
+        self._clock = ClockWriter()
+
+    def matched(self, wrench=False):
+        return (self.states.get_subscription_count() >= 1 and self.references.get_subscription_count() >= 1
+                and self.command_subscription.get_publisher_count() >= 1 and self.clock.get_subscription_count() >= 1
+                and (not wrench or self.wrenches.get_subscription_count() >= 1))
+
+    def reference(self, ns, sample=(0.8, 0.8, 0.0, 0.0, 0.0, 0.0)):
+        self.references.publish(self._reference.fill(ns, sample))
+
+    def state(self, ns, names=('joint1', 'joint2'), position=(0.0022, 1.5019), velocity=(0.0, 0.0), clock=None):
+        """A joint state stamped ``ns``, after /clock at ``clock`` (default: ``ns``, as a simulator in lockstep)."""
+        self.clock.publish(self._clock.fill(ns if clock is None else clock))
+        if names == ('joint1', 'joint2') and len(position) == len(velocity) == 2:
+            self.states.publish(self._state.fill(ns, *position, *velocity, 0.0, 0.0))
+        else:
+            msg = JointState(name=list(names), position=list(position), velocity=list(velocity))
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ns, 1_000_000_000)
+            self.states.publish(msg)
+
+    def wrench(self, ns, fx, fy=0.0):
+        self.wrenches.publish(self._wrench.fill(ns, fx, fy))
+
+
+MS = 1_000_000
+BAD_STATES = [  # (what, state kwargs, rejection kind)
+    ('a missing joint', {'names': ('joint1',), 'position': (0.0,), 'velocity': (0.0,)}, 'names'),
+    ('an unknown joint', {'names': ('joint1', 'elbow'), 'position': (0.0, 1.5), 'velocity': (0.0, 0.0)}, 'names'),
+    ('a repeated joint', {'names': ('joint1', 'joint1'), 'position': (0.0, 1.5), 'velocity': (0.0, 0.0)}, 'names'),
+    ('too few positions', {'names': ('joint1', 'joint2'), 'position': (0.0,), 'velocity': (0.0, 0.0)}, 'length'),
+    ('too many velocities', {'velocity': (0.0, 0.0, 0.0), 'names': ('joint1', 'joint2')}, 'length'),
+    ('a NaN position', {'position': (math.nan, 1.5)}, 'non_finite'),
+    ('an infinite velocity', {'velocity': (0.0, -math.inf)}, 'non_finite'),
+]
+
+
+def test_every_bad_joint_state_is_rejected_and_the_next_valid_one_is_answered(ros_nodes):
+    controller = ros_nodes.add(ImpedanceControllerNode(context=ros_nodes.context, parameter_overrides=[
+        Parameter('mode', value='force_cancel'), Parameter('use_sim_time', value=True),
+        Parameter('effort_limits', value=[40.0, 20.0])]))
+    fake = ros_nodes.add(FakeSimulator(ros_nodes.context))
+    assert ros_nodes.spin_until(fake.matched)
+    fake.reference(0)
+    fake.state(0)
+    assert ros_nodes.spin_until(lambda: len(fake.commands) == 1)
+    k = 1
+    cases = [*BAD_STATES, ('a stamp that jumps 1000 s ahead', {'ns': 1000 * 10**9 + MS}, 'stamp_jump')]
+    for what, kwargs, kind in cases:
+        ns = kwargs.pop('ns', k * MS)
+        fake.reference(k * MS)
+        fake.state(ns, clock=k * MS, **kwargs)
+        before = controller.rejections[kind]
+        assert ros_nodes.spin_until(lambda kind=kind, n=before: controller.rejections[kind] > n), what
+        fake.state(k * MS)  # the next valid state is answered as usual
+        assert ros_nodes.spin_until(lambda k=k: len(fake.commands) == k + 1), what
+        k += 1
+    fake.state((k - 3) * MS, clock=k * MS)  # a stamp older than the last answered (not t = 0: that would be a restart)
+    assert ros_nodes.spin_until(lambda: controller.rejections['stamp_back'] == 1)
+    fake.reference(k * MS, (math.nan, 0.8, 0.0, 0.0, 0.0, 0.0))  # a non-finite reference: refused too
+    assert ros_nodes.spin_until(lambda: controller.rejected_inputs == 1)
+    assert len(fake.commands) == k and controller.rejected_states == len(cases) + 1
+    level, message, values = controller.health()
+    assert level == DiagnosticStatus.WARN and 'rejected' in message
+    assert values['rejected_names'] == 3 and values['rejected_length'] == 2 and values['rejected_non_finite'] == 2
+    assert all(math.isfinite(v) and abs(v) <= limit for command in fake.commands
+               for v, limit in zip(command, (40.0, 20.0), strict=True))
+    # Only invalid states for longer than state_timeout_s: stale, no command; valid ones again: answered.
+    assert controller.set_parameters([Parameter('state_timeout_s', value=0.1)])[0].successful
+    deadline = time.monotonic() + 0.3
+    while time.monotonic() < deadline:
+        fake.state(k * MS, position=(math.nan, 0.0))
+        ros_nodes.spin_until(lambda: False, 0.02)
+    assert controller.stale and len(fake.commands) == k
+    fake.reference(k * MS)
+    fake.state(k * MS)
+    assert ros_nodes.spin_until(lambda: len(fake.commands) == k + 1) and not controller.stale
+
+
+def test_a_non_finite_wrench_makes_hogan_fall_back_at_once(ros_nodes):
+    controller = ros_nodes.add(ImpedanceControllerNode(context=ros_nodes.context, parameter_overrides=[
+        Parameter('use_sim_time', value=True)]))
+    fake = ros_nodes.add(FakeSimulator(ros_nodes.context))
+    assert ros_nodes.spin_until(lambda: fake.matched(wrench=True))
+    for k, fx in enumerate((0.0, math.nan, 0.0)):
+        fake.reference(k * MS)
+        fake.wrench(k * MS, fx)
+        fake.state(k * MS)
+        assert ros_nodes.spin_until(lambda k=k: len(fake.commands) == k + 1)
+    assert controller.wrench_fallback and controller.wrench_fallback_since_ns == MS
+    assert 'non-finite wrench [nan, 0.0]' in controller.wrench_fallback_reason
+    assert all(math.isfinite(v) for command in fake.commands for v in command)
+    client = Node('test_reset', context=ros_nodes.context)
+    ros_nodes.add(client)
+    reset = client.create_client(Trigger, '/impedance_controller/reset_fault')
+    assert reset.wait_for_service(timeout_sec=DEADLINE_S)
+    response = ros_nodes.wait(reset.call_async(Trigger.Request()))
+    assert response.success and 'wrench fallback' in response.message and not controller.wrench_fallback
+
+
+def test_after_stale_states_the_adaptive_law_integrates_one_period_not_the_gap(ros_nodes):
+    """In real time a stale stretch is a gap in sim time too: the weights must not take a 2 s Euler step."""
+    controller = ros_nodes.add(ImpedanceControllerNode(context=ros_nodes.context, parameter_overrides=[
+        Parameter('mode', value='adaptive'), Parameter('use_sim_time', value=True),
+        Parameter('state_timeout_s', value=0.1)]))
+    fake = ros_nodes.add(FakeSimulator(ros_nodes.context))
+    assert ros_nodes.spin_until(fake.matched)
+    law = law_from_parameters(resolve_parameters(CONTROLLER_SPECS, {'mode': 'adaptive'}, 'impedance_controller'))
+    sample, q, dq = (0.8, 0.8, 0.0, 0.0, 0.0, 0.0), (0.0022, 1.5019), (0.01, -0.02)
+    for i, k in enumerate((0, 1, 2000)):
+        if i == 2:
+            assert ros_nodes.spin_until(lambda: controller.stale, DEADLINE_S)
+        fake.reference(k * MS, sample)
+        fake.state(k * MS, position=q, velocity=dq)
+        assert ros_nodes.spin_until(lambda i=i: len(fake.commands) == i + 1)
+        law.torque_scalars(k * 1e-3, *q, *dq, sample, 0.0, 0.0)
+        law.advance(1e-3)  # one period each time, the first after the gap included
+    assert not controller.stale and controller.stale_episodes == 1 and controller.skipped_steps == 0
+    np.testing.assert_array_equal(controller.weights, law.weights)
+
+
+def test_effort_limits_and_the_rate_limit_hold_on_every_command_and_saturation_is_reported():
+    limits, rate = [100.0, 50.0], 20000.0  # at most 20 N m of change per 1 ms period
+    series, graph = run_series('force_cancel', 0.5, controller={'effort_limits': limits, 'max_effort_rate': rate})
+    controller = graph.controller
+    values = controller.status_values()
+    steps = np.abs(np.diff(series.torque, axis=0)).max(axis=0)
+    report('force_cancel, limits [100, 50] N m and 20000 N m/s', {
+        'saturations': values['saturations'], 'largest change per period (N m)': steps.round(3).tolist(),
+        **figures(series)})
+    assert_safe_commands(series, limits)
+    assert np.all(steps <= rate * 1e-3 + 1e-9)
+    assert values['saturations'] > 0 and values['effort_limits'] == limits
+    level, message, _ = controller.health()
+    assert level == DiagnosticStatus.WARN and 'effort saturated' in message
+
+
+class FakeController(Node):
+    def __init__(self, context):
+        super().__init__('fake_controller', context=context)
+        self.states = []
+        self.publisher = self.create_publisher(Float64MultiArray, COMMAND_TOPIC, COMMAND_QOS)
+        self.create_subscription(JointState, JOINT_STATES_TOPIC, lambda msg: self.states.append(msg), JOINT_STATE_QOS)
+
+
+def test_the_simulator_rejects_malformed_commands_and_steps_on_the_next_valid_one(ros_nodes):
+    simulator = ros_nodes.add(SimulatorNode(context=ros_nodes.context))
+    fake = ros_nodes.add(FakeController(ros_nodes.context))
+    assert ros_nodes.spin_until(lambda: len(fake.states) >= 1)
+    fake.publisher.publish(Float64MultiArray(data=[1.0, 0.5]))  # the handshake: running
+    assert ros_nodes.spin_until(lambda: simulator.k == 1)
+    for bad in ([1.0], [1.0, 2.0, 3.0], [math.nan, 0.0], [0.0, math.inf], []):
+        rejected = simulator.rejected_commands
+        fake.publisher.publish(Float64MultiArray(data=bad))
+        assert ros_nodes.spin_until(lambda r=rejected: simulator.rejected_commands == r + 1), bad
+        assert simulator.k == 1 and not simulator.failed  # still waiting for a valid command for step 1
+    level, message, _ = simulator.health()
+    assert level == DiagnosticStatus.WARN and 'rejected' in message
+    fake.publisher.publish(Float64MultiArray(data=[2.0, 1.0]))
+    assert ros_nodes.spin_until(lambda: fake.states[-1].header.stamp.nanosec == 2 * MS)
+    assert simulator.k == 2 and list(fake.states[-1].effort) == [2.0, 1.0]
+    assert np.all(np.isfinite(simulator.plant.state))
+
+
+@pytest.mark.parametrize('name, value, reason', [
+    ('impedance.stiffness', [3000.0, -1.0], 'positive definite'),
+    ('impedance.damping', [0.0, 100.0], 'positive definite'),
+    ('impedance.inertia', [1e-6, 0.15], 'too slow for the target impedance'),
+    ('mode', 'sensorless', 'must be one of'),
+    ('state_timeout_s', -1.0, 'state_timeout_s'),
+    ('wrench.timeout_s', -0.01, 'wrench.timeout_s'),
+    ('effort_limits', [-1.0, 10.0], 'effort limits must be > 0'),
+    ('max_effort_rate', -5.0, 'max_effort_rate'),
+    ('latency.recover_steps', -1, 'latency.recover_steps'),
+    ('safe_state', 'brake', 'must be one of hold, zero'),
+    ('wrench_estimate.cutoff_hz', 800.0, 'Nyquist'),
+])
+def test_invalid_safety_parameters_are_rejected_with_a_reason(ros_nodes, name, value, reason):
+    node = ros_nodes.add(ImpedanceControllerNode(context=ros_nodes.context))
+    client_node = ros_nodes.add(Node('test_parameters', context=ros_nodes.context))
+    client = AsyncParameterClient(client_node, 'impedance_controller')
+    assert client.wait_for_services(timeout_sec=DEADLINE_S)
+    before = node.get_parameter(name).value
+    (result,) = ros_nodes.wait(client.set_parameters([Parameter(name, value=value)])).results
+    assert not result.successful and reason in result.reason, result.reason
+    assert node.get_parameter(name).value == before
+
+
+# ---- adaptive robustness over a long noisy run ----------------------------------------------------------------
+
+def offline(name, duration, **controller):
+    """The offline runner's series of a scenario (what the lockstep graph must reproduce)."""
+    scenario = load_scenario(CONFIG / f'{name}.yaml')
+    scenario.simulator['duration_s'] = duration
+    scenario.controller.update(controller)
+    return run_scenario(scenario)
+
+
+def offline_noisy_adaptive(duration, noise_std, seed=1, **controller):
+    """The offline loop (fc_sim.core.runner's sequence) with the fault injector's position noise between plant and
+    law: what the graph computes with a noise-only injector, without the middleware. The graph's controller also
+    answers the final state (t = duration), so the law advances once more here. Returns the weight-column norms at
+    the end of every second, the final weights and the peak contact force."""
+    scenario = load_scenario(CONFIG / 'case2_adaptive.yaml')
+    scenario.simulator['duration_s'] = duration
+    scenario.controller.update(controller)
+    noise = FaultInjector(FaultConfig(noise_std=noise_std, seed=seed))
+    law, limiter, reference = scenario.law(), scenario.effort_limiter(), scenario.reference()
+    q0, dq0 = scenario.initial_state()
+    plant = ArmPlant(scenario.plant_arm(), scenario.wall(), q0, dq0, scenario.simulator['max_joint_speed'])
+    period, substeps, steps = scenario.control_period, scenario.simulator['physics_substeps'], scenario.steps
+    norms, peak = [], 0.0
+    for k in range(steps + 1):
+        t = k * period
+        (measured,) = noise.push(StateSample(k, ('joint1', 'joint2'), (plant.q1, plant.q2),
+                                             (plant.dq1, plant.dq2))).emit
+        tau = limiter.limit(*law.torque_scalars(t, *measured.position, *measured.velocity,
+                                                reference.sample_scalars(t), 0.0, 0.0), period)
+        law.advance(period)
+        if k < steps:
+            plant.step(*tau, period, substeps)
+            peak = max(peak, plant.contact_wrench_scalars()[0])
+        if k % 1000 == 999:
+            norms.append(np.linalg.norm(law.weights, axis=0))
+    return np.array(norms), law.weights, peak
+
+
+def test_adaptive_weights_stay_bounded_over_60_s_of_noise_and_repeated_contact():
+    """60 s (six laps, six contacts) with 1 mrad of position noise and a faster adaptation (gamma 0.01, so that the
+    drift shows within the run): the paper's law lets the weights drift; the sigma-modification keeps them near its
+    bound. The remedy runs through the graph; the plain law's figure comes from the same loop offline (identical
+    numbers, as the lockstep graph is the offline loop; checked on the remedy run)."""
+    duration, bound = 60.0, 100.0
+    settings = {'adaptive.gamma': 0.01, 'adaptive.robustness': 'sigma', 'adaptive.weight_bound': bound,
+                'adaptive.sigma': 1.0}
+    with fault_graph('adaptive', duration, state_faults={'noise_std': 1e-3, 'seed': 1}, controller=settings) as graph:
+        graph.run(timeout_sec=300)
+        series = graph.time_series()
+        # The controller answers the final state (t = 60 s) too: its weights once it has.
+        assert graph.spin_until(lambda: graph.controller.steps >= graph.simulator.k + 1, DEADLINE_S)
+        weights, peak = graph.controller.weights, graph.controller.peak_abs_weight
+        steps_per_s = graph.steps_per_second
+    norms_on, weights_on, _ = offline_noisy_adaptive(duration, 1e-3, **settings)
+    norms_off, _, peak_force_off = offline_noisy_adaptive(duration, 1e-3, **{**settings, 'adaptive.robustness': 'none'})
+    contacts = len(set((series.t[series.wrench[:, 0] > 0.0] // 10.0).astype(int)))  # laps with a contact
+    report('adaptive, 60 s, noise 1 mrad, gamma 0.01', {
+        'contacts': contacts, 'graph steps/s': round(steps_per_s),
+        'sigma: weight-column norms every 10 s': norms_on[9::10].round(1).tolist(),
+        'none: weight-column norms every 10 s': norms_off[9::10].round(1).tolist(),
+        'sigma: largest column norm': round(float(norms_on.max()), 1), 'sigma: peak |w|': round(peak, 2),
+        'sigma: peak force (N)': round(float(series.wrench[:, 0].max()), 1),
+        'none: peak force (N)': round(peak_force_off, 1)})
+    np.testing.assert_allclose(weights, weights_on, rtol=0, atol=1e-9)  # graph == offline loop
+    assert contacts == 6
+    # Bounded: the switching sigma leaks above the bound (fully at twice it): each contact lifts the norm about 17 %
+    # over it, free space brings it back under.
+    assert norms_on.max() < 1.25 * bound and norms_on[-1].max() <= bound
+    assert norms_off[-1, 0] > 1.8 * bound and norms_off[-1, 0] > norms_off[-20, 0] + 20  # drifting, still growing
+    assert_safe_commands(series)
+
+
+# ---- health on /diagnostics and the sensorless wrench estimate ------------------------------------------------
+
+class DiagnosticsListener:
+    """Latest DiagnosticStatus per node name from /diagnostics."""
+
+    def __init__(self):
+        self.latest = {}
+        self.earliest = {}
+
+    def first(self, node):
+        return self.earliest.get(f'fc_impedance: {node}')
+
+    def attach(self, graph):
+        node = Node('test_diagnostics', context=graph.context)
+        node.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, self._on_array, DIAGNOSTICS_QOS)
+        graph.add_node(node)
+
+    def _on_array(self, msg):
+        for status in msg.status:
+            self.latest[status.name] = status
+            self.earliest.setdefault(status.name, status)
+
+    def _get(self, node):
+        return self.latest.get(f'fc_impedance: {node}')
+
+    def level(self, node):
+        status = self._get(node)
+        return None if status is None else status.level
+
+    def message(self, node):
+        status = self._get(node)
+        return '' if status is None else status.message
+
+
+def test_every_node_reports_its_health_on_diagnostics_and_the_estimate_tracks_the_force():
+    listener = DiagnosticsListener()
+    estimates = {}
+
+    def on_estimate(msg):
+        ns, fx, _ = read_wrench(msg)
+        estimates[ns] = fx
+    names = ('simulator', 'impedance_controller', 'trajectory', 'fault_injector_joint_states')
+    with fault_graph('force_cancel', DURATION_S, state_faults={}, controller={'state_timeout_s': 0.0}) as graph:
+        listener.attach(graph)
+        node = Node('test_estimate', context=graph.context)
+        subscription = node.create_subscription(WrenchStamped, '/impedance_controller/wrench_estimate', on_estimate,
+                                                ESTIMATE_QOS)
+        graph.add_node(node)
+        assert graph.spin_until(lambda: subscription.get_publisher_count() >= 1, DEADLINE_S)
+        graph.run(timeout_sec=120)
+        series = graph.time_series()
+        assert graph.spin_until(lambda: all(listener.first(name) is not None for name in names), 5.0)
+    first = {name: (int.from_bytes(listener.first(name).level, 'little'), listener.first(name).message)
+             for name in names}
+    report('/diagnostics, first status of each node', first)
+    for name in names:
+        assert listener.first(name).level == DiagnosticStatus.OK, first[name]
+        assert listener.first(name).hardware_id and listener.first(name).values
+    peak_index = int(np.argmax(series.wrench[:, 0]))
+    at_peak = estimates[round(series.t[peak_index] * 1e9)]
+    report('sensorless estimate, force_cancel', {'peak force (N)': round(float(series.wrench[peak_index, 0]), 2),
+                                                 'estimate at the peak (N)': round(float(at_peak), 2),
+                                                 'estimates': len(estimates)})
+    assert len(estimates) >= 0.9 * len(series.t)
+    assert at_peak == pytest.approx(series.wrench[peak_index, 0], rel=0.05)
+
+
+def test_the_controller_status_is_latched_on_its_topic(ros_nodes):
+    node = ros_nodes.add(ImpedanceControllerNode(context=ros_nodes.context))
+    seen = []
+    listener = ros_nodes.add(Node('test_status', context=ros_nodes.context))
+    listener.create_subscription(DiagnosticStatus, '/impedance_controller/status', seen.append, STATUS_QOS)
+    assert ros_nodes.spin_until(lambda: seen)
+    values = {kv.key: kv.value for kv in seen[-1].values}
+    assert seen[-1].level == DiagnosticStatus.OK and 'waiting for joint states' in seen[-1].message
+    for key in ('rejected_names', 'stale', 'state_age_ms', 'tolerated_delay_steps', 'latency_fault',
+                'wrench_fallback', 'saturations', 'singular_steps'):
+        assert key in values, key
+    assert values['tolerated_delay_steps'] == '1' and node.tolerated_delay_steps == 1
