@@ -283,3 +283,29 @@ def test_description_takes_urdf_path_and_refuses_what_is_not_a_urdf(ros_context,
             path.write_text(text)
         with pytest.raises(ConfigurationError, match=message):
             DescriptionNode(context=ros_context, parameter_overrides=[Parameter('urdf_path', value=str(path))])
+
+
+def test_recorder_visualizer_and_description_report_health_on_diagnostics(ros_nodes, tmp_path):
+    """Issue 5: every node's health on /diagnostics (the loop nodes are covered in test_faults.py)."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.node import Node as RclpyNode
+    from rclpy.parameter import Parameter as RclpyParameter
+
+    from fc_impedance.nodes.description_node import DescriptionNode
+    from fc_impedance.nodes.diagnostics import DIAGNOSTICS_QOS, DIAGNOSTICS_TOPIC
+    from fc_impedance.nodes.recorder_node import Recorder
+    from fc_impedance.nodes.visualizer_node import VisualizerNode
+
+    context = ros_nodes.context
+    recorder = ros_nodes.add(Recorder(context=context, parameter_overrides=[
+        RclpyParameter('output', value=str(tmp_path / 'bag'))]))
+    ros_nodes.add(VisualizerNode(context=context))
+    ros_nodes.add(DescriptionNode(context=context))
+    seen = {}
+    listener = ros_nodes.add(RclpyNode('diagnostics_listener', context=context))
+    listener.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC,
+                                 lambda msg: seen.update({s.name: s for s in msg.status}), DIAGNOSTICS_QOS)
+    names = {'fc_impedance: recorder', 'fc_impedance: visualizer', 'fc_impedance: description'}
+    assert ros_nodes.spin_until(lambda: names <= set(seen)), sorted(seen)
+    assert seen['fc_impedance: recorder'].message in ('recording', 'waiting for publishers of every recorded topic')
+    recorder.close()

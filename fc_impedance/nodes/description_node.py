@@ -27,6 +27,7 @@ from std_msgs.msg import String
 
 from fc_impedance.core.errors import ConfigurationError
 from fc_impedance.nodes import make_executor, parse_node_options, spin_while
+from fc_impedance.nodes.diagnostics import OK, DiagnosticsPublisher
 
 PACKAGE = 'fc_impedance'
 ROBOT_DESCRIPTION_TOPIC = '/robot_description'
@@ -100,6 +101,8 @@ class DescriptionNode(Node):
             raise
         self._publisher = self.create_publisher(String, ROBOT_DESCRIPTION_TOPIC, ROBOT_DESCRIPTION_QOS)
         self._publisher.publish(String(data=self.urdf))
+        self.diagnostics = DiagnosticsPublisher(
+            self, 'fc_impedance', lambda: (OK, f'publishing {self.urdf_path}', {'urdf_bytes': len(self.urdf)}))
         self.get_logger().info(f'publishing {self.urdf_path} on {ROBOT_DESCRIPTION_TOPIC} (transient local)')
 
 

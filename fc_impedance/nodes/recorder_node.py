@@ -52,6 +52,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from fc_impedance.bags.writer import COMPRESSIONS, STORAGES, BagWriter, message_definition, qos_from_profile
 from fc_impedance.core.errors import ConfigurationError, FcImpedanceError
+from fc_impedance.nodes.diagnostics import OK, WARN, DiagnosticsPublisher
 
 #: Types of the graph's topics (design.md § 3), subscribed at start-up without waiting for discovery.
 CONTRACT_TOPIC_TYPES = {
@@ -126,6 +127,7 @@ class Recorder(Node):
             self._phase = None
             self._discovery = self.create_timer(self.get_parameter('discovery_period_s').value, self._discover,
                                                 clock=Clock(clock_type=ClockType.STEADY_TIME))
+            self.diagnostics = DiagnosticsPublisher(self, 'fc_impedance', self.health)
         except BaseException:
             self._writer.close()
             raise
@@ -295,6 +297,18 @@ class Recorder(Node):
         level = DiagnosticStatus.WARN if self._lost else DiagnosticStatus.OK
         self._status_pub.publish(DiagnosticStatus(level=level, name=self.get_fully_qualified_name(), message=phase,
                                                   hardware_id='fc_impedance', values=values))
+
+    def health(self):
+        """(level, message, values) for /diagnostics: WARN while waiting for publishers or after a reported loss."""
+        values = {'bag': self._writer.path, 'messages': sum(self._writer.counts.values()),
+                  'lost': sum(self._lost.values())}
+        if self._closed:
+            return OK, 'closed', values
+        if self._lost:
+            return WARN, f'messages lost on {", ".join(sorted(self._lost))}', values
+        if not self.all_matched():
+            return WARN, 'waiting for publishers of every recorded topic', values
+        return OK, 'recording', values
 
     # ---- closing ---------------------------------------------------------------------------------------------------
     @property

@@ -53,6 +53,7 @@ from fc_impedance.nodes import (
     spin_while,
 )
 from fc_impedance.nodes.description_node import URDF_PATH_DEFAULT, resolve_urdf_path
+from fc_impedance.nodes.diagnostics import OK, DiagnosticsPublisher
 from fc_impedance.nodes.messages import NS_PER_S, WORLD_FRAME, JointStateReader, read_reference, stamp_ns
 from fc_impedance.nodes.ros_parameters import candidate_values, declare_specs, read_specs
 
@@ -176,6 +177,9 @@ class VisualizerNode(Node):
                 (WrenchStamped, WRENCH_ESTIMATE_TOPIC, None, self._take_estimate)):
             self.create_subscription(cls, topic, self._receiver(cls, due, take), OBSERVER_QOS, raw=True)
         self.create_timer(1.0 / params['publish_rate_hz'], self._on_timer, clock=self._wall_clock)
+        self.diagnostics = DiagnosticsPublisher(
+            self, 'fc_impedance', lambda: (OK, f'{self.publications} marker arrays published',
+                                           {'publications': self.publications}))
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
         self.get_logger().info(f'markers on {MARKERS_TOPIC} at {params["publish_rate_hz"]:g} Hz, arm from '
