@@ -21,6 +21,7 @@ setup(
         ('share/' + package_name + '/config', sorted(glob('config/*.yaml'))),
         ('share/' + package_name + '/urdf', sorted(glob('urdf/*.urdf'))),
         ('share/' + package_name + '/rviz', sorted(glob('rviz/*.rviz'))),
+        ('share/' + package_name + '/launch', sorted(glob('launch/*.launch.py'))),
     ],
     # ROS convention: runtime Python deps are declared in package.xml (rosdep)
     # and, for the pip/venv workflow, pinned in requirements.txt.

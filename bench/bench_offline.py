@@ -8,6 +8,7 @@ of each peak contact force when the RK4 step is halved (must stay < 0.1 %).
 """
 
 import argparse
+import math
 import statistics
 import subprocess
 import sys
@@ -17,6 +18,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+
+import numpy as np  # noqa: E402
 
 from fc_impedance.analysis.metrics import compute_metrics  # noqa: E402
 from fc_sim.core.runner import run_scenario  # noqa: E402
@@ -49,6 +52,8 @@ def main():
         print(f'{name:<22}{substeps:>9}{seconds:>9.3f}{scenario.steps / seconds:>11.0f}{peak:>11.4f}'
               f'{abs(finer / peak - 1):>22.2e}')
 
+    seven_joint_step_costs(args.repeats)
+
     reproduce = Path(sys.executable).with_name('fc-reproduce')
     command = [str(reproduce)] if reproduce.exists() else [sys.executable, '-m', 'fc_impedance.tools.reproduce']
     for label, extra in (('without figures', ['--no-figures']), ('with figures', [])):
@@ -60,6 +65,43 @@ def main():
                 times.append(time.perf_counter() - start)
         print(f'fc-reproduce {label:<16} (3 scenarios, process start-up included): median '
               f'{statistics.median(times):.2f} s of 3 (min {min(times):.2f}, max {max(times):.2f})')
+
+
+def seven_joint_step_costs(repeats, samples=2000):
+    """Median cost (µs) of one 7-joint control step per law (the Panda scenarios' model, task pose) and of one
+    builtin plant step (1 ms: 4 RK4 substeps of Pinocchio's ABA with the wall), at states along the Panda run."""
+    print()
+    print(f'7-joint step cost (panda_wall_*, task pose), median over {samples} states, best of {repeats} passes')
+    base = load_scenario(ROOT / 'config' / 'panda_wall_force_cancel.yaml')
+    series = run_scenario(base)
+    rows = np.linspace(0, len(series.t) - 1, samples).astype(int)
+    reference = base.pose_reference()
+    for mode in ('hogan', 'force_cancel', 'adaptive'):
+        scenario = load_scenario(ROOT / 'config' / f'panda_wall_{mode}.yaml')
+        law, limiter = scenario.task_law(), scenario.joint_effort_limiter()
+        states = [(series.t[k], series.q[k], series.dq[k], reference.sample_pose(series.t[k]),
+                   np.r_[series.wrench[k], np.zeros(3)]) for k in rows]
+        best = math.inf
+        for _ in range(repeats):
+            costs = []
+            for t, q, dq, sample, wrench in states:
+                start = time.perf_counter()
+                limiter.limit_array(law.torque(t, q, dq, sample, wrench), 1e-3)
+                law.advance(1e-3)
+                costs.append(time.perf_counter() - start)
+            best = min(best, statistics.median(costs))
+        print(f'  control step, {mode:<13} {best * 1e6:8.1f} µs (target < 50 µs)')
+    plant = base.plant()
+    best = math.inf
+    for _ in range(repeats):
+        costs = []
+        for k in rows[:500]:
+            plant.reset(series.q[k], series.dq[k])
+            start = time.perf_counter()
+            plant.step(series.torque[k], 1e-3)
+            costs.append(time.perf_counter() - start)
+        best = min(best, statistics.median(costs))
+    print(f'  plant step (builtin, {base.simulator["physics_substeps"]} RK4 substeps) {best * 1e6:8.1f} µs')
 
 
 if __name__ == '__main__':

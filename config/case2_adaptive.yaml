@@ -19,7 +19,8 @@ simulator:
       link_inertias: [0.0234, 0.0234]
       gravity: 9.81
     wall:
-      position_x: 0.95
+      point: [0.95, 0.0, 0.0]      # the plane x = 0.95 m of base_link (the paper's x-y plane)
+      normal: [1.0, 0.0, 0.0]
       stiffness: 50000.0
       damping: 0.0
 

@@ -104,7 +104,7 @@ def test_an_inertia_too_small_for_the_control_rate_is_skipped_not_run(scenario):
 
 def test_a_reference_that_never_touches_the_wall_has_nothing_to_predict(scenario):
     far = load_scenario(CONFIG / 'case1_force_cancel.yaml')
-    far.simulator['wall.position_x'] = 1.2
+    far.simulator['wall.point'] = [1.2, 0.0, 0.0]
     with pytest.raises(ConfigurationError, match='never enters the wall'):
         predict_for_scenario(far)
 

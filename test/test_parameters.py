@@ -68,7 +68,7 @@ def test_load_parameter_file_flattens_and_separates_shared():
     assert controller['adaptive.basis_terms'] == 21
     assert controller['impedance.stiffness'] == [3000.0, 3000.0]
     assert len(controller['adaptive.lyapunov_q']) == 16
-    assert parameter_file.values_for('simulator')[0]['wall.position_x'] == 0.95
+    assert parameter_file.values_for('simulator')[0]['wall.point'] == [0.95, 0.0, 0.0]
 
 
 def test_namespaced_node_name_is_accepted(tmp_path, hogan_document):

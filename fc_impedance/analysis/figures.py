@@ -50,8 +50,11 @@ _CONTACT_SHADE = {'color': '0.85', 'alpha': 0.6, 'linewidth': 0}
 _AXIS_COLORS = ('C0', 'C1')  # x and y components
 
 
-def write_figures(runs: dict[str, TimeSeries], out_dir: Path) -> list[Path]:
-    """Write the PNGs of the paper's figures that ``runs`` allows, plus fig_overview.png; returns their paths."""
+def write_figures(runs: dict[str, TimeSeries], out_dir: Path, predictions: dict | None = None) -> list[Path]:
+    """Write the PNGs of the paper's figures that ``runs`` allows, plus fig_overview.png; returns their paths.
+
+    Runs of other arms (not 2 joints: the Panda) get three figures per scenario group (the file stem without its
+    mode): contact force with ``predictions[name]`` (predicted peak, N) drawn, tracking error, joint torques."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     styles = _assign_styles(runs)
@@ -80,8 +83,21 @@ def write_figures(runs: dict[str, TimeSeries], out_dir: Path) -> list[Path]:
         ]
         if runs[ADAPTIVE].h_hat is not None or runs[ADAPTIVE].weights is not None:
             plan.append(('fig10_case2_approximation.png', lambda: _approximation(runs[ADAPTIVE])))
-    if runs:
-        plan.append(('fig_overview.png', lambda: _overview(runs, styles)))
+    planar = {name: series for name, series in runs.items() if series.q.shape[1] == 2}
+    if planar:
+        plan.append(('fig_overview.png', lambda: _overview(planar, styles)))
+    arms = {}
+    for name, series in runs.items():
+        if series.q.shape[1] != 2:
+            arms.setdefault(name.rsplit('_', 1)[0] if name.endswith(('_hogan', '_adaptive')) else
+                            name.removesuffix('_force_cancel'), []).append(name)
+    for group, names in arms.items():
+        plan += [(f'fig_{group}_contact_force.png', lambda names=names, group=group: _arm_contact_force(
+                      runs, names, styles, predictions or {}, f'{group}: contact force, measured and predicted')),
+                 (f'fig_{group}_tracking.png', lambda names=names, group=group: _arm_tracking(
+                      runs, names, styles, f'{group}: tracking error')),
+                 (f'fig_{group}_torques.png', lambda names=names, group=group: _arm_torques(
+                      runs, names, styles, f'{group}: joint torques'))]
     written = []
     for filename, draw in plan:
         figure = draw()
@@ -498,5 +514,52 @@ def _overview(runs: dict[str, TimeSeries], styles: dict) -> Figure:
     ax.set_title(heading)
     figure.suptitle('Force-sensorless impedance control (Huang, Lee & Du, section 5): '
                     '2-link arm tracking a circle into a stiff wall', fontsize='large')
+    _figure_legend(figure, ncols=7)
+    return figure
+
+
+# ---------------------------------------------------------------------------------------------- other arms (issue 9)
+
+def _arm_contact_force(runs, names, styles, predictions, title) -> Figure:
+    figure = _new_figure((10.0, 5.5))
+    ax = figure.add_subplot(1, 1, 1)
+    for name in names:
+        series = runs[name]
+        ax.plot(series.t, series.normal_force, **styles[name])
+        predicted = predictions.get(name)
+        if predicted is not None:
+            ax.axhline(predicted, color=styles[name]['color'], linestyle=':', linewidth=1.0,
+                       label=f'{name}: predicted peak {predicted:.2f} N (target impedance, eq. 9/13)')
+        peak = float(np.max(series.normal_force))
+        ax.annotate(f'{peak:.2f} N', (series.t[int(np.argmax(series.normal_force))], peak),
+                    color=styles[name]['color'], textcoords='offset points', xytext=(6, 4))
+    _finish_time_axis(ax, runs[names[0]], 'force along the wall normal (N)')
+    figure.suptitle(title)
+    _figure_legend(figure, ncols=2)
+    return figure
+
+
+def _arm_tracking(runs, names, styles, title) -> Figure:
+    figure = _new_figure((10.0, 5.0))
+    ax = figure.add_subplot(1, 1, 1)
+    for name in names:
+        series = runs[name]
+        ax.semilogy(series.t, np.maximum(series.tracking_error * 1e3, ERROR_FLOOR_MM), **styles[name])
+    _finish_time_axis(ax, runs[names[0]], '$|x - x_d|$ (mm)')
+    figure.suptitle(title)
+    _figure_legend(figure, ncols=3)
+    return figure
+
+
+def _arm_torques(runs, names, styles, title) -> Figure:
+    figure = _new_figure((10.0, 2.6 * len(names) + 1.0))
+    for row, name in enumerate(names):
+        series = runs[name]
+        ax = figure.add_subplot(len(names), 1, row + 1)
+        for joint in range(series.torque.shape[1]):
+            ax.plot(series.t, series.torque[:, joint], linewidth=1.0, label=f'joint {joint + 1}' if row == 0 else None)
+        _finish_time_axis(ax, series, 'torque (N m)')
+        ax.set_title(styles[name]['label'], fontsize='medium')
+    figure.suptitle(title)
     _figure_legend(figure, ncols=7)
     return figure

@@ -188,7 +188,12 @@ def predict_contact_force(inertia, stiffness, arm: TwoLinkArm, reference, wall, 
 
 def predict_for_scenario(scenario, inertia=None) -> ContactForcePrediction:
     """``predict_contact_force`` with a Scenario's controller model, impedance, reference and wall; ``inertia``
-    overrides the scenario's M (scalar or (M_x, M_y)), for both laws."""
+    overrides the scenario's M (scalar or (M_x, M_y)), for both laws. A URDF scenario (any arm) takes the
+    integrated closed loop of fc_impedance.analysis.contact_prediction instead, and the closed form with Λ at the
+    initial posture."""
+    if scenario.uses_urdf:
+        return _predict_for_urdf_scenario(scenario if inertia is None else with_inertia(scenario, float(
+            np.atleast_1d(inertia)[0])))
     controller = scenario.controller
     q0, _ = scenario.initial_state()
     return predict_contact_force(
@@ -208,10 +213,40 @@ class MeasuredPeak:
     skipped: str | None = None
 
 
+def _predict_for_urdf_scenario(scenario) -> ContactForcePrediction:
+    from fc_impedance.analysis.contact_prediction import predict_peak_contact_force
+    robot = scenario.controller_robot()
+    wall = scenario.plane_wall()
+    q0, _ = scenario.initial_state()
+    state = robot.state(q0, np.zeros_like(q0))
+    normal = np.asarray(wall.normal)
+    mobility = float(normal @ state.jacobian[:3] @ np.linalg.solve(state.mass_matrix, state.jacobian[:3].T) @ normal)
+    path = scenario.pose_reference()
+    times = np.linspace(0.0, scenario.trajectory['period_s'], 400, endpoint=False)
+    depths = [float((path.sample_pose(t).position - np.asarray(wall.point)) @ normal) for t in times]
+    deepest = int(np.argmax(depths))
+    depth = max(depths[deepest], 0.0)
+    inertia_x = scenario.controller['impedance.inertia'][0]
+    stiffness_x = scenario.controller['impedance.stiffness'][0]
+    k_w = wall.stiffness
+    return ContactForcePrediction(
+        inertia=tuple(scenario.controller['impedance.inertia']),
+        force_n=predict_peak_contact_force(scenario, 'force_cancel'),
+        closed_form_n=float(force_cancel_quasi_static_force(inertia_x, stiffness_x, k_w, depth, mobility)),
+        hogan_n=predict_peak_contact_force(scenario, 'hogan'),
+        hogan_closed_form_n=float(hogan_quasi_static_force(stiffness_x, k_w, depth)),
+        time_s=float(times[deepest]), contact_point=tuple(path.sample_pose(times[deepest]).position.tolist()),
+        depth_m=depth, apparent_mass_kg=1.0 / mobility)
+
+
 def with_inertia(scenario, m_value: float, mode: str | None = None):
-    """A copy of ``scenario`` with impedance.inertia = [m, m] (and the controller mode ``mode``, if given)."""
+    """A copy of ``scenario`` with the translational target inertia m (impedance.inertia = [m, m], or m on the
+    position rows of a URDF task, the rotational rows kept) and the controller mode ``mode``, if given."""
     m_value = positive_float(m_value, 'target inertia M')
-    controller = {**scenario.controller, 'impedance.inertia': [m_value, m_value]}
+    inertia = list(scenario.controller['impedance.inertia'])
+    translations = 2 if len(inertia) == 2 else 3
+    inertia[:translations] = [m_value] * translations
+    controller = {**scenario.controller, 'impedance.inertia': inertia}
     if mode is not None:
         controller['mode'] = mode
     return replace(scenario, controller=controller)
@@ -227,7 +262,7 @@ def measured_peak_force(m_value: float, scenario, mode: str | None = None) -> Me
         scenario = load_scenario(scenario, check_stability=False)
     scenario = with_inertia(scenario, m_value, mode)
     mode = scenario.controller['mode']
-    scenario.law()  # validates the impedance (ImpedanceError is bad input, not a skip)
+    scenario.task_law() if scenario.uses_urdf else scenario.law()  # validates the impedance (not a skip)
     try:
         scenario.check_sampled_stability()
         series = run_scenario(scenario)
@@ -236,6 +271,6 @@ def measured_peak_force(m_value: float, scenario, mode: str | None = None) -> Me
                             f'unstable at {scenario.simulator["control_rate_hz"]:g} Hz (sampled-stability check)')
     except DivergenceError:
         return MeasuredPeak(m_value, mode, math.nan, math.nan, 'the run diverged')
-    magnitude = np.linalg.norm(series.wrench, axis=1)
+    magnitude = series.normal_force
     peak = int(np.argmax(magnitude))
     return MeasuredPeak(m_value, mode, float(magnitude[peak]), float(series.t[peak]))

@@ -22,7 +22,8 @@ def _sample_period(series: TimeSeries) -> float:
 def compute_metrics(series: TimeSeries) -> dict:
     """Metrics of one run as a JSON-ready dict."""
     error = series.tracking_error
-    in_contact = series.wrench[:, 0] > 0.0
+    normal_force = series.normal_force
+    in_contact = normal_force > 0.0
     free_after = (series.t > FREE_SPACE_AFTER_S) & ~in_contact
     first_contact = int(np.argmax(in_contact)) if in_contact.any() else len(series.t)
     index_0p1 = int(np.argmin(np.abs(series.t - 0.1)))
@@ -31,10 +32,11 @@ def compute_metrics(series: TimeSeries) -> dict:
         else (0.0 if not outside_band.size else float('nan'))
     metrics = {
         'mode': series.mode,
+        'joint_count': int(series.q.shape[1]),
         'samples': int(len(series.t)),
         'duration_s': float(series.t[-1] - series.t[0] + _sample_period(series)) if len(series.t) else 0.0,
         'peak_contact_force_n': float(np.max(np.linalg.norm(series.wrench, axis=1))),
-        'peak_tangential_force_n': float(np.max(np.abs(series.wrench[:, 1]))),
+        'peak_tangential_force_n': float(np.max(series.tangential_force)),
         'contact_duration_s': float(np.count_nonzero(in_contact) * _sample_period(series)),
         'first_contact_s': float(series.t[first_contact]) if in_contact.any() else float('nan'),
         'tracking_error_at_0p1s_m': float(error[index_0p1]),
@@ -50,7 +52,7 @@ def compute_metrics(series: TimeSeries) -> dict:
 
 def free_space_torque_agreement(first: TimeSeries, second: TimeSeries) -> float:
     """Largest relative torque difference between two runs before either touches the wall (paper: identical)."""
-    contact = (first.wrench[:, 0] > 0.0) | (second.wrench[:, 0] > 0.0)
+    contact = (first.normal_force > 0.0) | (second.normal_force > 0.0)
     end = int(np.argmax(contact)) if contact.any() else len(first.t)
     difference = np.abs(first.torque[:end] - second.torque[:end])
     scale = np.maximum(np.abs(first.torque[:end]), 1e-12)

@@ -229,6 +229,16 @@ def write_report(metrics: dict[str, dict], out_path: Path, figures: list[Path], 
         if len(sources) > 1:
             parts += [f'### {title}', '']
         parts += [_metrics_table(source_metrics), '']
+    arm_rows = _arm_table(metrics)
+    for title, arm_metrics in (extra.get('arm_sources') or {}).items():
+        rows = _arm_table(arm_metrics)
+        if rows:
+            arm_rows = (arm_rows + '\n\n' if arm_rows else '') + f'{title}:\n\n' + rows
+    if arm_rows:
+        parts += ['## Other arms: the target impedance against the measured contact force', '',
+                  'Hogan and force-cancel in task space (operational-space form, docs/task_space.md); predicted: '
+                  "the target impedance's own closed loop against the wall (eq. 9 / eq. 13 with Λ), required "
+                  'within 3 %.', '', arm_rows, '']
     parts += ['## Readings of the paper we had to choose', '']
     parts += [f'- {choice}' for choice in extra.get('choices') or DEFAULT_CHOICES]
     parts.append('')
@@ -315,3 +325,24 @@ def _format_value(value) -> str:
 
 def _row(cells: Sequence[str]) -> str:
     return '| ' + ' | '.join(str(cell).replace('|', r'\|') for cell in cells) + ' |'
+
+
+def _arm_table(metrics: dict) -> str:
+    """Markdown rows for the scenarios of arms other than the paper's (joint_count != 2); '' if there are none."""
+    names = [name for name, values in metrics.items() if not name.startswith('_')
+             and values.get('joint_count', 2) != 2]
+    if not names:
+        return ''
+    lines = [_row(['scenario', 'law', 'joints', 'engine', 'peak force (N)', 'predicted (N)', 'difference',
+                   'free-space RMS error (mm)', 'largest |torque| (N m)']),
+             _row(['---'] * 9)]
+    for name in names:
+        values = metrics[name]
+        predicted = values.get('predicted_peak_contact_force_n')
+        measured = values['peak_contact_force_n']
+        difference = f'{measured / predicted - 1:+.3%}' if predicted else '—'
+        lines.append(_row([name, values['mode'], str(values['joint_count']), values.get('engine', 'builtin'),
+                           f'{measured:.3f}', f'{predicted:.3f}' if predicted else '—', difference,
+                           f"{values['free_space_rms_error_m'] * 1e3:.3f}",
+                           ', '.join(f'{v:.1f}' for v in values['max_abs_torque_nm'])]))
+    return '\n'.join(lines)

@@ -25,6 +25,20 @@ class TimeSeries:
     h_hat: np.ndarray | None = None
     weights: np.ndarray | None = None
     wall_position_x: float = float('nan')
+    #: Unit normal of the wall in the coordinates of ``wrench`` (the paper's wall: +x).
+    wall_normal: tuple = (1.0, 0.0)
+
+    @property
+    def normal_force(self) -> np.ndarray:
+        """Force along the wall normal (N) per sample."""
+        normal = np.asarray(self.wall_normal, dtype=float)[:self.wrench.shape[1]]
+        return self.wrench @ normal
+
+    @property
+    def tangential_force(self) -> np.ndarray:
+        """|force across the wall normal| (N) per sample."""
+        normal = np.asarray(self.wall_normal, dtype=float)[:self.wrench.shape[1]]
+        return np.linalg.norm(self.wrench - np.outer(self.wrench @ normal, normal), axis=1)
 
     @property
     def tracking_error(self) -> np.ndarray:
@@ -41,11 +55,13 @@ class TimeSeries:
 
     def save_npz(self, path) -> None:
         arrays = {f.name: getattr(self, f.name) for f in fields(self) if isinstance(getattr(self, f.name), np.ndarray)}
-        np.savez(path, name=self.name, mode=self.mode, wall_position_x=self.wall_position_x, **arrays)
+        np.savez(path, name=self.name, mode=self.mode, wall_position_x=self.wall_position_x,
+                 wall_normal=np.asarray(self.wall_normal), **arrays)
 
     @classmethod
     def load_npz(cls, path) -> 'TimeSeries':
         with np.load(path) as data:
             values = {key: data[key] for key in data.files}
+        normal = values.pop('wall_normal', np.array([1.0, 0.0]))
         return cls(name=str(values.pop('name')), mode=str(values.pop('mode')),
-                   wall_position_x=float(values.pop('wall_position_x')), **values)
+                   wall_position_x=float(values.pop('wall_position_x')), wall_normal=tuple(normal.tolist()), **values)

@@ -8,9 +8,9 @@ from fc_impedance.core.errors import ImpedanceError
 from fc_impedance.core.validation import as_matrix
 
 
-def _spd(value, name: str) -> np.ndarray:
+def _spd(value, name: str, size: int) -> np.ndarray:
     try:
-        matrix = as_matrix(value, 2, 2, name)
+        matrix = as_matrix(value, size, size, name)
     except ValueError as error:
         raise ImpedanceError(str(error)) from None
     if not np.allclose(matrix, matrix.T, rtol=1e-12, atol=1e-12):
@@ -39,14 +39,29 @@ class TargetImpedance:
     stiffness: np.ndarray
 
     def __post_init__(self):
+        size = _as_matrix_or_diagonal(self.inertia).shape[0] if np.ndim(self.inertia) else 0
+        if size < 1:
+            raise ImpedanceError(f'target impedance M (inertia) must hold at least one value, got {self.inertia!r}')
         for name, label in (('inertia', 'M (inertia)'), ('damping', 'B (damping)'), ('stiffness', 'K (stiffness)')):
-            matrix = _spd(_as_matrix_or_diagonal(getattr(self, name)), f'target impedance {label}')
+            matrix = _spd(_as_matrix_or_diagonal(getattr(self, name)), f'target impedance {label}', size)
             matrix.setflags(write=False)
             object.__setattr__(self, name, matrix)
-        inertia_inv = np.linalg.inv(self.inertia)
-        object.__setattr__(self, 'inertia_inv', inertia_inv)
-        object.__setattr__(self, 'inertia_inv_damping', inertia_inv @ self.damping)
-        object.__setattr__(self, 'inertia_inv_stiffness', inertia_inv @ self.stiffness)
+        with np.errstate(over='ignore', invalid='ignore', divide='ignore'):
+            inertia_inv = np.linalg.inv(self.inertia)
+            ratios = (inertia_inv, inertia_inv @ self.damping, inertia_inv @ self.stiffness)
+        if not all(np.all(np.isfinite(ratio)) for ratio in ratios):
+            raise ImpedanceError(
+                f'target impedance overflows the float range: M^-1, M^-1 B or M^-1 K is not finite for M = '
+                f'{np.diag(self.inertia).tolist()}, B = {np.diag(self.damping).tolist()}, K = '
+                f'{np.diag(self.stiffness).tolist()}; give gains whose ratios stay far below 1e308')
+        object.__setattr__(self, 'inertia_inv', ratios[0])
+        object.__setattr__(self, 'inertia_inv_damping', ratios[1])
+        object.__setattr__(self, 'inertia_inv_stiffness', ratios[2])
+
+    @property
+    def dimension(self) -> int:
+        """Number of task coordinates."""
+        return self.inertia.shape[0]
 
     @classmethod
     def paper(cls) -> 'TargetImpedance':
@@ -55,7 +70,9 @@ class TargetImpedance:
 
     def error_dynamics_matrix(self) -> np.ndarray:
         """A_e of eq. (17): x_e' = A_e x_e for x_e = [e; e'] in free space."""
-        return np.block([[np.zeros((2, 2)), np.eye(2)], [-self.inertia_inv_stiffness, -self.inertia_inv_damping]])
+        size = self.dimension
+        return np.block([[np.zeros((size, size)), np.eye(size)],
+                         [-self.inertia_inv_stiffness, -self.inertia_inv_damping]])
 
     def natural_frequencies(self) -> np.ndarray:
         """Per-axis natural frequency sqrt(K/M) in rad/s (diagonal entries; exact for diagonal impedances)."""

@@ -114,8 +114,35 @@ def arm_parameter_specs(prefix: str, whose: str) -> list:
 JOINT_NAMES_SPEC = ParameterSpec('joint_names', ['joint1', 'joint2'],
                                  'joint names, in the order of the effort command (JointState is read by name)',
                                  read_only=True)
+def robot_parameter_specs(whose: str) -> list:
+    """The arm as a URDF (issue 9): empty robot_description and robot_description_file select the paper's closed-form
+    2-link arm (the ``model.*`` / ``arm.*`` parameters), the reference and fast path."""
+    return [
+        ParameterSpec('robot_description', '', f'{whose} URDF text (as ros2_control and robot_state_publisher take '
+                      "it); empty: robot_description_file, or the paper's closed-form arm if that is empty too",
+                      read_only=True),
+        ParameterSpec('robot_description_file', '', f'{whose} URDF file: package://pkg/path, an absolute path or one '
+                      'relative to the scenario file or this package', read_only=True),
+        ParameterSpec('base_frame', 'base_link', 'URDF frame the task coordinates (and the wall) are expressed in; '
+                      "fixed to the URDF's root", read_only=True),
+        ParameterSpec('tool_frame', 'tool0', 'URDF frame whose origin the impedance acts on', read_only=True),
+        ParameterSpec('locked_joints', ['*:0.0'], 'movable URDF joints not in joint_names, held at a position: '
+                      "entries 'name:position' (rad or m); '*' stands for every other one", read_only=True),
+    ]
+
+
 CONTROL_RATE_SPEC = ParameterSpec('control_rate_hz', 1000.0, 'control rate (Hz): one command per period',
                                   1.0, 100000.0, read_only=True)
+
+#: Real-time scheduling of a node's loop, as ros2_control's controller_manager offers it (its thread_priority,
+#: cpu affinity); shared by the simulator and the controller. Applied at start-up to the process's main thread.
+REALTIME_SCHEDULING_SPECS = [
+    ParameterSpec('realtime.sched_priority', 0, 'run the loop SCHED_FIFO at this priority (1-99); 0 leaves the '
+                  'default scheduler. A refusal by the OS (no CAP_SYS_NICE / rtprio limit) is a warning', 0, 99,
+                  read_only=True),
+    ParameterSpec('realtime.cpu', -1, 'pin the loop to this CPU (os.sched_setaffinity); -1 does not pin', -1, 4095,
+                  read_only=True),
+]
 
 CONTROLLER_SPECS = [
     ParameterSpec('mode', 'hogan', 'control law: hogan (eq. 10, needs /wall/wrench), force_cancel (eq. 12) or '
@@ -126,9 +153,24 @@ CONTROLLER_SPECS = [
     ParameterSpec('impedance.damping', [100.0, 100.0], 'target damping B, diagonal (N s/m)'),
     ParameterSpec('impedance.stiffness', [3000.0, 3000.0], 'target stiffness K, diagonal (N/m)'),
     *arm_parameter_specs('model', "controller's model of the arm:"),
+    *robot_parameter_specs("controller's model of the arm:"),
+    ParameterSpec('robot_description_topic', False, 'take the URDF from /robot_description (transient local, as '
+                  'robot_state_publisher publishes it) at start, in place of robot_description', read_only=True),
+    ParameterSpec('robot_description_timeout_s', 30.0, 'robot_description_topic: wall seconds to wait for the '
+                  'message before exiting with the reason', 0.1, 1e6, read_only=True),
+    ParameterSpec('task', 'planar_xy', 'task coordinates: planar_xy (the paper: x-y of the tool in the base frame), '
+                  'position (3-D translation) or pose (translation and rotation vector)',
+                  choices=('planar_xy', 'position', 'pose'), read_only=True),
+    ParameterSpec('nullspace.stiffness', 10.0, 'arms with more joints than task coordinates: posture stiffness in the '
+                  'null space of the task (N m/rad)', 0.0, 1e6),
+    ParameterSpec('nullspace.damping', 2.0, 'null-space posture damping (N m s/rad)', 0.0, 1e6),
+    ParameterSpec('nullspace.posture', [0.0], 'null-space posture (rad, one per joint); [0.0] alone with more '
+                  'joints: the first joint state of the episode', read_only=True),
     ParameterSpec('adaptive.gamma', 0.1, 'adaptation weighting Gamma = gamma I (larger is slower)', 1e-9, 1e9),
     ParameterSpec('adaptive.lyapunov_q', list(PAPER_LYAPUNOV_Q),
-                  'Q of A_e^T P + P A_e = -Q, 4x4 row-major, x_e = [ex, ey, ex\', ey\']'),
+                  'Q of A_e^T P + P A_e = -Q for x_e = [e; e\']: (2k)x(2k) row-major, or 3 values per task axis '
+                  '(position, cross, rate weights; k axes); paper: 4x4 for [ex, ey, ex\', ey\'] (left at the '
+                  "paper's on another task: its x-axis weights 20000, 3000, 600 on every axis)"),
     ParameterSpec('adaptive.basis_terms', 21, 'Fourier basis size beta (odd: constant + sin/cos pairs)', 1, 401,
                   read_only=True),
     ParameterSpec('adaptive.basis_period_s', 10.0, 'Fourier basis fundamental period (s); paper: not stated, '
@@ -139,6 +181,9 @@ CONTROLLER_SPECS = [
                   '[-30 ... 0])', read_only=True),
     ParameterSpec('adaptive.initial_weights_y', [50.0], 'leading entries of w2(0); the rest are 0 (paper: '
                   '[50 ... 0])', read_only=True),
+    *[ParameterSpec(f'adaptive.initial_weights_{axis}', [0.0], f'leading entries of the weight column of task '
+                    f'axis {axis} (task position or pose); the rest are 0', read_only=True)
+      for axis in ('z', 'rx', 'ry', 'rz')],
     ParameterSpec('adaptive.robustness', 'none', 'remedy for weight drift: none (the paper\'s law), sigma '
                   '(switching sigma-modification) or projection (onto |w_i| <= weight_bound)',
                   choices=('none', 'sigma', 'projection')),
@@ -159,10 +204,16 @@ CONTROLLER_SPECS = [
                   'commanding and reports stale until states return; 0 disables', 0.0, 1e6),
     ParameterSpec('joint_states.max_lead_s', 0.01, 'a joint state stamped further ahead of the clock than this (s; '
                   'at least 2 control periods) is rejected as a stamp jump', 0.0, 1e6),
-    ParameterSpec('joint_states.allow_extra_joints', False, 'accept joint states that name joints besides '
-                  'joint_names (else they are rejected as unknown names)'),
+    ParameterSpec('joint_states.allow_extra_joints', True, 'accept joint states that name joints besides '
+                  'joint_names (a shared /joint_states; else they are rejected as unknown names). A state with none '
+                  'of joint_names is ignored (counted), one with only some of them is rejected'),
     ParameterSpec('latency.check', True, 'compare the age of each joint state (clock - stamp) with the delay the '
                   'gains tolerate (sampled-stability check with delay) and go to the safe state beyond it'),
+    ParameterSpec('latency.window_steps', 20, 'the delay is judged by the mean age of this many last states, '
+                  'against the delay the gains tolerate (the stability analysis models a sustained delay; one late '
+                  'state is jitter); 1 judges every state alone', 1, 100_000),
+    ParameterSpec('latency.max_age_s', 0.02, 'one state older than this (s) goes to the safe state at once (a '
+                  'broken loop, not jitter); 0 disables', 0.0, 1e6),
     ParameterSpec('latency.recover_steps', 0, 'leave the latency safe state after this many consecutive states '
                   'young enough; 0: stay until the ~/reset_fault service is called', 0, 1_000_000_000),
     ParameterSpec('safe_state', 'hold', 'command in the safe state: hold (gravity of the model minus joint '
@@ -177,12 +228,20 @@ CONTROLLER_SPECS = [
                   '(else the fallback holds until ~/reset_fault or a change of mode)'),
     ParameterSpec('wrench_estimate.cutoff_hz', 50.0, 'low-pass cutoff of the sensorless wrench estimate published '
                   'on ~/wrench_estimate (Hz, below half the control rate)', 1e-3, 1e6),
+    *REALTIME_SCHEDULING_SPECS,
 ]
 
 TRAJECTORY_SPECS = [
     CONTROL_RATE_SPEC,  # publication rate on the wall clock when not on sim time
     ParameterSpec('kind', 'circle', 'reference shape: circle or fixed_point', choices=('circle', 'fixed_point')),
-    ParameterSpec('center', [0.8, 1.0], 'circle centre (m), or the point held by fixed_point'),
+    ParameterSpec('center', [0.8, 1.0], 'circle centre (m, base frame; 2 values: the x-y plane, 3: 3-D), or the point '
+                  'held by fixed_point'),
+    ParameterSpec('normal', [0.0, 0.0, 1.0], "normal of the circle's plane (3-D): the circle is centre + r (sin th u - "
+                  'cos th w), u = base x projected onto the plane, w = normal x u, th = 2 pi t / period + start_phase'),
+    ParameterSpec('orientation_rpy', [0.0, 0.0, 0.0], 'tool orientation to hold (roll, pitch, yaw in the base '
+                  'frame, rad; task pose only)'),
+    ParameterSpec('base_frame', 'base_link', 'frame of a 3-D reference (header.frame_id); a 2-value centre keeps the '
+                  "paper's plane message", read_only=True),
     ParameterSpec('radius', 0.2, 'circle radius (m)', 1e-6, 100.0),
     ParameterSpec('period_s', 10.0, 'time for one lap (s)', 1e-3, 1e6),
     ParameterSpec('start_phase', 0.0, 'phase at t = 0 (rad); 0 starts at the bottom, centre - [0, radius]',
@@ -191,6 +250,7 @@ TRAJECTORY_SPECS = [
                   'periods (and those before it that no earlier tick covered): the reference is at the controller '
                   'before the state it goes with, and the trajectory node is off the state -> command path',
                   1, 10, read_only=True),
+    *REALTIME_SCHEDULING_SPECS,
 ]
 
 
@@ -363,3 +423,126 @@ def reference_from_parameters(params: dict):
         return make_reference('fixed_point', position=params['center'])
     return make_reference('circle', center=params['center'], radius=params['radius'], period=params['period_s'],
                           start_phase=params['start_phase'])
+
+
+# ---- any arm from its URDF (issue 9) -----------------------------------------------------------------------------
+def uses_urdf(params: dict) -> bool:
+    """True when a node's parameters name a URDF (else: the paper's closed-form 2-link arm)."""
+    return bool(params['robot_description'].strip() or params['robot_description_file'].strip())
+
+
+def locked_positions_from_parameters(params: dict, robot_joints=None) -> dict:
+    """{name: position} from the 'name:position' entries of locked_joints ('*' = every other movable joint)."""
+    positions = {}
+    for entry in params['locked_joints']:
+        name, separator, value = str(entry).rpartition(':')
+        try:
+            number = float(value)
+        except ValueError:
+            number = math.nan
+        if not separator or not name or not math.isfinite(number):
+            raise ConfigurationError(f"locked_joints entries are 'name:position' with a finite position, got "
+                                     f'{entry!r}')
+        positions[name] = number
+    return positions
+
+
+def robot_from_parameters(params: dict, relative_to=None, gravity: float | None = None):
+    """RobotModel of a node's URDF parameters (controller: ``model.gravity``, simulator: ``arm.gravity``)."""
+    from fc_impedance.core.robot import RobotModel, read_description  # Pinocchio only where a URDF is used
+    text, source = read_description(params['robot_description'], params['robot_description_file'], relative_to)
+    positions = locked_positions_from_parameters(params)
+    joints = params['joint_names']
+    default = positions.pop('*', None)
+    robot = RobotModel(text, joints, params['base_frame'], params['tool_frame'], positions, source=source,
+                       gravity=9.81 if gravity is None else gravity)
+    if default is not None and default != 0.0:
+        others = {name: default for name in robot.locked_positions if name not in positions}
+        robot = RobotModel(text, joints, params['base_frame'], params['tool_frame'], {**positions, **others},
+                           source=source, gravity=robot.gravity)
+    return robot
+
+
+def task_impedance_from_parameters(params: dict, dimension: int) -> TargetImpedance:
+    values = [params[name] for name in ('impedance.inertia', 'impedance.damping', 'impedance.stiffness')]
+    for name, value in zip(('impedance.inertia', 'impedance.damping', 'impedance.stiffness'), values, strict=True):
+        if len(value) != dimension:
+            raise ConfigurationError(f"parameter {name} is the diagonal for the {dimension} coordinates of task "
+                                     f"{params['task']}: give {dimension} values, got {value!r}")
+    return TargetImpedance(*(np.asarray(value, dtype=float) for value in values))
+
+
+def task_lyapunov_q_from_parameters(params: dict, dimension: int) -> np.ndarray:
+    """(2k)×(2k) Q from the full row-major matrix or from 3 values per axis (position, cross, rate weights)."""
+    values = np.asarray(params['adaptive.lyapunov_q'], dtype=float)
+    size = 2 * dimension
+    if dimension != 2 and values.tolist() == PAPER_LYAPUNOV_Q:
+        # The default (the paper's 4x4) on another task: the paper's x-axis weights on every axis.
+        values = np.tile([PAPER_LYAPUNOV_Q[0], PAPER_LYAPUNOV_Q[2], PAPER_LYAPUNOV_Q[10]], dimension)
+    if values.size == size * size:
+        return values.reshape(size, size)
+    if values.size == 3 * dimension:
+        q_matrix = np.zeros((size, size))
+        for axis, (position, cross, rate) in enumerate(values.reshape(dimension, 3)):
+            q_matrix[axis, axis], q_matrix[dimension + axis, dimension + axis] = position, rate
+            q_matrix[axis, dimension + axis] = q_matrix[dimension + axis, axis] = cross
+        return q_matrix
+    raise ConfigurationError(f'parameter adaptive.lyapunov_q needs {size * size} values ({size}x{size} row-major) or '
+                             f'{3 * dimension} (3 per task axis) for task {params["task"]}, got {values.size}')
+
+
+def task_initial_weights_from_parameters(params: dict, axes) -> np.ndarray:
+    terms = params['adaptive.basis_terms']
+    weights = np.zeros((terms, len(axes)))
+    for column, axis in enumerate(axes):
+        leading = params[f'adaptive.initial_weights_{axis}']
+        if len(leading) > terms:
+            raise ConfigurationError(f'parameter adaptive.initial_weights_{axis} has {len(leading)} entries but the '
+                                     f'basis has only {terms}')
+        weights[:len(leading), column] = leading
+    return weights
+
+
+def task_law_from_parameters(params: dict, robot, mode: str | None = None):
+    """The task-space law named by ``mode`` (default: the ``mode`` parameter) for ``robot`` (a RobotModel)."""
+    from fc_impedance.core.task_laws import (
+        PostureImpedance,
+        TaskAdaptiveLaw,
+        TaskForceCancelLaw,
+        TaskHoganLaw,
+    )
+    from fc_impedance.core.task_space import TaskSpace
+    mode = check_mode(params['mode'] if mode is None else mode)
+    task = TaskSpace(params['task'])
+    impedance = task_impedance_from_parameters(params, task.dimension)
+    singularity = SingularityDamping(params['singularity.threshold'], params['singularity.max_damping'])
+    posture_values = params['nullspace.posture']
+    posture = PostureImpedance(params['nullspace.stiffness'], params['nullspace.damping'],
+                               None if posture_values == [0.0] and robot.dof > 1 else tuple(posture_values))
+    if mode == 'hogan':
+        return TaskHoganLaw(robot, task, impedance, singularity, posture)
+    if mode == 'force_cancel':
+        return TaskForceCancelLaw(robot, task, impedance, singularity, posture)
+    basis = FourierBasis(params['adaptive.basis_terms'], params['adaptive.basis_period_s'],
+                         params['adaptive.basis_constant'])
+    robustness = AdaptiveRobustness(params['adaptive.robustness'], params['adaptive.weight_bound'],
+                                    params['adaptive.sigma'])
+    return TaskAdaptiveLaw(robot, task, impedance, basis, params['adaptive.gamma'],
+                           task_lyapunov_q_from_parameters(params, task.dimension),
+                           task_initial_weights_from_parameters(params, task.axes), robustness, singularity, posture)
+
+
+def pose_reference_from_parameters(params: dict):
+    """A 3-D reference (PoseReference) from trajectory parameters; a 2-value centre lies in the plane z = 0."""
+    from fc_impedance.core.reference import CirclePath3D, FixedPath3D, PoseReference
+    from fc_impedance.core.task_space import rotation_from_rpy
+    center = list(params['center'])
+    if len(center) == 2:
+        center.append(0.0)
+    if len(center) != 3:
+        raise ConfigurationError(f'parameter center needs 2 or 3 values, got {params["center"]!r}')
+    rotation = rotation_from_rpy(params['orientation_rpy'])
+    if params['kind'] == 'fixed_point':
+        return PoseReference(FixedPath3D(center), rotation)
+    return PoseReference(CirclePath3D(center, params['normal'], params['radius'], params['period_s'],
+                                      params['start_phase']), rotation)

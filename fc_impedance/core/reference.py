@@ -76,3 +76,58 @@ def make_reference(kind: str, **parameters) -> Reference:
         return FixedPointReference(parameters.get('position', parameters.get('center')))
     raise ConfigurationError(f"unknown reference kind {kind!r}; use 'circle' or 'fixed_point'")
 
+
+
+# ---- 3-D references for any arm (task spaces of fc_impedance.core.task_space) -----------------------------------
+def _pose_sample(position, velocity, acceleration, rotation):
+    from fc_impedance.core.task_space import PoseSample  # task_space imports Pinocchio; the 2-D path needs none
+    return PoseSample(position, velocity, acceleration, rotation)
+
+
+class PoseReference:
+    """A tool position path in 3-D with an orientation held: ``sample_pose(t)`` gives a PoseSample."""
+
+    def __init__(self, path, rotation=None):
+        self.path = path
+        self.rotation = np.eye(3) if rotation is None else np.asarray(rotation, dtype=float)
+
+    def sample_pose(self, t: float):
+        position, velocity, acceleration = self.path(float(t))
+        return _pose_sample(position, velocity, acceleration, self.rotation)
+
+
+class CirclePath3D:
+    """p = c + r (sin th u - cos th w), th = w t + phase: the paper's circle (c, r, phase) in the plane normal to n.
+
+    u is the base frame's x axis projected onto the plane (its y axis if x is normal to it), w = n × u. For the
+    paper's plane (n = z) u = x and w = y, so this is CircleReference with z = 0."""
+
+    def __init__(self, center, normal, radius, period, start_phase=0.0):
+        self.center = as_vector(center, 3, 'reference center')
+        normal = as_vector(normal, 3, 'reference normal')
+        if np.linalg.norm(normal) < 1e-9:
+            raise ConfigurationError(f'reference normal must not be zero, got {normal.tolist()}')
+        normal = normal / np.linalg.norm(normal)
+        axis = np.array([1.0, 0.0, 0.0]) - normal[0] * normal
+        if np.linalg.norm(axis) < 1e-6:
+            axis = np.array([0.0, 1.0, 0.0]) - normal[1] * normal
+        self.u = axis / np.linalg.norm(axis)
+        self.w = np.cross(normal, self.u)
+        self.normal = normal
+        planar = CircleReference((0.0, 0.0), radius, period, start_phase)
+        self.radius, self.period, self.start_phase, self.omega = (planar.radius, planar.period, planar.start_phase,
+                                                                  planar.omega)
+        self._planar = planar
+
+    def __call__(self, t):
+        a, b, va, vb, aa, ab = self._planar.sample_scalars(t)
+        u, w = self.u, self.w
+        return self.center + a * u + b * w, va * u + vb * w, aa * u + ab * w
+
+
+class FixedPath3D:
+    def __init__(self, position):
+        self.position = as_vector(position, 3, 'reference position')
+
+    def __call__(self, t):
+        return self.position, np.zeros(3), np.zeros(3)

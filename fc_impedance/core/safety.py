@@ -7,6 +7,8 @@ and, when ``max_rate`` > 0, limits the change per period to max_rate · dt.
 
 import math
 
+import numpy as np
+
 from fc_impedance.core.errors import NonFiniteError
 from fc_impedance.core.validation import as_vector, non_negative_float
 
@@ -43,3 +45,36 @@ class EffortLimiter:
         self.saturation_count += self.saturated
         self.previous = (out1, out2)
         return out1, out2
+
+
+class JointEffortLimiter:
+    """EffortLimiter for any number of joints, over arrays: |tau_i| <= limits[i], optional rate limit."""
+
+    def __init__(self, limits, max_rate: float = 0.0):
+        limits = np.asarray(limits, dtype=float)
+        if limits.ndim != 1 or limits.size == 0 or not np.all(np.isfinite(limits)) or (limits <= 0.0).any():
+            raise NonFiniteError(f'effort limits must be finite and > 0 N m, one per joint, got {limits.tolist()}')
+        self.limits = limits
+        self.max_rate = non_negative_float(max_rate, 'max effort rate')
+        self.previous = None
+        self.saturated = False
+        self.saturation_count = 0
+
+    def reset(self) -> None:
+        self.previous = None
+
+    def limit_array(self, tau, dt: float) -> np.ndarray:
+        """The command to send for the law's tau; raises NonFiniteError if the law produced NaN/inf."""
+        tau = np.asarray(tau, dtype=float)
+        if tau.shape != self.limits.shape:
+            raise NonFiniteError(f'the law produced {tau.size} torques for {self.limits.size} joints')
+        if not np.all(np.isfinite(tau)):
+            raise NonFiniteError(f'the control law produced a non-finite torque {tau.tolist()}; not sent')
+        out = np.clip(tau, -self.limits, self.limits)
+        if self.max_rate > 0.0 and self.previous is not None:
+            step = self.max_rate * dt
+            out = np.clip(out, self.previous - step, self.previous + step)
+        self.saturated = bool(np.any(out != tau))
+        self.saturation_count += self.saturated
+        self.previous = out
+        return out

@@ -78,13 +78,13 @@ def sampled_stability(impedance, period: float, delay_steps: int = 0, wall_stiff
     cases = [('free space', 0.0)] + ([('contact', float(wall_stiffness))] if wall_stiffness > 0.0 else [])
     for axis in range(len(inertia)):
         for label, k_w in cases:
-            if axis == 1 and k_w > 0.0:
-                continue  # the wall acts along x only
+            if axis >= 1 and k_w > 0.0:
+                continue  # the wall acts along x only (the first task axis)
             force_gain = (1.0 / apparent_mass - 1.0 / inertia[axis]) if force_feedback else 0.0
             radius = _axis_radius(inertia[axis], damping[axis], stiffness[axis], period, k_w, apparent_mass,
                                   force_gain, delay_steps)
             if radius > worst[0]:
-                worst = (radius, f"{'xy'[axis]} axis, {label}")
+                worst = (radius, f"{('x', 'y', 'z', 'rx', 'ry', 'rz')[axis]} axis, {label}")
     return SampledStability(*worst, period=float(period))
 
 

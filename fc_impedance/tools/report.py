@@ -44,7 +44,7 @@ def series_from_bag(bag: Path):
     if scenario is None:
         return timeseries_from_bag(bag, name=bag.name)
     series = timeseries_from_bag(bag, name=bag.name, mode=scenario.controller['mode'], arm=scenario.plant_arm(),
-                                 wall_position_x=scenario.simulator['wall.position_x'])
+                                 wall_position_x=scenario.simulator['wall.point'][0])
     return series.head(scenario.steps)
 
 
@@ -82,6 +82,8 @@ def parse_args(argv):
     parser.add_argument('--out', type=Path, default=Path('runs/report'), help='output directory (created)')
     parser.add_argument('--offline', type=Path, default=None,
                         help='fc-reproduce output folder to compare against (its metrics.json)')
+    parser.add_argument('--mujoco', type=Path, default=None, metavar='DIR',
+                        help='fc-reproduce --engine mujoco output: its metrics become a "MuJoCo" column')
     parser.add_argument('--tolerance', type=float, default=1e-6,
                         help='largest accepted relative difference offline vs graph (default 1e-6)')
     parser.add_argument('--no-figures', action='store_true', help='skip the PNG figures')
@@ -124,6 +126,20 @@ def main(argv=None) -> int:
                      'ROS graph (bags)': graph_extra.get('free_space_torque_agreement')}
         extra = {'free_space_torque_agreement': {k: v for k, v in agreement.items() if v is not None}}
         differences = relative_differences(offline, graph)
+        extra['arm_sources'] = {'offline runner': _others(json.loads(metrics_file.read_text()))}
+    if args.mujoco is not None:
+        mujoco_file = args.mujoco / 'metrics.json'
+        if not mujoco_file.is_file():
+            raise UsageError(f'{mujoco_file} does not exist; run fc-reproduce --engine mujoco --out {args.mujoco} '
+                             'first')
+        mujoco_all = json.loads(mujoco_file.read_text())
+        mujoco_extra = mujoco_all.pop('_comparisons', {})
+        columns = dict(columns or {'ROS graph (bags)': graph})
+        columns['MuJoCo (offline)'] = {name: mujoco_all[name] for name in graph if name in mujoco_all}
+        if isinstance(extra.get('free_space_torque_agreement'), dict) and \
+                mujoco_extra.get('free_space_torque_agreement') is not None:
+            extra['free_space_torque_agreement']['MuJoCo (offline)'] = mujoco_extra['free_space_torque_agreement']
+        extra.setdefault('arm_sources', {})['MuJoCo (offline)'] = _others(mujoco_all)
     document = {**graph, '_comparisons': {**graph_extra, 'offline_vs_graph_relative_difference': differences}}
     (out / 'metrics.json').write_text(json.dumps(document, indent=2, sort_keys=True) + '\n')
 
@@ -147,6 +163,12 @@ def main(argv=None) -> int:
         print(f'offline vs ROS graph, {name}: largest relative difference {difference:.2e} ({verdict})')
     print(f'report: {report}')
     return 1 if any(d > args.tolerance for d in differences.values()) else 0
+
+
+def _others(metrics: dict) -> dict:
+    """The scenarios of arms other than the paper's in a metrics.json (for the report's arm table)."""
+    return {name: values for name, values in metrics.items()
+            if not name.startswith('_') and isinstance(values, dict) and values.get('joint_count', 2) != 2}
 
 
 if __name__ == '__main__':

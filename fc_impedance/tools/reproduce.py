@@ -15,32 +15,55 @@ from pathlib import Path
 
 from fc_impedance.analysis.metrics import compute_metrics, free_space_torque_agreement
 from fc_impedance.tools.cli import default_config_dir, exits_cleanly, scenario_files
+from fc_sim.core.engine import ENGINES
 from fc_sim.core.runner import run_scenario
 from fc_sim.core.scenario import load_scenario
 
 
-def _run_one(path: str):
-    """Worker: load, validate and run one scenario file; returns (name, TimeSeries, seconds)."""
+def _run_one(job):
+    """Worker: load, validate and run one scenario file; returns (name, TimeSeries, seconds, prediction)."""
+    path, engine = job
     start = time.perf_counter()
-    series = run_scenario(load_scenario(path))
-    return series.name, series, time.perf_counter() - start
+    scenario = load_scenario(path)
+    series = run_scenario(scenario, engine=engine)
+    return series.name, series, time.perf_counter() - start, predicted_peak(scenario)
 
 
-def run_all(paths, jobs: int, say=print) -> dict:
-    """Run scenario files, ``jobs`` at a time; returns {name: TimeSeries} in the order of ``paths``."""
+def predicted_peak(scenario) -> float | None:
+    """The target impedance's own prediction of the peak contact force (hogan, force_cancel; else None).
+
+    The paper's closed-form arm: the quasi-static prediction of fc_impedance.analysis.inertia_tuning (within 0.01 %
+    of the simulated peak); any URDF arm: the integrated closed loop of eq. 9 / 13 (analysis.contact_prediction)."""
+    mode = scenario.controller['mode']
+    if mode not in ('hogan', 'force_cancel'):
+        return None
+    if scenario.uses_urdf:
+        from fc_impedance.analysis.contact_prediction import predict_peak_contact_force
+        return predict_peak_contact_force(scenario)
+    from fc_impedance.analysis.inertia_tuning import predict_for_scenario
+    prediction = predict_for_scenario(scenario)
+    return prediction.hogan_n if mode == 'hogan' else prediction.force_n
+
+
+def run_all(paths, jobs: int, say=print, engine: str | None = None, predictions: dict | None = None) -> dict:
+    """Run scenario files, ``jobs`` at a time; returns {name: TimeSeries} in the order of ``paths``.
+
+    ``engine`` overrides each scenario's simulator engine; ``predictions`` (a dict) receives the predicted peaks."""
     for path in paths:  # validate everything before starting any work, so a typo fails in milliseconds
         load_scenario(path)
     results = {}
+    predictions = {} if predictions is None else predictions
+    jobs_list = [(str(path), engine) for path in paths]
     if jobs <= 1 or len(paths) == 1:
-        outputs = map(_run_one, map(str, paths))
-        for name, series, seconds in outputs:
+        outputs = map(_run_one, jobs_list)
+        for name, series, seconds, predicted in outputs:
             say(f'  done  {name:<24} {series.t[-1] + series.t[1]:5.1f} s simulated in {seconds:5.2f} s')
-            results[name] = series
+            results[name], predictions[name] = series, predicted
     else:
         with ProcessPoolExecutor(max_workers=jobs, mp_context=get_context('fork')) as pool:
-            for name, series, seconds in pool.map(_run_one, map(str, paths)):
+            for name, series, seconds, predicted in pool.map(_run_one, jobs_list):
                 say(f'  done  {name:<24} {series.t[-1] + series.t[1]:5.1f} s simulated in {seconds:5.2f} s')
-                results[name] = series
+                results[name], predictions[name] = series, predicted
     return {path.stem: results[path.stem] for path in paths}
 
 
@@ -61,6 +84,8 @@ def parse_args(argv):
                         help='run only this scenario (file stem); repeatable')
     parser.add_argument('--jobs', type=int, default=min(3, os.cpu_count() or 1), help='parallel runs')
     parser.add_argument('--no-figures', action='store_true', help='skip the PNG figures (faster)')
+    parser.add_argument('--engine', choices=ENGINES, default=None,
+                        help="plant engine for every scenario (default: each scenario's simulator engine)")
     return parser.parse_args(argv)
 
 
@@ -70,12 +95,17 @@ def main(argv=None) -> int:
     start = time.perf_counter()
     paths = scenario_files(args.config_dir or default_config_dir(), args.scenarios)
     print(f'fc-reproduce: {len(paths)} scenario(s) from {paths[0].parent}, {args.jobs} job(s)')
-    runs = run_all(paths, max(1, args.jobs))
+    predictions = {}
+    runs = run_all(paths, max(1, args.jobs), engine=args.engine, predictions=predictions)
     simulated = time.perf_counter() - start
 
     out = args.out
     (out / 'series').mkdir(parents=True, exist_ok=True)
     metrics = {name: compute_metrics(series) for name, series in runs.items()}
+    for name, values in metrics.items():
+        values['engine'] = args.engine or load_scenario(paths[[p.stem for p in paths].index(name)]).simulator['engine']
+        if predictions.get(name) is not None:
+            values['predicted_peak_contact_force_n'] = predictions[name]
     extras = comparison_extras(runs)
     document = {**metrics, '_comparisons': extras} if extras else metrics
     (out / 'metrics.json').write_text(json.dumps(document, indent=2, sort_keys=True) + '\n')
@@ -85,7 +115,7 @@ def main(argv=None) -> int:
     figures = []
     if not args.no_figures:
         from fc_impedance.analysis.figures import write_figures  # matplotlib is slow to import: only when needed
-        figures = write_figures(runs, out / 'figures')
+        figures = write_figures(runs, out / 'figures', predictions)
     from fc_impedance.analysis.report import format_claims_table, write_report
     report = write_report(metrics, out / 'report.md', figures, extra=extras)
     total = time.perf_counter() - start

@@ -23,6 +23,8 @@ from fc_impedance.tools.cli import UsageError, default_config_dir, exits_cleanly
 from fc_sim.core.scenario import load_scenario
 
 DEFAULT_INERTIAS = (0.05, 0.1, 0.15, 0.2, 0.3)
+#: Defaults for the 7-joint Panda scenarios (apparent mass along the wall normal about 1 kg).
+DEFAULT_ARM_INERTIAS = (0.25, 0.5, 1.0, 2.0)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -34,14 +36,16 @@ class _Parser(argparse.ArgumentParser):
 
 def parse_args(argv):
     parser = _Parser(prog='fc-tune-inertia', description=__doc__.splitlines()[0])
-    parser.add_argument('--inertia', type=float, nargs='+', default=list(DEFAULT_INERTIAS), metavar='M',
-                        help='target inertias to tabulate, kg (M = m I); default: %(default)s')
+    parser.add_argument('--inertia', type=float, nargs='+', default=None, metavar='M',
+                        help='target inertias to tabulate, kg (M = m I on the translations); default: '
+                             f'{list(DEFAULT_INERTIAS)} for the paper\'s arm, {list(DEFAULT_ARM_INERTIAS)} for a URDF '
+                             'arm')
     parser.add_argument('--out', type=Path, default=Path('runs/tune_inertia'), help='output directory (created)')
     parser.add_argument('--scenario', default='case1_force_cancel', metavar='NAME',
                         help='scenario file stem in the config directory (run as force-cancel and as Hogan)')
     parser.add_argument('--config-dir', type=Path, default=None, help='scenario directory (default: config/)')
     args = parser.parse_args(argv)
-    bad = [value for value in args.inertia if not (math.isfinite(value) and value > 0.0)]
+    bad = [value for value in args.inertia or () if not (math.isfinite(value) and value > 0.0)]
     if bad:
         raise UsageError(f'--inertia values must be positive numbers (kg), got {bad}')
     return args
@@ -145,7 +149,8 @@ def main(argv=None) -> int:
     args = parse_args(argv)
     (path,) = scenario_files(args.config_dir or default_config_dir(), [args.scenario])
     scenario = load_scenario(path, check_stability=False)
-    rows = tabulate(scenario, args.inertia)
+    inertias = args.inertia or (DEFAULT_ARM_INERTIAS if scenario.uses_urdf else DEFAULT_INERTIAS)
+    rows = tabulate(scenario, inertias)
     first = rows[0]
     print(f"fc-tune-inertia: {scenario.name} ({path}); K_x = {scenario.controller['impedance.stiffness'][0]:g} N/m, "
           f"k_w = {scenario.wall().stiffness:g} N/m, depth {first['depth_m']:.4f} m, apparent mass "

@@ -10,6 +10,7 @@ from fc_impedance.core.parameters import (
     CONTROL_RATE_SPEC,
     CONTROLLER_SPECS,
     JOINT_NAMES_SPEC,
+    REALTIME_SCHEDULING_SPECS,
     TRAJECTORY_SPECS,
     ParameterSpec,
     arm_from_parameters,
@@ -18,11 +19,17 @@ from fc_impedance.core.parameters import (
     impedance_from_parameters,
     law_from_parameters,
     load_parameter_file,
+    pose_reference_from_parameters,
     reference_from_parameters,
     resolve_parameters,
+    robot_from_parameters,
+    robot_parameter_specs,
+    task_law_from_parameters,
+    uses_urdf,
 )
 from fc_impedance.core.sampling import require_sampled_stability
-from fc_sim.core.contact import Wall
+from fc_sim.core.contact import PlaneWall, Wall
+from fc_sim.core.engine import ENGINES
 
 SIMULATOR_SPECS = [
     CONTROL_RATE_SPEC,
@@ -35,9 +42,24 @@ SIMULATOR_SPECS = [
     *arm_parameter_specs('arm', 'true (simulated) arm:'),
     ParameterSpec('max_joint_speed', 10.0, 'a joint faster than this (rad/s) stops the run as diverged',
                   1e-3, 1e6),
-    ParameterSpec('wall.position_x', 0.95, 'the wall is the plane x = position_x (m)', -100.0, 100.0),
+    ParameterSpec('engine', 'builtin', 'plant engine: builtin (Pinocchio ABA + RK4 substeps; the closed form for the '
+                  "paper's arm) or mujoco", choices=ENGINES, read_only=True),
+    *robot_parameter_specs('true (simulated) arm:'),
+    ParameterSpec('contact_offset', [0.0, 0.0, 0.0], "the tool's contact point: offset from tool_frame's origin in "
+                  'its axes (m)', read_only=True),
+    ParameterSpec('wall.point', [0.95, 0.0, 0.0], 'a point of the wall plane (m, base frame)', read_only=True),
+    ParameterSpec('wall.normal', [1.0, 0.0, 0.0], 'wall normal (base frame), pointing from free space into the wall',
+                  read_only=True),
     ParameterSpec('wall.stiffness', 5.0e4, 'wall stiffness (N/m)', 0.0, 1e9),
     ParameterSpec('wall.damping', 0.0, 'wall damping (N s/m)', 0.0, 1e7),
+    ParameterSpec('wall.friction', 0.0, 'Coulomb friction coefficient of the wall (mujoco only; the builtin wall is '
+                  'smooth)', 0.0, 10.0, read_only=True),
+    ParameterSpec('joint_armature', [0.0], 'mujoco: rotor inertia per joint (kg m^2; one value for all) that the '
+                  "controller's URDF model does not know", read_only=True),
+    ParameterSpec('joint_damping', [0.0], 'mujoco: viscous joint damping per joint (N m s/rad; one value for all)',
+                  read_only=True),
+    ParameterSpec('joint_friction', [0.0], 'mujoco: dry joint friction per joint (N m; one value for all)',
+                  read_only=True),
     # How the simulator node keeps time (the offline runner ignores these).
     ParameterSpec('timing', 'lockstep', 'lockstep: advance only when the command for the current step has arrived '
                   '(deterministic, needs publish_clock); realtime: step on a wall-clock timer, hold the last command',
@@ -49,12 +71,25 @@ SIMULATOR_SPECS = [
     ParameterSpec('startup_timeout_s', 60.0, 'wall seconds to wait for a controller to be matched on /joint_states '
                   'and /effort_controller/commands before failing; 0 waits forever', 0.0, 1e6),
     ParameterSpec('command_timeout_s', 0.02, 'realtime: a command older than this (wall s) is stale; the simulator '
-                  'then applies zero torque and reports it, once per timeout episode', 1e-4, 1e3),
+                  'then applies command_fallback and reports it, once per timeout episode', 1e-4, 1e3),
+    ParameterSpec('command_fallback', 'hold', 'realtime, commands stale: hold (gravity of the plant\'s own model '
+                  'minus joint damping, as a real arm\'s controller holds it), position (also a joint spring to the '
+                  'posture where commands stopped) or zero (no torque, only on request)',
+                  choices=('hold', 'position', 'zero')),
+    ParameterSpec('command_fallback_damping', 2.0, 'joint damping of the hold and position fallbacks (N m s/rad)',
+                  0.0, 1e6),
+    ParameterSpec('command_fallback_stiffness', 50.0, 'joint stiffness of the position fallback (N m/rad)',
+                  0.0, 1e6),
+    ParameterSpec('realtime_warmup_s', 0.1, 'realtime: the first this many seconds of sim time step as in lockstep '
+                  '(each step on its command), then the wall-clock timer takes over: the first messages between '
+                  'processes take milliseconds, and a command held that long in the stiff initial transient '
+                  '(50 mm of error) makes the plant diverge within 10 ms; 0: the timer from step 0', 0.0, 1e6),
     ParameterSpec('wait_for_subscribers', 1, 'start (step 0) only once /joint_states has this many matched '
                   'subscriptions: 1 for the controller, one more for each observer in another process that must see '
                   'the run from its first step (a recorder, a test)', 1, 1000),
     ParameterSpec('exit_when_finished', True, 'the simulator executable exits (code 0) once duration_s is reached; '
                   'in-process bring-up stops on the finished flag instead'),
+    *REALTIME_SCHEDULING_SPECS,
 ]
 
 NODE_NAMES = ('simulator', 'impedance_controller', 'trajectory')
@@ -68,6 +103,7 @@ class Scenario:
     simulator: dict
     controller: dict
     trajectory: dict
+    path: Path | None = None
 
     @property
     def control_period(self) -> float:
@@ -83,9 +119,65 @@ class Scenario:
     def controller_arm(self):
         return arm_from_parameters(self.controller, 'model')
 
+    @property
+    def uses_urdf(self) -> bool:
+        """True when the controller's model is a URDF (the generic, n-joint path); else the paper's closed form."""
+        return uses_urdf(self.controller)
+
+    @property
+    def folder(self):
+        return self.path.parent if self.path is not None else None
+
+    def plane_wall(self) -> PlaneWall:
+        return plane_wall_from_parameters(self.simulator)
+
     def wall(self) -> Wall:
-        return Wall(self.simulator['wall.position_x'], self.simulator['wall.stiffness'],
-                    self.simulator['wall.damping'])
+        """The paper's wall x = const of the closed-form path (wall.normal must be +x there)."""
+        plane = self.plane_wall()
+        if not np.allclose(plane.normal, (1.0, 0.0, 0.0)):
+            raise ConfigurationError(f"the paper's closed-form arm needs the wall normal [1, 0, 0] (a wall x = const), "
+                                     f'got {list(plane.normal)}; give a robot_description_file for other walls')
+        return Wall(plane.point[0], plane.stiffness, plane.damping)
+
+    def controller_robot(self):
+        """RobotModel of the controller's URDF (the generic path)."""
+        return robot_from_parameters(self.controller, self.folder, self.controller['model.gravity'])
+
+    def plant_robot(self):
+        """RobotModel of the simulator's URDF: its own instance (the plant's model may differ from the controller's).
+        Without a URDF of its own the simulator takes the controller's."""
+        params = self.simulator if uses_urdf(self.simulator) else {**self.simulator, **{
+            name: self.controller[name] for name in ('robot_description', 'robot_description_file', 'base_frame',
+                                                     'tool_frame', 'locked_joints')}}
+        return robot_from_parameters(params, self.folder, self.simulator['arm.gravity'])
+
+    def task_law(self, robot=None):
+        return task_law_from_parameters(self.controller, self.controller_robot() if robot is None else robot)
+
+    def pose_reference(self):
+        return pose_reference_from_parameters(self.trajectory)
+
+    def joint_effort_limiter(self):
+        from fc_impedance.core.safety import JointEffortLimiter
+        limits = self.controller['effort_limits']
+        joints = len(self.controller['joint_names'])
+        if len(limits) not in (1, joints):
+            raise ConfigurationError(f'parameter effort_limits needs one limit per joint ({joints} values) or one for '
+                                     f'all, got {limits!r}')
+        try:
+            return JointEffortLimiter(np.broadcast_to(np.asarray(limits, dtype=float), (joints,)).copy(),
+                                      self.controller['max_effort_rate'])
+        except ValueError as error:
+            raise ConfigurationError(str(error)) from None
+
+    def plant(self, engine: str | None = None, substeps: int | None = None):
+        """A fresh engine (fc_sim.core.engine.Plant) at the scenario's initial state. Without a URDF of its own the
+        simulator takes the controller's (the paper's closed-form scenarios: the paper's URDF on MuJoCo)."""
+        sim = self.simulator
+        if not uses_urdf(sim) and self.uses_urdf:
+            sim = {**sim, **{name: self.controller[name] for name in ('robot_description', 'robot_description_file',
+                                                                      'base_frame', 'tool_frame', 'locked_joints')}}
+        return plant_from_parameters(sim, self.folder, engine, substeps)
 
     def law(self):
         return law_from_parameters(self.controller)
@@ -99,13 +191,17 @@ class Scenario:
     def initial_state(self):
         q0 = np.asarray(self.simulator['initial_positions'], dtype=float)
         dq0 = np.asarray(self.simulator['initial_velocities'], dtype=float)
+        joints = len(self.simulator['joint_names'])
         for name, value in (('initial_positions', q0), ('initial_velocities', dq0)):
-            if value.shape != (2,):
-                raise ConfigurationError(f'simulator parameter {name} needs 2 values, got {value.tolist()}')
+            if value.shape != (joints,):
+                raise ConfigurationError(f'simulator parameter {name} needs {joints} values (one per joint), got '
+                                         f'{value.tolist()}')
         return q0, dq0
 
     def check_sampled_stability(self):
         """Refuse a control rate too slow for the impedance (UnstableSamplingError), for the law of this mode."""
+        if self.uses_urdf:
+            return self._check_task_sampled_stability()
         arm = self.controller_arm()
         reference, wall, period = self.reference(), self.wall(), self.trajectory['period_s']
         mode = self.controller['mode']
@@ -118,6 +214,60 @@ class Scenario:
             wall_stiffness=self.controller['stability.contact_stiffness'],
             apparent_mass=contact_apparent_mass(arm, reference, wall, period),
             force_feedback=mode == 'hogan', law_inertia=law_inertia)
+
+
+    def _check_task_sampled_stability(self):
+        """The generic path: apparent masses from Λ at the initial posture (along the wall normal for contact)."""
+        robot = self.controller_robot()
+        law = self.task_law(robot)
+        q0, _ = self.initial_state()
+        state = robot.state(q0, np.zeros_like(q0))
+        jacobian = state.jacobian[law.task.rows]
+        mobility = jacobian @ np.linalg.solve(state.mass_matrix, jacobian.T)  # Λ^-1
+        if np.linalg.matrix_rank(jacobian, tol=1e-9) < law.task.dimension:
+            raise ConfigurationError(f"task {law.task.name!r} needs {law.task.dimension} independent coordinates but "
+                                     f'the tool Jacobian of {robot.source} has rank '
+                                     f'{np.linalg.matrix_rank(jacobian, tol=1e-9)} at the initial posture')
+        normal = np.zeros(law.task.dimension)
+        plane_normal = np.asarray(self.plane_wall().normal)
+        normal[:min(3, law.task.dimension)] = plane_normal[:min(3, law.task.dimension)]
+        apparent = 1.0 / float(normal @ mobility @ normal) if np.linalg.norm(normal) > 0 else 1.0
+        mode = self.controller['mode']
+        law_inertia = 1.0 / np.diag(mobility) if mode == 'adaptive' else None
+        return require_sampled_stability(
+            law.impedance, self.control_period, min_decay_rate=self.controller['stability.min_decay_rate'],
+            wall_stiffness=self.controller['stability.contact_stiffness'], apparent_mass=apparent,
+            force_feedback=mode == 'hogan', law_inertia=law_inertia)
+
+
+def plane_wall_from_parameters(sim: dict) -> PlaneWall:
+    return PlaneWall(tuple(sim['wall.point']), tuple(sim['wall.normal']), sim['wall.stiffness'], sim['wall.damping'],
+                     sim['wall.friction'])
+
+
+def plant_from_parameters(sim: dict, relative_to=None, engine: str | None = None, substeps: int | None = None):
+    """The simulator's engine from its parameters (what the simulator node and the offline runner both build), at
+    the initial state: builtin (PinocchioPlant; a URDF is needed, the paper's closed form runs in its own fast path)
+    or mujoco (the URDF, or the paper's arm when none is given)."""
+    engine = sim['engine'] if engine is None else engine
+    substeps = substeps or sim['physics_substeps']
+    robot = robot_from_parameters(sim, relative_to, sim['arm.gravity']) if uses_urdf(sim) else None
+    wall = plane_wall_from_parameters(sim)
+    if engine == 'builtin':
+        if robot is None:
+            raise ConfigurationError("the builtin engine runs the paper's closed-form arm in its fast path; give a "
+                                     'robot_description_file for the n-joint builtin plant')
+        from fc_sim.core.pinocchio_plant import PinocchioPlant
+        plant = PinocchioPlant(robot, wall, substeps, sim['contact_offset'], sim['max_joint_speed'])
+    elif engine == 'mujoco':
+        from fc_sim.core.engine_loop import mujoco_plant_from_parameters
+        plant = mujoco_plant_from_parameters(sim, robot, wall, substeps, relative_to)
+    else:
+        raise ConfigurationError(f"unknown engine {engine!r}; choose one of {', '.join(ENGINES)}")
+    q0 = np.asarray(sim['initial_positions'], dtype=float)
+    dq0 = np.asarray(sim['initial_velocities'], dtype=float)
+    plant.reset(q0, dq0)
+    return plant
 
 
 def contact_apparent_mass(arm, reference, wall, period, samples=200) -> float:
@@ -177,13 +327,18 @@ def load_scenario(path, check_stability: bool = True) -> Scenario:
             name=path.stem,
             simulator=resolved(SIMULATOR_SPECS, 'simulator'),
             controller=resolved(CONTROLLER_SPECS, 'impedance_controller'),
-            trajectory=resolved(TRAJECTORY_SPECS, 'trajectory'))
+            trajectory=resolved(TRAJECTORY_SPECS, 'trajectory'), path=path)
         if scenario.simulator['control_rate_hz'] != scenario.controller['control_rate_hz']:
             raise ConfigurationError(
                 f"control_rate_hz differs between simulator ({scenario.simulator['control_rate_hz']:g}) and "
                 f"impedance_controller ({scenario.controller['control_rate_hz']:g}); set it once under /**")
-        scenario.law()  # builds and validates the law (impedance SPD, Q SPD, basis, weights)
-        scenario.effort_limiter()
+        if scenario.uses_urdf:
+            scenario.task_law()  # builds and validates the model and the law
+            scenario.joint_effort_limiter()
+            scenario.pose_reference()
+        else:
+            scenario.law()  # builds and validates the law (impedance SPD, Q SPD, basis, weights)
+            scenario.effort_limiter()
         scenario.initial_state()
         if check_stability:
             scenario.check_sampled_stability()

@@ -1,0 +1,53 @@
+# The 7-joint Franka Panda (example-robot-data's URDF) against a vertical wall, force-cancel law (eq. 12 in the
+# operational-space form, docs/task_space.md): no force sensor. The tool (panda_hand_tcp, pointing down) tracks a
+# vertical circle in the base x-z plane that cuts 2 cm into the wall x = 0.58 m, orientation held (task: pose).
+# The finger joints are locked closed. M = 0.5 kg is below the arm's apparent mass along x at the start (0.97 kg),
+# so, as in the paper, the force-cancel contact force exceeds Hogan's.
+/**:
+  ros__parameters:
+    use_sim_time: true
+    control_rate_hz: 1000.0
+    joint_names: [panda_joint1, panda_joint2, panda_joint3, panda_joint4, panda_joint5, panda_joint6, panda_joint7]
+    robot_description_file: package://example-robot-data/robots/panda_description/urdf/panda.urdf
+    base_frame: panda_link0
+    tool_frame: panda_hand_tcp
+    locked_joints: ['*:0.0']
+
+simulator:
+  ros__parameters:
+    duration_s: 5.0             # the contact is over by 3.6 s
+    physics_substeps: 4
+    # IK of the circle's start (0.5, 0, 0.4) m with the tool pointing down (rpy = [pi, 0, 0]).
+    initial_positions: [0.0, -0.1872, 0.0, -2.0933, 0.0, 1.9061, 0.7854]
+    initial_velocities: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+    max_joint_speed: 10.0
+    wall:
+      point: [0.58, 0.0, 0.0]
+      normal: [1.0, 0.0, 0.0]
+      stiffness: 50000.0
+      damping: 0.0
+
+impedance_controller:
+  ros__parameters:
+    mode: force_cancel
+    task: pose
+    impedance:                     # x, y, z (kg, N s/m, N/m), then rx, ry, rz (kg m^2, N m s/rad, N m/rad)
+      inertia: [0.5, 0.5, 0.5, 0.05, 0.05, 0.05]
+      damping: [70.0, 70.0, 70.0, 3.0, 3.0, 3.0]
+      stiffness: [1000.0, 1000.0, 1000.0, 50.0, 50.0, 50.0]
+    nullspace:
+      stiffness: 10.0
+      damping: 2.0
+    effort_limits: [87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0]   # the URDF's
+    stability:
+      contact_stiffness: 50000.0
+
+trajectory:
+  ros__parameters:
+    kind: circle
+    center: [0.5, 0.0, 0.5]
+    normal: [0.0, -1.0, 0.0]       # the base x-z plane; starts at the bottom, centre - [0, 0, radius]
+    radius: 0.1
+    period_s: 10.0
+    start_phase: 0.0
+    orientation_rpy: [3.141592653589793, 0.0, 0.0]

@@ -1,0 +1,100 @@
+"""Task spaces: which coordinates of the tool the impedance acts on, and their error against a reference.
+
+- ``planar_xy``: x–y translation of the tool origin in the base frame (the paper: the arm's plane).
+- ``position``:  3-D translation of the tool origin.
+- ``pose``:      translation and orientation; the orientation error is the rotation vector log(R R_d^T) (base-frame
+                 axes), whose rate is the angular velocity error for small errors: each of its three rows gets its
+                 own M, B, K like a translation.
+
+A reference sample (``PoseSample``) always carries a 3-D position, velocity and acceleration and an orientation
+held still (R_d; zero angular velocity and acceleration); a task takes the rows it uses.
+"""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+
+from fc_impedance.core.errors import ConfigurationError
+
+#: Rows of the 6-row Jacobian (linear, then angular) each task uses.
+TASK_ROWS = {'planar_xy': (0, 1), 'position': (0, 1, 2), 'pose': (0, 1, 2, 3, 4, 5)}
+TASKS = tuple(TASK_ROWS)
+#: Names of the task coordinates (also the names of the adaptive weight columns).
+AXIS_NAMES = ('x', 'y', 'z', 'rx', 'ry', 'rz')
+
+
+@dataclass(frozen=True, eq=False)
+class PoseSample:
+    """Desired tool position (3), velocity (3), acceleration (3) in the base frame, and orientation (3×3) held."""
+
+    position: np.ndarray
+    velocity: np.ndarray
+    acceleration: np.ndarray
+    rotation: np.ndarray = field(default_factory=lambda: np.eye(3))
+
+
+class TaskSpace:
+    """One of TASKS; ``errors`` gives (e, e') of the task coordinates, ``rows`` selects them from J."""
+
+    def __init__(self, name: str):
+        if name not in TASK_ROWS:
+            raise ConfigurationError(f"unknown task {name!r}; choose one of {', '.join(TASKS)}")
+        self.name = name
+        self.rows = np.array(TASK_ROWS[name])
+        self.dimension = len(self.rows)
+        self.axes = AXIS_NAMES[:self.dimension]
+        self._linear = min(self.dimension, 3)
+        self.has_orientation = self.dimension == 6
+
+    def desired(self, reference: PoseSample):
+        """(x_d', x_d'') in task coordinates (the orientation is held: zero rate and acceleration)."""
+        k = self._linear
+        if not self.has_orientation:
+            return reference.velocity[:k], reference.acceleration[:k]
+        zeros = np.zeros(3)
+        return np.concatenate([reference.velocity, zeros]), np.concatenate([reference.acceleration, zeros])
+
+    def errors(self, position, rotation, task_velocity, reference: PoseSample):
+        """(e, e') for the tool at (position, rotation) moving with task velocity J_task q' (base frame)."""
+        k = self._linear
+        velocity_desired, _ = self.desired(reference)
+        if not self.has_orientation:
+            return position[:k] - reference.position[:k], task_velocity - velocity_desired
+        orientation_error = pin.log3(rotation @ reference.rotation.T)
+        error = np.concatenate([position - reference.position, orientation_error])
+        return error, task_velocity - velocity_desired
+
+    def targets(self, position, rotation, task_velocity, reference: PoseSample):
+        """(e, e', x_d'') in one pass: what a law needs of the reference at one sample (no copies beyond them)."""
+        k = self._linear
+        if not self.has_orientation:
+            return (position[:k] - reference.position[:k], task_velocity - reference.velocity[:k],
+                    reference.acceleration[:k])
+        error = np.empty(6)
+        error[:3] = position - reference.position
+        error[3:] = pin.log3(rotation @ reference.rotation.T)
+        rate = task_velocity.copy()
+        rate[:3] -= reference.velocity
+        acceleration = np.zeros(6)
+        acceleration[:3] = reference.acceleration
+        return error, rate, acceleration
+
+    def task_position(self, position, rotation, reference_rotation=None):
+        """The task coordinates of a tool pose: the position rows and, for ``pose``, log(R R_d^T)."""
+        if not self.has_orientation:
+            return np.asarray(position)[:self._linear]
+        held = np.eye(3) if reference_rotation is None else reference_rotation
+        return np.concatenate([position, pin.log3(rotation @ held.T)])
+
+    def wrench_rows(self, wrench) -> np.ndarray:
+        """The task components of a base-frame wrench [Fx, Fy, Fz, Tx, Ty, Tz] at the tool origin."""
+        return np.asarray(wrench, dtype=float)[self.rows]
+
+
+def rotation_from_rpy(rpy) -> np.ndarray:
+    """URDF's fixed-axis roll-pitch-yaw (rad) as a rotation matrix: R = Rz(yaw) Ry(pitch) Rx(roll)."""
+    values = np.asarray(rpy, dtype=float)
+    if values.shape != (3,) or not np.all(np.isfinite(values)):
+        raise ConfigurationError(f'an orientation as roll, pitch, yaw needs 3 finite values, got {values.tolist()}')
+    return pin.rpy.rpyToMatrix(*values)

@@ -1,0 +1,192 @@
+"""Any arm from its URDF (issue 9): the Pinocchio model against the paper's closed form and against the mathematics,
+the task-space laws against the 2-link laws and their closed loops, the builtin n-joint plant, bad input."""
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+from fc_impedance.core.arm import TwoLinkArm
+from fc_impedance.core.errors import ConfigurationError
+from fc_impedance.core.impedance import TargetImpedance
+from fc_impedance.core.laws import ForceCancelLaw, FourierBasis, HoganLaw
+from fc_impedance.core.reference import ReferenceSample
+from fc_impedance.core.robot import RobotModel, read_description
+from fc_impedance.core.task_laws import PostureImpedance, TaskForceCancelLaw, TaskHoganLaw
+from fc_impedance.core.task_space import PoseSample, TaskSpace
+from fc_sim.core.contact import PlaneWall, Wall
+from fc_sim.core.pinocchio_plant import PinocchioPlant
+from fc_sim.core.plant import ArmPlant
+
+PANDA = 'package://example-robot-data/robots/panda_description/urdf/panda.urdf'
+PANDA_JOINTS = [f'panda_joint{i}' for i in range(1, 8)]
+PANDA_Q0 = np.array([0.0, -0.1872, 0.0, -2.0933, 0.0, 1.9061, 0.7854])
+
+
+@pytest.fixture(scope='module')
+def paper_robot():
+    text, _ = read_description('', 'urdf/two_link_arm.urdf')
+    return RobotModel(text, ['joint1', 'joint2'], 'base_link', 'tool0')
+
+
+@pytest.fixture(scope='module')
+def panda():
+    text, _ = read_description('', PANDA)
+    return RobotModel(text, PANDA_JOINTS, 'panda_link0', 'panda_hand_tcp')
+
+
+def test_pinocchio_equals_the_closed_form_on_the_papers_urdf(paper_robot):
+    arm = TwoLinkArm()
+    rng = np.random.default_rng(7)
+    for _ in range(200):
+        q, dq = rng.uniform(-np.pi, np.pi, 2), rng.uniform(-5.0, 5.0, 2)
+        state = paper_robot.state(q, dq)
+        np.testing.assert_allclose(state.mass_matrix, arm.mass_matrix(q), rtol=0, atol=1e-10)
+        np.testing.assert_allclose(state.nonlinear_effects, arm.coriolis_matrix(q, dq) @ dq + arm.gravity_vector(q),
+                                   rtol=0, atol=1e-10)
+        np.testing.assert_allclose(paper_robot.gravity_torque(q), arm.gravity_vector(q), rtol=0, atol=1e-10)
+        np.testing.assert_allclose(state.jacobian[:2], arm.jacobian(q), rtol=0, atol=1e-10)
+        np.testing.assert_allclose(state.jacobian_dot_velocity[:2], arm.jacobian_dot(q, dq) @ dq, rtol=0, atol=1e-10)
+        np.testing.assert_allclose(state.position[:2], arm.forward_kinematics(q), rtol=0, atol=1e-10)
+        assert abs(state.position[2]) < 1e-12  # the arm's plane is base_link's x-y plane
+
+
+def test_joint_order_follows_the_joints_parameter_not_the_tree(paper_robot):
+    text, _ = read_description('', 'urdf/two_link_arm.urdf')
+    reversed_robot = RobotModel(text, ['joint2', 'joint1'], 'base_link', 'tool0')
+    q, dq = np.array([0.3, 1.1]), np.array([-0.4, 0.9])
+    straight, swapped = paper_robot.state(q, dq), reversed_robot.state(q[::-1], dq[::-1])
+    np.testing.assert_allclose(swapped.mass_matrix, straight.mass_matrix[::-1, ::-1], atol=1e-14)
+    np.testing.assert_allclose(swapped.jacobian, straight.jacobian[:, ::-1], atol=1e-14)
+    np.testing.assert_allclose(swapped.nonlinear_effects, straight.nonlinear_effects[::-1], atol=1e-14)
+
+
+def test_panda_model_properties(panda):
+    """D symmetric positive definite, D' - 2C skew-symmetric, J and J' q' against finite differences."""
+    rng = np.random.default_rng(3)
+    model, data = panda.model, panda.data
+    for _ in range(10):
+        q = PANDA_Q0 + rng.normal(scale=0.3, size=7)
+        dq = rng.normal(size=7)
+        state = panda.state(q, dq)
+        np.testing.assert_allclose(state.mass_matrix, state.mass_matrix.T, atol=1e-14)
+        assert np.linalg.eigvalsh(state.mass_matrix).min() > 0.0
+        coriolis = pin.computeCoriolisMatrix(model, data, q, dq)
+        step = 1e-6
+        mass_rate = (panda.state(q + step * dq, dq).mass_matrix
+                     - panda.state(q - step * dq, dq).mass_matrix) / (2 * step)
+        skew = mass_rate - 2.0 * coriolis
+        np.testing.assert_allclose(skew, -skew.T, atol=1e-6)
+        gravity_free = state.nonlinear_effects - panda.gravity_torque(q)
+        np.testing.assert_allclose(gravity_free, coriolis @ dq, atol=1e-9)
+        position = lambda qq: panda.tool_pose(qq)[0]  # noqa: E731
+        numeric = np.column_stack([(position(q + step * e) - position(q - step * e)) / (2 * step) for e in np.eye(7)])
+        np.testing.assert_allclose(state.jacobian[:3], numeric, atol=1e-7)
+        velocity = lambda qq, rate=dq: panda.state(qq, rate, dynamics=False).jacobian[:3] @ rate  # noqa: E731
+        acceleration = (velocity(q + step * dq) - velocity(q - step * dq)) / (2 * step)
+        np.testing.assert_allclose(state.jacobian_dot_velocity[:3], acceleration, atol=1e-6)
+
+
+@pytest.mark.parametrize('two_link, task_law', [(HoganLaw, TaskHoganLaw), (ForceCancelLaw, TaskForceCancelLaw)])
+def test_task_laws_equal_the_two_link_laws(paper_robot, two_link, task_law):
+    impedance = TargetImpedance.paper()
+    closed_form, generic = two_link(TwoLinkArm(), impedance), task_law(paper_robot, TaskSpace('planar_xy'), impedance)
+    rng = np.random.default_rng(11)
+    for _ in range(50):
+        q, dq = rng.uniform(0.3, 1.4, 2), rng.normal(size=2)
+        p, v, a, f = (rng.normal(size=2) for _ in range(4))
+        expected = closed_form.torque(0.2, q, dq, ReferenceSample(p, v, a), 100.0 * f)
+        actual = generic.torque(0.2, q, dq, PoseSample(np.r_[p, 0.0], np.r_[v, 0.0], np.r_[a, 0.0]),
+                                np.r_[100.0 * f, 0.0])
+        np.testing.assert_allclose(actual, expected, rtol=1e-12, atol=1e-10)
+
+
+@pytest.mark.parametrize('task_name', ['position', 'pose'])
+def test_panda_closed_loops_are_the_target_impedance(panda, task_name):
+    """Forward dynamics of the commanded torque: force-cancel gives e'' = a - Λ^-1 F (eq. 13), Hogan e'' = a - M^-1 F
+    (eq. 9), for any null-space posture torque (it does not reach the task)."""
+    task = TaskSpace(task_name)
+    size = task.dimension
+    impedance = TargetImpedance(np.linspace(0.5, 1.0, size), np.full(size, 60.0), np.full(size, 900.0))
+    rng = np.random.default_rng(5)
+    q = PANDA_Q0 + rng.normal(scale=0.2, size=7)
+    dq = rng.normal(scale=0.5, size=7)
+    position, rotation = panda.tool_pose(PANDA_Q0)
+    reference = PoseSample(position + 0.01, np.array([0.05, 0.0, -0.02]), np.array([0.1, 0.2, 0.0]), rotation)
+    # A moment at the tool acts outside a position task's coordinates: the position task gets a pure force.
+    wrench = np.r_[rng.normal(scale=20.0, size=3), rng.normal(scale=1.0, size=3) if size == 6 else np.zeros(3)]
+    state = panda.state(q, dq)
+    jacobian = state.jacobian[task.rows]
+    error, rate = task.errors(state.position, state.rotation, jacobian @ dq, reference)
+    target = task.desired(reference)[1] - impedance.inertia_inv @ (impedance.damping @ rate
+                                                                   + impedance.stiffness @ error)
+    mobility = jacobian @ np.linalg.solve(state.mass_matrix, jacobian.T)
+    force = task.wrench_rows(wrench)
+    for law_class, expected in ((TaskForceCancelLaw, target - mobility @ force),
+                                (TaskHoganLaw, target - impedance.inertia_inv @ force)):
+        law = law_class(panda, task, impedance, posture=PostureImpedance(25.0, 3.0, tuple(PANDA_Q0 + 0.3)))
+        tau = law.torque(0.0, q, dq, reference, wrench)
+        external = state.jacobian.T @ wrench  # the arm pushes on the environment: tau - J^T F
+        qdd = panda.forward_dynamics(q, dq, tau - external)
+        task_acceleration = jacobian @ qdd + state.jacobian_dot_velocity[task.rows]
+        np.testing.assert_allclose(task_acceleration, expected, rtol=1e-8, atol=1e-8)
+
+
+def test_builtin_plant_for_the_papers_urdf_equals_the_closed_form_plant(paper_robot):
+    text, _ = read_description('', 'urdf/two_link_arm.urdf')
+    plant = PinocchioPlant(RobotModel(text, ['joint1', 'joint2'], 'base_link', 'tool0'), PlaneWall(), 4)
+    reference = ArmPlant(TwoLinkArm(), Wall(), [0.0022, 1.5019])
+    plant.reset([0.0022, 1.5019], [0.0, 0.0])
+    touched = False
+    for k in range(800):  # pushed into the wall x = 0.95 and along it
+        tau = np.array([12.0 + 4.0 * np.sin(3e-3 * k), 4.0])
+        plant.step(tau, 1e-3)
+        reference.step(tau[0], tau[1], 1e-3, 4)
+        force = plant.contact_force()
+        touched = touched or force[0] > 0.0
+        np.testing.assert_allclose(force[:2], reference.contact_wrench_scalars(), rtol=1e-7, atol=1e-6)
+    np.testing.assert_allclose(plant.position, [reference.q1, reference.q2], rtol=0, atol=1e-8)
+    assert touched  # the run did push on the wall
+
+
+@pytest.mark.parametrize('change, message', [
+    (dict(urdf_text='<robot name="x"><link'), 'not a URDF Pinocchio can read'),
+    (dict(tool_frame='gripper'), "tool_frame 'gripper' is not a frame"),
+    (dict(base_frame='table'), "base_frame 'table' is not a frame"),
+    (dict(joints=['joint1', 'elbow']), "joint 'elbow' is not a movable joint"),
+    (dict(joints=['joint1', 'joint1']), 'names a joint twice'),
+    (dict(joints=[]), 'joints is empty'),
+    (dict(base_frame='link1'), 'must be fixed'),
+])
+def test_bad_models_are_refused_with_the_reason(change, message):
+    text, _ = read_description('', 'urdf/two_link_arm.urdf')
+    arguments = dict(urdf_text=text, joints=['joint1', 'joint2'], base_frame='base_link', tool_frame='tool0')
+    arguments.update(change)
+    with pytest.raises(ConfigurationError, match=message):
+        RobotModel(**arguments)
+
+
+def test_uncommanded_joints_are_locked_and_tasks_need_enough_joints(panda, paper_robot):
+    assert panda.dof == 7 and set(panda.locked_positions) == {'panda_finger_joint1', 'panda_finger_joint2'}
+    with pytest.raises(ConfigurationError, match='both commanded and locked'):
+        text, _ = read_description('', PANDA)
+        RobotModel(text, PANDA_JOINTS, 'panda_link0', 'panda_hand_tcp', {'panda_joint7': 0.0})
+    with pytest.raises(ConfigurationError, match='has 6 coordinates but the arm commands only 2'):
+        TaskForceCancelLaw(paper_robot, TaskSpace('pose'), TargetImpedance(*(np.ones(6),) * 3))
+    with pytest.raises(ConfigurationError, match='unknown task'):
+        TaskSpace('joint')
+
+
+def test_fourier_basis_is_shared_with_the_two_link_law():
+    """The task-space adaptive law uses the 2-link law's FourierBasis (one basis, one reading of the paper)."""
+    from fc_impedance.core import task_laws
+    assert task_laws.FourierBasis is FourierBasis
+
+
+@pytest.mark.parametrize('gain', ['damping', 'stiffness'])
+def test_an_impedance_that_overflows_is_refused_naming_the_values(gain):
+    """issue 12: [1e308, 1e308] was refused as 'array must not contain infs or NaNs' from deep inside."""
+    values = {'inertia': [0.15, 0.15], 'damping': [100.0, 100.0], 'stiffness': [3000.0, 3000.0]}
+    values[gain] = [1.0e308, 1.0e308]
+    from fc_impedance.core.errors import ImpedanceError
+    with pytest.raises(ImpedanceError, match=r'overflows the float range.*1e\+308'):
+        TargetImpedance(values['inertia'], values['damping'], values['stiffness'])
