@@ -1,11 +1,16 @@
-"""Speed of the ROS graph (issue 3): closed-loop steps per second of the lockstep graph at 1 kHz, in one process
-(per executor) and across three processes, and in real-time mode the state -> command latency and missed cycles.
+"""Speed of the ROS graph (issues 3, 11): closed-loop steps per second of the lockstep graph at 1 kHz, in one process
+(per executor) and across three processes, and in real-time mode the state -> command latency and missed cycles,
+with the default scheduler and with SCHED_FIFO side by side.
 
     .venv/bin/python bench/bench_ros.py [--scenario case1_force_cancel] [--duration 10] [--trials 3]
-                                        [--skip-multiprocess] [--skip-realtime] [--json OUT.json]
+                                        [--skip-multiprocess] [--skip-realtime] [--priority 50] [--cpu -1]
+                                        [--json OUT.json]
 
-A benchmark, not a test: numbers depend on the machine and its load. Targets (issue 3): in-process lockstep
->= 5000 steps/s, multi-process >= 1000 steps/s, real-time 1 kHz p99 latency < 500 us and < 0.1 % missed cycles.
+The in-process lockstep figures are those of ``fc-bringup CONFIG`` and ``fc-bringup CONFIG --record BAG`` as users
+run them (the command's own function, series, metrics and summary included); the bare loop (no series) is shown
+for reference. A benchmark, not a test: numbers depend on the machine and its load (printed). Targets: fc-bringup
+>= 4500 steps/s, with --record >= 3500 (issue 11); multi-process >= 1000 steps/s; real-time 1 kHz p99 latency
+< 500 us and < 0.1 % missed cycles (issue 3).
 DDS stays on loopback (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST); a random ROS_DOMAIN_ID is used unless one is set.
 """
 
@@ -18,6 +23,7 @@ import signal
 import statistics
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -28,9 +34,46 @@ import rclpy  # noqa: E402
 from diagnostic_msgs.msg import DiagnosticStatus  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 
+from fc_impedance.core.realtime import current_scheduling, restore_default_scheduling  # noqa: E402
 from fc_impedance.nodes import make_executor, spin_while  # noqa: E402
 from fc_impedance.nodes.qos import STATUS_QOS  # noqa: E402
-from fc_impedance.tools.bringup import Graph  # noqa: E402
+from fc_impedance.tools.bringup import Graph, bringup, parse_args  # noqa: E402
+
+
+def as_users_run_it(config, duration, trials, record=False):
+    """steps/s of ``fc-bringup CONFIG --duration D [--record BAG]`` through the command's own function."""
+    rates = []
+    for _ in range(trials):
+        with tempfile.TemporaryDirectory(prefix='bench_ros_') as tmp:
+            argv = [str(config), '--duration', str(duration)] + (['--record', f'{tmp}/bag'] if record else [])
+            with open(os.devnull, 'w') as sink:
+                code, figures = bringup(parse_args(argv), out=sink)
+            if code != 0:
+                raise SystemExit(f'fc-bringup {" ".join(argv)} failed')
+            rates.append(figures['steps_per_s'])
+    return rates
+
+
+def realtime_in_process(config, duration, priority=0, cpu=-1):
+    """One real-time run in this process; with priority > 0 the loop's thread runs SCHED_FIFO (the nodes'
+    realtime.* parameters), and the default scheduler is restored afterwards."""
+    cpus = os.sched_getaffinity(0)
+    overrides = [('realtime.sched_priority', priority), ('realtime.cpu', cpu)]
+    try:
+        with Graph(config, duration=duration, timing='realtime', collect=False,
+                   simulator_overrides=overrides) as graph:
+            granted = current_scheduling()
+            gc.freeze()
+            graph.run(timeout_sec=duration * 20 + 60)
+            gc.unfreeze()
+            sim = graph.simulator
+            return {'scheduling': graph.simulator.scheduling.describe(), 'granted': granted,
+                    'warnings': list(graph.simulator.scheduling.warnings), 'latency_us': sim.latency_stats_us(),
+                    'missed_cycles': sim.missed_cycles, 'ticks': sim.ticks,
+                    'missed_fraction': sim.missed_cycles / max(sim.ticks, 1), 'command_timeouts': sim.command_timeouts,
+                    'latency_faults': graph.controller.latency_faults}
+    finally:
+        restore_default_scheduling(cpus)
 
 
 def in_process(config, duration, executor, trials, timing='lockstep'):
@@ -108,18 +151,31 @@ def main(argv=None):
     parser.add_argument('--trials', type=int, default=3)
     parser.add_argument('--skip-multiprocess', action='store_true')
     parser.add_argument('--skip-realtime', action='store_true')
+    parser.add_argument('--priority', type=int, default=50, help='SCHED_FIFO priority of the real-time comparison')
+    parser.add_argument('--cpu', type=int, default=-1, help='also pin the SCHED_FIFO run to this CPU (-1: no)')
     parser.add_argument('--json', type=Path, default=None, help='also write the results here')
     args = parser.parse_args(argv)
     config = ROOT / 'config' / f'{args.scenario}.yaml'
     report = {'scenario': args.scenario, 'ros_domain_id': os.environ['ROS_DOMAIN_ID']}
-    print(f'bench_ros: {args.scenario}, lockstep {args.duration:g} s simulated at 1 kHz, {args.trials} trial(s)')
+    load = os.getloadavg()
+    report['load_average'] = load
+    print(f'bench_ros: {args.scenario}, lockstep {args.duration:g} s simulated at 1 kHz, {args.trials} trial(s); '
+          f'load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} on {os.cpu_count()} CPUs')
+
+    for record in (False, True):
+        rates = as_users_run_it(config, args.duration, args.trials, record)
+        key = 'fc_bringup_record' if record else 'fc_bringup'
+        report[key] = {'steps_per_s': rates, 'median': statistics.median(rates)}
+        print(f'  fc-bringup {"--record " if record else "":9}as users run it: median '
+              f'{statistics.median(rates):7.0f} steps/s (trials {", ".join(f"{r:.0f}" for r in rates)}; target >= '
+              f'{3500 if record else 4500})')
 
     for executor in ('events', 'single'):
         runs = in_process(config, args.duration, executor, args.trials)
         rates = [run['steps_per_s'] for run in runs]
         report[f'in_process_lockstep_{executor}'] = {'steps_per_s': rates, 'median': statistics.median(rates)}
-        print(f'  in-process lockstep, {executor:6} executor: median {statistics.median(rates):7.0f} steps/s '
-              f'(trials {", ".join(f"{r:.0f}" for r in rates)}; target >= 5000)')
+        print(f'  bare loop (no series) in-process, {executor:6} executor: median {statistics.median(rates):7.0f} '
+              f'steps/s (trials {", ".join(f"{r:.0f}" for r in rates)})')
 
     if not args.skip_multiprocess:
         for executor in ('events', 'single'):
@@ -133,13 +189,18 @@ def main(argv=None):
                   f'steps/s (trials {", ".join(f"{r:.0f}" for r in rates)}; target >= 1000)')
 
     if not args.skip_realtime:
-        (run,) = in_process(config, args.realtime_duration, 'events', 1, timing='realtime')
-        latency = run['latency_us']
-        report['realtime_in_process_events'] = run
-        print(f'  real-time 1 kHz in-process (events), {run["ticks"]} cycles: latency p50 {latency["p50"]:.0f} us, '
-              f'p99 {latency["p99"]:.0f} us, max {latency["max"]:.0f} us (target p99 < 500 us); missed cycles '
-              f'{run["missed_cycles"]} ({100 * run["missed_fraction"]:.3f} %, target < 0.1 %), '
-              f'command timeouts {run["command_timeouts"]}')
+        for label, priority, cpu in (('default scheduler', 0, -1), (f'SCHED_FIFO {args.priority}', args.priority,
+                                                                    args.cpu)):
+            run = realtime_in_process(config, args.realtime_duration, priority, cpu)
+            latency = run['latency_us']
+            report[f'realtime_in_process_{"fifo" if priority else "default"}'] = run
+            for warning in run['warnings']:
+                print(f'  warning: {warning}')
+            print(f'  real-time 1 kHz in-process, {label:18} ({run["scheduling"]}; thread {run["granted"][0]} '
+                  f'{run["granted"][1]}), {run["ticks"]} cycles: latency p50 {latency["p50"]:.0f} us, p99 '
+                  f'{latency["p99"]:.0f} us, max {latency["max"]:.0f} us; missed cycles {run["missed_cycles"]} '
+                  f'({100 * run["missed_fraction"]:.3f} %), command timeouts {run["command_timeouts"]}, latency '
+                  f'faults {run["latency_faults"]}')
         if not args.skip_multiprocess:
             status = multi_process(config, args.realtime_duration, 'events', timing='realtime')
             report['realtime_multi_process_events'] = status

@@ -107,12 +107,12 @@ def test_every_corruption_is_refused_by_the_controllers_reader(corruption):
     if corruption in ('stamp_back', 'stamp_jump'):  # well formed, refused by the controller for its stamp
         assert reader.read_checked(message)[0] == sample.ns
         assert sample.ns < 4 * MS if corruption == 'stamp_back' else sample.ns == 6 * MS + STAMP_JUMP_NS
-        assert sample.ns != 0  # never t = 0, which the controller reads as a restart
+        assert sample.ns != 0  # never t = 0 (refused as any older stamp: episodes begin only through ~/reset)
     else:
         with pytest.raises(InvalidMessageError) as info:
             reader.read_checked(message)
         assert info.value.kind == {'nan': 'non_finite', 'inf': 'non_finite', 'length': 'length',
-                                   'names': 'names'}[corruption]
+                                   'names': 'partial'}[corruption]  # an unknown joint in place of one of ours
 
 
 def test_wrench_corruption_and_noise():
@@ -152,14 +152,16 @@ def test_parameters_give_the_config():
 
 
 def test_the_strict_reader_refuses_what_the_loop_cannot_use():
-    reader = JointStateReader(NAMES)
+    reader = JointStateReader(NAMES, allow_extra_joints=False)
 
     def message(names=NAMES, position=(0.1, 0.2), velocity=(0.0, 0.0)):
         return JointState(name=list(names), position=list(position), velocity=list(velocity))
     assert reader.read_checked(message(names=('joint2', 'joint1')))[1:3] == (0.2, 0.1)  # by name
     for msg, kind, text in [
-        (message(names=('joint1',), position=(0.1,), velocity=(0.0,)), 'names', 'lack joint(s) joint2'),
-        (message(names=('joint1', 'joint1')), 'names', 'repeat joint1'),
+        (message(names=('joint1',), position=(0.1,), velocity=(0.0,)), 'partial', 'only some of the joints: joint2'),
+        (message(names=('gripper',), position=(0.1,), velocity=(0.0,)), 'foreign', 'none of joint1, joint2'),
+        (message(names=('joint1', 'joint2', 'joint1'), position=(0, 0, 0), velocity=(0, 0, 0)), 'names',
+         'repeat joint1'),
         (message(names=('joint1', 'joint2', 'joint3'), position=(0, 0, 0), velocity=(0, 0, 0)), 'names',
          'unknown joint(s) joint3'),
         (message(position=(0.1,)), 'length', '1 positions'),

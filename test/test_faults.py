@@ -93,7 +93,8 @@ def fault_graph(mode, duration, state_faults=None, wrench_faults=None, controlle
     # The collector and, with a state injector, the injector (connected once the controller is) on /joint_states.
     subscribers = 1 + (state_faults is not None)
     return Graph(CONFIG / f'{name or SCENARIOS[mode]}.yaml', duration=duration, extra_node_factories=factories,
-                 extra_ros_args=ros_args, simulator_overrides=[('wait_for_subscribers', subscribers), *simulator])
+                 collect='topics', extra_ros_args=ros_args,
+                 simulator_overrides=[('wait_for_subscribers', subscribers), *simulator])
 
 
 class Run:
@@ -162,7 +163,8 @@ def test_duplicated_reordered_and_corrupted_states_are_refused_and_the_loop_goes
     assert_safe_commands(series)
     assert controller.ignored_duplicates == counts['duplicated'] > 50
     assert controller.rejections['stamp_back'] == counts['reordered'] + kinds.get('stamp_back', 0)
-    for kind, refused in (('names', 'names'), ('length', 'length'), ('stamp_jump', 'stamp_jump')):
+    # The 'names' corruption puts an unknown joint in place of the second: a partial state of our joints.
+    for kind, refused in (('names', 'partial'), ('length', 'length'), ('stamp_jump', 'stamp_jump')):
         assert controller.rejections[refused] == kinds.get(kind, 0) > 0, kind
     assert controller.rejections['non_finite'] == kinds.get('nan', 0) + kinds.get('inf', 0) > 0
     assert controller.rejected_states == sum(controller.rejections.values())
@@ -186,7 +188,8 @@ def test_latency_beyond_the_tolerated_delay_diverges_unchecked_and_goes_to_the_s
         series = graph.time_series()
         controller = graph.controller
         since_step = round(controller.fault_since_ns / 1e6)
-        # The first state the controller sees is step 0, at step `delay`: the safe state from there on.
+        # The first state the controller sees is step 0, at step `delay`; the mean age of the last 20 states passes
+        # the bound (1.5 ms) at the n-th state with n * delay / 20 > 1.5: the safe state from there on.
         assert graph.spin_until(lambda: listener.level('impedance_controller') == DiagnosticStatus.ERROR, 5.0)
         message = listener.message('impedance_controller')
     report(f'force_cancel, delay {delay} periods', {
@@ -195,11 +198,16 @@ def test_latency_beyond_the_tolerated_delay_diverges_unchecked_and_goes_to_the_s
         'max |tau|': [round(v, 2) for v in np.abs(series.torque).max(axis=0)],
         'max |dq| rad/s': round(float(np.abs(series.dq).max()), 3), 'reason': controller.fault})
     assert diverged_at < 300  # design.md § 1: two periods of delay diverge within 0.2 s
-    assert graph.simulator.finished and since_step == 0 and controller.safe_steps == controller.steps
-    assert f'is {delay} ms old; the gains tolerate 1 period(s) (1 ms) at 1000 Hz' in controller.fault
-    assert 'safe state (hold)' in message and f'{delay} ms old' in message
+    assert graph.simulator.finished and since_step == math.floor(30 / delay)
+    assert controller.safe_steps == controller.steps - since_step
+    assert 'over the last 20 states, beyond 1.5 ms (sustained delay' in controller.fault
+    assert f'the last {delay} ms); the gains tolerate 1 period(s) (1 ms) at 1000 Hz' in controller.fault
+    assert 'safe state (hold)' in message and f'the last {delay} ms' in message
     assert_safe_commands(series)
-    assert np.abs(series.dq).max() < 1.0  # held: gravity and joint damping, nothing runs away
+    # The window lets the first delay-periods of the start-up transient through (faster than fault-free: up to about
+    # 6 rad/s with 2 periods), then the hold (gravity and joint damping) brings the arm to rest: nothing runs away.
+    assert np.abs(series.dq).max() < 10.0  # the simulator's runaway limit (max_joint_speed) was never reached
+    assert np.abs(series.dq[-200:]).max() < 0.5
 
 
 def test_a_latency_fault_is_latched_until_reset_or_recovers_after_young_states():
@@ -211,7 +219,8 @@ def test_a_latency_fault_is_latched_until_reset_or_recovers_after_young_states()
         assert graph.wait_matched()
         assert graph.spin_until(lambda: graph.simulator.k >= 600, DEADLINE_S)
         controller = graph.controller
-        assert controller.fault and controller.fault_since_ns == 300_000_000  # latched after the delay ended
+        # 3 periods from 0.3 s: the 11th late state (stamped 0.310 s) brings the mean of 20 beyond 1.5 ms.
+        assert controller.fault and controller.fault_since_ns == 310_000_000  # latched after the delay ended
         assert reset.wait_for_service(timeout_sec=DEADLINE_S)
         future = reset.call_async(Trigger.Request())
         assert graph.spin_until(future.done, DEADLINE_S) and future.result().success
@@ -231,9 +240,10 @@ def test_a_latency_fault_is_latched_until_reset_or_recovers_after_young_states()
         'recover_steps 50: safe steps': steps_in_safe_state,
         'recover_steps 50: error at the end (mm)': round(float(recovered.tracking_error[-1]) * 1e3, 3)})
     assert latched == (1, '')
-    # States 0.300 to 0.396 s came 3 periods old (97; the last three went stale when the delay ended), then 49 young
-    # ones; the 50th is answered by the law again.
-    assert steps_in_safe_state == 97 + 49
+    # The safe state begins at the state stamped 0.310 s (the window's mean passes the bound there) and covers the
+    # late states to 0.396 s (87; the last three went stale when the delay ended), then 49 young ones; the 50th is
+    # answered by the law again.
+    assert steps_in_safe_state == 87 + 49
     for run in (series, recovered):  # back on the reference once control resumed
         assert_safe_commands(run)
         assert run.tracking_error[tail].max() < 5e-3
@@ -335,7 +345,7 @@ def test_singularities_give_no_nan_and_no_torque_beyond_the_limits(mode, case):
     q0, trajectory, singularity = SINGULAR_CASES[case]
     limits = [30.0, 15.0]
     series, graph = run_series(mode, 1.6, trajectory=trajectory, controller={'effort_limits': limits, **singularity},
-                               simulator=[('initial_positions', q0), ('wall.position_x', 5.0)])
+                               simulator=[('initial_positions', q0), ('wall.point', [5.0, 0.0, 0.0])])
     controller = graph.controller
     sin_q2 = np.abs(np.sin(series.q[:, 1]))
     report(f'{mode}, {case}', {'min |sin q2|': float(sin_q2.min()), 'singular_steps': controller.singular_steps,
@@ -394,9 +404,11 @@ class FakeSimulator(Node):
 
 MS = 1_000_000
 BAD_STATES = [  # (what, state kwargs, rejection kind)
-    ('a missing joint', {'names': ('joint1',), 'position': (0.0,), 'velocity': (0.0,)}, 'names'),
-    ('an unknown joint', {'names': ('joint1', 'elbow'), 'position': (0.0, 1.5), 'velocity': (0.0, 0.0)}, 'names'),
-    ('a repeated joint', {'names': ('joint1', 'joint1'), 'position': (0.0, 1.5), 'velocity': (0.0, 0.0)}, 'names'),
+    ('a missing joint', {'names': ('joint1',), 'position': (0.0,), 'velocity': (0.0,)}, 'partial'),
+    ('an unknown joint in place of one', {'names': ('joint1', 'elbow'), 'position': (0.0, 1.5),
+                                          'velocity': (0.0, 0.0)}, 'partial'),
+    ('a repeated joint', {'names': ('joint1', 'joint2', 'joint1'), 'position': (0.0, 1.5, 0.0),
+                          'velocity': (0.0, 0.0, 0.0)}, 'names'),
     ('too few positions', {'names': ('joint1', 'joint2'), 'position': (0.0,), 'velocity': (0.0, 0.0)}, 'length'),
     ('too many velocities', {'velocity': (0.0, 0.0, 0.0), 'names': ('joint1', 'joint2')}, 'length'),
     ('a NaN position', {'position': (math.nan, 1.5)}, 'non_finite'),
@@ -431,7 +443,8 @@ def test_every_bad_joint_state_is_rejected_and_the_next_valid_one_is_answered(ro
     assert len(fake.commands) == k and controller.rejected_states == len(cases) + 1
     level, message, values = controller.health()
     assert level == DiagnosticStatus.WARN and 'rejected' in message
-    assert values['rejected_names'] == 3 and values['rejected_length'] == 2 and values['rejected_non_finite'] == 2
+    assert values['rejected_names'] == 1 and values['rejected_partial'] == 2
+    assert values['rejected_length'] == 2 and values['rejected_non_finite'] == 2
     assert all(math.isfinite(v) and abs(v) <= limit for command in fake.commands
                for v, limit in zip(command, (40.0, 20.0), strict=True))
     # Only invalid states for longer than state_timeout_s: stale, no command; valid ones again: answered.

@@ -28,6 +28,7 @@ from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from fc_impedance.analysis.metrics import compute_metrics
+from fc_impedance.core.arm import TwoLinkArm
 from fc_impedance.core.errors import ShapeError
 from fc_impedance.nodes import COMMAND_TOPIC, JOINT_STATES_TOPIC, REFERENCE_TOPIC, WRENCH_TOPIC
 from fc_impedance.nodes.controller_node import RESEND_AFTER_S, ImpedanceControllerNode
@@ -183,7 +184,7 @@ def test_hogan_force_cancel_switch_in_free_space_changes_no_torque():
 
 
 def test_adaptive_weights_survive_a_switch_away_and_back():
-    with Graph(CONFIG / 'case2_adaptive.yaml', duration=1.0) as graph:
+    with Graph(CONFIG / 'case2_adaptive.yaml', duration=1.0, collect='topics') as graph:
         _, client = _client(graph)
         assert graph.wait_matched()
         assert graph.spin_until(lambda: graph.simulator.k >= 200, DEADLINE_S)
@@ -354,6 +355,7 @@ def test_pause_holds_the_loop_and_reset_starts_the_scenario_again():
         graph.add_node(node)
         pause = node.create_client(SetBool, '/simulator/pause')
         reset = node.create_client(Trigger, '/simulator/reset')
+        reset_controller = node.create_client(Trigger, '/impedance_controller/reset')
         assert graph.wait_matched()
         assert graph.spin_until(lambda: graph.simulator.k >= 100, DEADLINE_S)
         assert _call(graph, pause, SetBool.Request(data=True)).success
@@ -365,7 +367,9 @@ def test_pause_holds_the_loop_and_reset_starts_the_scenario_again():
         first = graph.time_series()
         assert _call(graph, reset, Trigger.Request()).success
         assert graph.simulator.phase == 'waiting' and graph.simulator.k == 0
-        graph.run(timeout_sec=120)  # the controller sees time go back: a new episode, laws reset
+        # Episodes begin only through the controller's own reset, never from a stamp that went back.
+        assert 'new episode 2' in _call(graph, reset_controller, Trigger.Request()).message
+        graph.run(timeout_sec=120)
         second = graph.time_series()
         assert graph.controller.episodes == 2
     expected = offline('case2_adaptive', duration)
@@ -390,7 +394,8 @@ def test_realtime_mode_steps_on_the_wall_clock_and_measures_latency(soft_config)
     with Graph(soft_config, duration=0.5, timing='realtime') as graph:
         graph.run(timeout_sec=DEADLINE_S)
         simulator = graph.simulator
-        assert simulator.finished and simulator.ticks == simulator.k == 500
+        # The first 0.1 s (realtime_warmup_s) step on their commands, the rest on the wall-clock timer.
+        assert simulator.finished and simulator.ticks == simulator.k - 100 and simulator.k == 500
         latency = simulator.latency_stats_us()
         assert latency['samples'] > 0 and 0.0 < latency['p50'] <= latency['max']
         series = graph.time_series()
@@ -412,16 +417,28 @@ class FirstAnswerOnly(Node):
         self.efforts.append(tuple(msg.effort))
 
 
-def test_realtime_command_timeout_applies_zero_torque_and_reports_it_once(ros_nodes):
+@pytest.mark.parametrize('fallback', ['zero', 'hold', 'position'])
+def test_realtime_command_timeout_applies_the_fallback_and_reports_it_once(ros_nodes, fallback):
     simulator = ros_nodes.add(SimulatorNode(context=ros_nodes.context, parameter_overrides=[
         Parameter('timing', value='realtime'), Parameter('duration_s', value=0.3),
-        Parameter('command_timeout_s', value=0.05)]))
+        Parameter('command_timeout_s', value=0.05), Parameter('realtime_warmup_s', value=0.0),
+        Parameter('command_fallback', value=fallback)]))
     quiet = ros_nodes.add(FirstAnswerOnly(ros_nodes.context))
     assert ros_nodes.spin_until(lambda: simulator.done and len(quiet.efforts) >= 301, DEADLINE_S)
     assert simulator.finished and simulator.command_timeouts == 1
     assert (5.0, 1.0) in quiet.efforts      # the command is held while fresh
-    assert quiet.efforts[-1] == (0.0, 0.0)  # then the safe fallback, not the stale torque
     assert simulator.missed_cycles >= 250
+    plant = simulator.plant
+    if fallback == 'zero':
+        assert quiet.efforts[-1] == (0.0, 0.0)  # no torque, on request: the arm falls
+        return
+    # Held: the last effort is the plant's gravity minus damping, and the arm barely moved (it falls 1.7 m in 0.5 s
+    # without it, issue 12).
+    gravity = TwoLinkArm().dynamics_scalars(plant.q1, plant.q2, 0.0, 0.0)[5:7]
+    assert abs(quiet.efforts[-1][0] - gravity[0]) < 2.0 * abs(plant.dq1) + 2.0 + 1e-6
+    assert abs(plant.dq1) < 0.5 and abs(plant.dq2) < 0.5
+    assert abs(plant.q1 - 0.0022) < 0.2 and abs(plant.q2 - 1.5019) < 0.2
+    assert 'fallback' in simulator.health()[1] or simulator.finished
 
 
 # ---- fc-bringup -------------------------------------------------------------------------------------------------

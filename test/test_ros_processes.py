@@ -137,3 +137,73 @@ def test_a_bad_parameter_exits_2_with_one_line(launch):
     assert process.wait(timeout=DEADLINE_S) == 2
     lines = [line for line in _log(process).splitlines() if line.strip()]
     assert lines[-1].startswith('simulator:') and 'timing' in lines[-1]
+
+
+def test_a_controller_killed_and_restarted_mid_run_resumes_the_lockstep_run(launch, ros_nodes):
+    """kill -9 of the controller at about step 300; a new controller process joins later: the simulator re-sends
+    the pending step (WARN while it waits), the new controller answers it, and the run ends where the offline run
+    does (force-cancel is stateless, so the restart changes nothing)."""
+    config = CONFIG / 'case1_force_cancel.yaml'
+    listener = ros_nodes.add(Listener(ros_nodes.context))
+    ros_args = ['--ros-args', '--params-file', str(config)]
+    controller = launch('impedance_controller', *ros_args)
+    trajectory = launch('trajectory', *ros_args)
+    simulator = launch('simulator', *ros_args, '-p', 'simulator:wait_for_subscribers:=2',
+                       '-p', 'simulator:duration_s:=1.0', '-p', 'simulator:lockstep_timeout_s:=60.0')
+    assert spin_until(ros_nodes.executor, lambda: len(listener.states) >= 300, 120.0), _log(simulator)
+    controller.kill()
+    controller.wait(timeout=30)
+    killed_at = len(listener.states)
+    replacement = launch('impedance_controller', *ros_args)
+    waiting = {}
+
+    def record_waiting():
+        if int(listener.status.get('pending_resends', '0') or 0) > 0 and not waiting:
+            waiting.update(listener.status)  # the simulator's status while it waits (WARN, the step)
+        return simulator.poll() is not None
+    assert spin_until(ros_nodes.executor, record_waiting, 180.0), _log(simulator)
+    log = _log(simulator)
+    resends = [line for line in log.splitlines() if 'answered after' in line]
+    print(f'controller killed after {killed_at} states; {resends[-1] if resends else "no re-send logged"}; '
+          f"status while waiting: {waiting.get('message', waiting.get('state'))}; exit {simulator.returncode}")
+    assert simulator.returncode == 0, log
+    assert 'finished at t = 1 s after 1000 steps' in log and 're-sending it until a controller answers' in log
+    assert spin_until(ros_nodes.executor, lambda: len(listener.states) == 1001, DEADLINE_S), len(listener.states)
+    scenario = load_scenario(config)
+    scenario.simulator['duration_s'] = 1.0
+    expected = run_scenario(scenario)
+    last = listener.states[999_000_000]
+    np.testing.assert_allclose(last[:4], [*expected.q[-1], *expected.dq[-1]], rtol=0, atol=1e-12)
+    _stop_cleanly([replacement, trajectory])
+
+
+def test_the_controller_takes_its_model_from_the_robot_description_topic(launch, ros_nodes):
+    """robot_description_topic: true: the URDF comes from /robot_description, latched (transient local) as
+    robot_state_publisher publishes it; the controller then runs the URDF (task-space) path with it."""
+    from rcl_interfaces.srv import GetParameters
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import String
+    urdf = (CONFIG.parent / 'urdf' / 'two_link_arm.urdf').read_text()
+    node = Node('test_robot_state_publisher', context=ros_nodes.context)
+    ros_nodes.add(node)
+    latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    node.create_publisher(String, '/robot_description', latched).publish(String(data=urdf))
+    controller = launch('impedance_controller', '--ros-args', '--params-file', str(CONFIG / 'case1_force_cancel.yaml'),
+                        '-p', 'impedance_controller:robot_description_topic:=true')
+    # The probe that reads the topic has the controller's name and services too: ask once the controller is up.
+    assert spin_until(ros_nodes.executor, lambda: 'model from /robot_description' in _log(controller), DEADLINE_S)
+    client = node.create_client(GetParameters, '/impedance_controller/get_parameters')
+    assert client.wait_for_service(timeout_sec=DEADLINE_S), _log(controller)
+    future = client.call_async(GetParameters.Request(names=['robot_description']))
+    assert spin_until(ros_nodes.executor, future.done, DEADLINE_S)
+    assert future.result().values[0].string_value == urdf
+    _stop_cleanly([controller])
+
+
+def test_the_controller_without_a_robot_description_message_exits_2_with_the_reason(launch):
+    controller = launch('impedance_controller', '--ros-args', '--params-file', str(CONFIG / 'case1_force_cancel.yaml'),
+                        '-p', 'impedance_controller:robot_description_topic:=true',
+                        '-p', 'impedance_controller:robot_description_timeout_s:=1.0')
+    assert controller.wait(timeout=DEADLINE_S) == 2, _log(controller)
+    assert 'no URDF on /robot_description within 1 s' in _log(controller).splitlines()[-1]

@@ -19,3 +19,8 @@ class BagError(FcImpedanceError):
 
 class BagExistsError(BagError):
     """The output directory of a new bag exists already: bags are never overwritten."""
+
+
+class BagWriteError(BagError):
+    """Writing a bag failed mid-recording (disk full, file too large, I/O error): the recording stops; what is on disk
+    is sealed into a bag that readers open (``BagWriter.seal_after_write_error``)."""

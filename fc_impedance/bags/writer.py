@@ -24,9 +24,11 @@ Where the result differs from a bag written by Jazzy's ``ros2 bag record`` (rosb
   or inside it.
 """
 
+import errno
 import functools
 import os
 import re
+import struct
 import sys
 from importlib.metadata import version
 from pathlib import Path
@@ -34,9 +36,10 @@ from pathlib import Path
 import yaml
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
 from rosbags.rosbag2 import CompressionFormat, CompressionMode, StoragePlugin, Writer, WriterError
+from rosbags.rosbag2.metadata import dump_qos_v9
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-from fc_impedance.bags import BagError, BagExistsError
+from fc_impedance.bags import BagError, BagExistsError, BagWriteError
 
 #: rosbag2 metadata version written (Jazzy writes 9).
 ROSBAG2_VERSION = 9
@@ -49,6 +52,15 @@ _MSG_FIELD_TYPE = re.compile(r'(?:^|\n)\s*([a-zA-Z0-9_/]+)(?:\[[^\]]*\])?\s+')
 _PRIMITIVES = frozenset({'bool', 'byte', 'char', 'float32', 'float64', 'int8', 'uint8', 'int16', 'uint16', 'int32',
                          'uint32', 'int64', 'uint64', 'string'})
 _NS_PER_S = 1_000_000_000
+#: Space kept free in every open bag (a file of zeros beside the MCAP, deleted at close): when the disk fills up, it is
+#: what makes room for the footer and metadata.yaml of what is on disk (a few KiB for the graph's topics).
+RESERVE_BYTES = 128 * 1024
+RESERVE_NAME = '.fc_impedance_reserve'
+_MCAP_MAGIC = b'\x89MCAP0\r\n'
+# MCAP records that end a file without a summary section: Data End (data section crc 0 = not computed) and Footer
+# (summary start 0 = no summary, readers then scan the data section), then the magic.
+_DATA_END = struct.pack('<BQI', 0x0F, 4, 0)
+_FOOTER_WITHOUT_SUMMARY = struct.pack('<BQQQI', 0x02, 20, 0, 0, 0) + _MCAP_MAGIC
 _ROSBAGS_VERSION = version('rosbags')
 
 
@@ -155,6 +167,11 @@ def qos_from_yaml(text: str) -> list[Qos]:
         raise BagError(f'malformed offered_qos_profiles {text!r}: {error}') from None
 
 
+def _write_error_text(path: Path, error: OSError) -> str:
+    name = errno.errorcode.get(error.errno, str(error.errno))
+    return f'writing the bag {path} failed: {error.strerror or error} ({name})'
+
+
 class BagWriter:
     """One new rosbag2 bag: ``open()``, ``add_connection()`` per topic, ``write()`` per message, ``close()``.
 
@@ -177,6 +194,8 @@ class BagWriter:
         self._connections = {}
         self._chunk_list = self._file = None
         self._chunks_on_disk = 0
+        self._sealed_counts = None  # topic -> messages on disk, once sealed after a write error
+        self._sealed_custom = None
 
     @property
     def is_open(self) -> bool:
@@ -189,14 +208,21 @@ class BagWriter:
             raise BagExistsError(f'{self.path} exists already: give a new output directory (bags are never '
                                  'overwritten)')
         if not self.path.parent.is_dir():
-            raise BagError(f'the parent directory of {self.path} does not exist: create it first')
+            raise BagError(f'the parent directory of {self.path} does not exist (or is not a directory): create it '
+                           'first')
         writer = Writer(self.path, version=ROSBAG2_VERSION, storage_plugin=STORAGES[self.storage])
         if self.compression == 'zstd':
             writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
         try:
             writer.open()
+            self._reserve_space()
         except WriterError as error:
             raise BagExistsError(str(error)) from None
+        except OSError as error:  # /proc, /sys, a read-only file system, no permission, no space: nothing was recorded
+            self._remove_unused_output(writer)
+            raise BagError(f'cannot create the bag {self.path}: {error.strerror or error} (errno '
+                           f'{errno.errorcode.get(error.errno, error.errno)}): choose a writable directory with '
+                           'free space') from None
         self._rosbags = self._writer = writer
         # Always a custom_data map: rosbags writes `custom_data: null` when empty, which a strict YAML map decoder
         # (rosbag2's is yaml-cpp) need not accept.
@@ -213,6 +239,34 @@ class BagWriter:
             self._chunk_list = self._file = None
         self._chunks_on_disk = 0
         return self
+
+    def _reserve_space(self) -> None:
+        with (self.path / RESERVE_NAME).open('xb') as reserve:
+            reserve.write(bytes(RESERVE_BYTES))  # written, not sparse: the blocks are taken now
+
+    def _remove_unused_output(self, writer: Writer) -> None:
+        """Undo a failed open: the files and the directory this writer made (nothing was recorded into them)."""
+        storage = writer.storage
+        if storage is not None:
+            try:
+                storage.bio.close()
+            except OSError:
+                pass
+        for name in (RESERVE_NAME, f'{self.path.name}.mcap', f'{self.path.name}.db3'):
+            try:
+                (self.path / name).unlink()
+            except OSError:
+                pass
+        try:
+            self.path.rmdir()
+        except OSError:
+            pass
+
+    def _release_reserve(self) -> None:
+        try:
+            (self.path / RESERVE_NAME).unlink()
+        except FileNotFoundError:
+            pass
 
     def add_connection(self, topic: str, msgtype: str, *, offered_qos=(), msgdef: str | None = None):
         """Register ``topic`` of ``msgtype`` ('pkg/msg/Type'); ``offered_qos``: rosbags Qos of its publishers.
@@ -234,11 +288,14 @@ class BagWriter:
         """Append one serialized message received at ``timestamp_ns`` (ns; the recorder's node clock)."""
         if self._writer is None:
             raise BagError(f'bag {self.path} is not open')
-        self._writer.write(connection, timestamp_ns, data)
-        chunks = self._chunk_list
-        if chunks is not None and len(chunks) != self._chunks_on_disk:
-            self._chunks_on_disk = len(chunks)
-            self._file.flush()
+        try:
+            self._writer.write(connection, timestamp_ns, data)
+            chunks = self._chunk_list
+            if chunks is not None and len(chunks) != self._chunks_on_disk:
+                self._chunks_on_disk = len(chunks)
+                self._file.flush()
+        except OSError as error:
+            raise BagWriteError(_write_error_text(self.path, error)) from None
 
     def set_custom_data(self, key: str, value: str) -> None:
         """A string kept in metadata.yaml ``custom_data`` (and the MCAP's rosbag2 metadata record) at close."""
@@ -253,20 +310,113 @@ class BagWriter:
 
     @property
     def counts(self) -> dict:
-        """Topic -> messages written so far (also after close)."""
+        """Topic -> messages written so far (also after close); after a write error, the messages on disk."""
+        if self._sealed_counts is not None:
+            return dict(self._sealed_counts)
         if self._rosbags is None:
             return {}
         return {topic: self._rosbags.counts[c.id] for topic, c in self._connections.items()}
+
+    @property
+    def sealed(self) -> bool:
+        """The bag was sealed after a write error (``seal_after_write_error``): metadata.yaml is on disk."""
+        return self._sealed_counts is not None
 
     @property
     def message_count(self) -> int:
         return sum(self.counts.values())
 
     def close(self) -> None:
-        """Flush the last chunk, write the MCAP summary and metadata.yaml. Does nothing if not open."""
+        """Flush the last chunk, write the MCAP summary and metadata.yaml. Does nothing if not open.
+
+        A write error on the way (the disk filled up) raises BagWriteError after sealing what is on disk."""
         writer, self._writer = self._writer, None
-        if writer is not None:
+        if writer is None:
+            return
+        self._release_reserve()  # its room is for the summary and metadata.yaml
+        try:
             writer.close()
+        except OSError as error:
+            self._writer = writer
+            reason = _write_error_text(self.path, error)
+            self.seal_after_write_error(reason)
+            raise BagWriteError(reason) from None
+
+    def seal_after_write_error(self, reason: str) -> dict:
+        """After a write error: end the MCAP file after its last complete record and write metadata.yaml for what
+        is on disk, so that rosbags and the mcap library open the bag. Returns topic -> messages on disk.
+
+        What was still in memory (the chunk being filled, at most 1 MiB) is lost with the disk; the records on disk
+        are found by scanning the file as ``fc_impedance.bags.recover`` does. The reserve is freed first to make
+        room. Raises BagWriteError when even that cannot be written (``recover`` then rebuilds a copy elsewhere)."""
+        writer, self._writer = self._writer, None
+        if writer is None or self.storage != 'mcap':
+            raise BagWriteError(f'{reason}; the {self.storage} bag was left as it is')
+        self._release_reserve()
+        storage = writer.storage
+        try:
+            storage.bio.close()  # flushing fails again on a full disk; the file is closed all the same
+        except OSError:
+            pass
+        writer.storage = None
+        try:
+            counts, custom = self._seal_mcap(writer, storage.path, reason)
+        except (OSError, BagError) as error:
+            raise BagWriteError(f'{reason}; sealing the bag failed too ({error}): run python -m '
+                                f'fc_impedance.bags.recover {self.path} --out DIR on another disk') from None
+        self._sealed_counts = counts
+        self._sealed_custom = custom
+        return counts
+
+    def _seal_mcap(self, writer: Writer, mcap_path: Path, reason: str) -> tuple:
+        from fc_impedance.bags.recover import McapScan  # recover builds on this module: imported where needed
+
+        channels, counts, first, last = {}, {}, {}, {}
+        scan = McapScan(mcap_path)
+        for record in scan.records():
+            kind = type(record).__name__
+            if kind == 'Channel':
+                channels[record.id] = record.topic
+            elif kind == 'Message':
+                topic = channels.get(record.channel_id)
+                if topic is None:
+                    continue
+                counts[topic] = counts.get(topic, 0) + 1
+                first[topic] = min(first.get(topic, record.log_time), record.log_time)
+                last[topic] = max(last.get(topic, record.log_time), record.log_time)
+        with mcap_path.open('r+b') as stream:
+            stream.truncate(scan.valid_bytes)
+            stream.seek(scan.valid_bytes)
+            stream.write(_DATA_END + _FOOTER_WITHOUT_SUMMARY)
+            stream.flush()
+            os.fsync(stream.fileno())
+        on_disk = [c for c in writer.connections if c.topic in set(channels.values())]
+        start = min(first.values(), default=0)
+        duration = max(last.values(), default=0) - start if counts else 0
+        total = sum(counts.values())
+        custom = dict(writer.custom_data)
+        custom['fc_impedance.write_error'] = (f'{reason}; sealed after byte {scan.valid_bytes}: the records after it '
+                                              'never reached the disk')
+        info = {
+            'version': ROSBAG2_VERSION, 'storage_identifier': 'mcap', 'relative_file_paths': [mcap_path.name],
+            'duration': {'nanoseconds': duration}, 'starting_time': {'nanoseconds_since_epoch': start},
+            'message_count': total,
+            'topics_with_message_count': [{
+                'topic_metadata': {'name': c.topic, 'type': c.msgtype,
+                                   'serialization_format': c.ext.serialization_format,
+                                   'offered_qos_profiles': dump_qos_v9(c.ext.offered_qos_profiles),
+                                   'type_description_hash': c.digest},
+                'message_count': counts.get(c.topic, 0)} for c in on_disk],
+            'compression_format': '', 'compression_mode': '',
+            'files': [{'path': mcap_path.name, 'starting_time': {'nanoseconds_since_epoch': start},
+                       'duration': {'nanoseconds': duration}, 'message_count': total}],
+            'custom_data': custom, 'ros_distro': 'rosbags',
+        }
+        metadata = self.path / 'metadata.yaml'
+        temporary = metadata.with_suffix('.yaml.tmp')
+        temporary.write_text(yaml.safe_dump({'rosbag2_bagfile_information': info}, sort_keys=False), 'utf8')
+        temporary.replace(metadata)
+        return {c.topic: counts.get(c.topic, 0) for c in on_disk}, custom
 
     def __enter__(self) -> 'BagWriter':
         return self.open()

@@ -1,6 +1,7 @@
 """The ROS 2 layer: thin nodes over the pure core (design.md § 3 is the contract).
 
-This module holds what every node and the bring-up share: the topic names, the executor choice and the spin loop.
+This module holds what every node and the bring-up share: the topic names, the executor choice, the spin loop and
+``run_node``, the one ``main()`` of every node executable.
 
 Executors (measured here, rclpy 7.1.6, bench/bench_ros.py): ``rclpy.experimental.events_executor.EventsExecutor``
 runs the 1 kHz lockstep graph about 4.5x faster than the SingleThreadedExecutor in one process (about 5800 against
@@ -11,11 +12,21 @@ wheels (timers included), burns a core and ignores SIGINT and context shutdown, 
 """
 
 import argparse
+import gc
+import signal
+import sys
+import threading
 import time
 
-from rclpy.executors import SingleThreadedExecutor
+import rclpy
+from rclpy.exceptions import ParameterException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.experimental.events_executor import EventsExecutor
+from rclpy.signals import SignalHandlerOptions
 from rclpy.utilities import remove_ros_args
+
+from fc_impedance.core.errors import FcImpedanceError
+from fc_impedance.core.parameters import ROS_BUILTIN_PARAMETERS, load_parameter_file
 
 JOINT_STATES_TOPIC = '/joint_states'
 WRENCH_TOPIC = '/wall/wrench'
@@ -67,3 +78,140 @@ def parse_node_options(args, prog: str, description: str) -> argparse.Namespace:
     parser.add_argument('--executor', choices=EXECUTORS, default=DEFAULT_EXECUTOR,
                         help=f'executor to spin with (default: {DEFAULT_EXECUTOR})')
     return parser.parse_args(remove_ros_args(args)[1:])
+
+
+def params_files(args) -> list:
+    """The ``--params-file FILE`` arguments inside the ``--ros-args ... [--]`` blocks of ``args``, in order."""
+    files, in_ros_args, tokens = [], False, list(args)
+    for index, token in enumerate(tokens):
+        if token == '--ros-args':
+            in_ros_args = True
+        elif token == '--':
+            in_ros_args = False
+        elif in_ros_args and token == '--params-file' and index + 1 < len(tokens):
+            files.append(tokens[index + 1])
+    return files
+
+
+class StopRequest:
+    """SIGINT and SIGTERM noted as a request to stop: the spin loop ends at its next turn, then the node is torn down
+    in order (executor, node, context) and the process exits 0.
+
+    Why not rclpy's own handlers: they shut the context down at once, under a running executor. A timer callback
+    then publishes on an invalid context ('[FATAL] Exception in timers callback'), spin_once of the EventsExecutor
+    raises 'RuntimeError: Unable to convert call argument', and the simulator's final wait_for_all_acked raises."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self):
+        self.signal_number = None
+
+    @property
+    def requested(self) -> bool:
+        return self.signal_number is not None
+
+    def _note(self, signal_number, _frame) -> None:
+        self.signal_number = signal_number
+
+    def ignore_from_now_on(self) -> None:
+        """The process is ending: further signals are ignored. A second one is common (ros2 launch forwards SIGINT
+        to a node that had it from the terminal's process group already), and Python's finalization puts Python-level
+        handlers back to SIG_DFL, so without this it would kill the exiting process (-2, -15). SIG_IGN it keeps."""
+        if threading.current_thread() is threading.main_thread():
+            for number in self.SIGNALS:
+                signal.signal(number, signal.SIG_IGN)
+
+    def install(self) -> 'StopRequest':
+        """Take over SIGINT and SIGTERM for the rest of the process (main thread only: elsewhere Python cannot, and
+        rclpy's defaults stay)."""
+        if threading.current_thread() is threading.main_thread():
+            for number in self.SIGNALS:
+                signal.signal(number, self._note)
+        return self
+
+
+
+def check_params_files(args) -> list:
+    """Read each ``--params-file`` before rcl does: rcl's parser answers a missing file or a YAML error with a
+    traceback. Returns the files as ``ParameterFile``; raises ConfigurationError with one line naming the file."""
+    return [load_parameter_file(path) for path in params_files(args)]
+
+
+def unknown_own_parameters(node, parameter_files) -> list:
+    """Names in the node's own sections of the files (not ``/**``) that the node did not declare: typos, most likely,
+    which ROS ignores silently."""
+    own = set()
+    for parameter_file in parameter_files:
+        own.update(parameter_file.values_for(node.get_name())[1])
+    return sorted(name for name in own if name not in ROS_BUILTIN_PARAMETERS and not node.has_parameter(name))
+
+
+def _first_line(error) -> str:
+    """rcl's message without the source locations it appends (', at /project/src/...')."""
+    text = (str(error).splitlines() or [type(error).__name__])[0]
+    return text.split(', at /')[0]
+
+
+def _always(_node) -> bool:
+    return True
+
+
+def run_node(node_class, prog: str, description: str, args=None, *, keep_going=_always, at_end=None,
+             exit_code=None, freeze_gc: bool = True) -> int:
+    """The ``main()`` of every node executable (the Jazzy shape: init, spin, teardown in a ``finally``).
+
+    ``node_class()`` builds the node (on rclpy's default context); the loop spins while the context is up, no stop
+    was requested and ``keep_going(node)`` holds; ``at_end(node)`` runs after a loop that ended by itself (not by a
+    signal); the exit code is ``exit_code(node)`` (default 0). Bad input (an option, a parameter file, a parameter
+    value): one line on stderr naming ``prog``, exit 2. ``freeze_gc``: what start-up made is never scanned again,
+    which shortens the collections inside a real-time loop."""
+    args = sys.argv if args is None else list(args)
+    try:
+        parameter_files = check_params_files(args)
+        options = parse_node_options(args, prog, description)  # argparse: usage and exit 2 on a bad option
+    except FcImpedanceError as error:
+        print(f'{prog}: {error}', file=sys.stderr, flush=True)
+        return 2
+    except RuntimeError as error:  # rcl's argument parser (RCLInvalidROSArgsError): a malformed --ros-args
+        print(f'{prog}: bad ROS arguments: {_first_line(error)}', file=sys.stderr, flush=True)
+        return 2
+    stop = StopRequest().install()
+    try:
+        try:
+            rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+        except RuntimeError as error:  # rcl (RCLError): arguments it accepted above but cannot apply
+            print(f'{prog}: cannot start ROS: {_first_line(error)}', file=sys.stderr, flush=True)
+            return 2
+        return _spin_node(node_class, prog, options, parameter_files, stop, keep_going, at_end, exit_code,
+                          freeze_gc)
+    finally:
+        rclpy.try_shutdown()
+        stop.ignore_from_now_on()
+
+
+def _spin_node(node_class, prog, options, parameter_files, stop, keep_going, at_end, exit_code, freeze_gc) -> int:
+    node = executor = None
+    try:
+        node = node_class()
+        unknown = unknown_own_parameters(node, parameter_files)
+        if unknown:
+            node.get_logger().warning(f"unknown parameter(s) in this node's section of the parameter file, "
+                                      f"ignored: {', '.join(unknown)}")
+        executor = make_executor(options.executor, node.context)
+        executor.add_node(node)
+        if freeze_gc:
+            gc.freeze()
+        spin_while(executor, lambda: not stop.requested and node.context.ok() and keep_going(node))
+        if at_end is not None and not stop.requested and node.context.ok():
+            at_end(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass  # a signal where the handler could not be installed, or a shutdown from elsewhere: a normal end
+    except (FcImpedanceError, ParameterException) as error:
+        print(f'{prog}: {error}', file=sys.stderr, flush=True)
+        return 2
+    finally:
+        if executor is not None:
+            executor.shutdown()
+        if node is not None:
+            node.destroy_node()
+    return 0 if exit_code is None else exit_code(node)

@@ -12,7 +12,8 @@ law.advance(t_k - t_{k-1}) (one period on the first step and after a stop; at mo
 publishes. A repeated state with a stamp already answered is ignored, so the simulator never gets two commands for
 one step, with one exception for the start-up handshake: if the same stamp comes back RESEND_AFTER_S (wall) after
 the answer, that answer was evidently lost (discovery had matched only one direction) and is sent again. A stamp
-that goes back to t = 0 starts a new episode (the simulator was reset): the laws and the effort limiter start over.
+that goes back (t = 0 included: several tools publish zero stamps) is refused; an episode begins only through the
+~/reset service (std_srvs/Trigger: the laws, the effort limiter and the step count start over), never from a stamp.
 Off sim time (wall stamps, which never agree between nodes) it answers every new state with the latest reference
 and wrench. States that went unanswered (in real time: the loop fell behind the control period) are counted, logged
 and in the status.
@@ -26,10 +27,14 @@ Fault tolerance (issue 5):
 - Stale states: no valid state for ``state_timeout_s`` (wall; a supervisor timer checks) and the controller stops
   commanding and reports it; when valid states return it starts over from them (one period of law integration, the
   rate limit from the first new command), so the adaptive weights never take a step over the gap.
+- Shared /joint_states: a message naming all of joint_names is used whatever else it names; one with none of them
+  is another broadcaster's (ignored, counted: ``foreign_states``); one with only some is rejected ('partial').
 - Latency: the age of each state is clock - stamp (sim time: /clock is the simulator's t_k, published right after
   state k, so an undelayed state reads 0 and one delayed by d periods reads d periods). Beyond what the gains
   tolerate, ``tolerated_delay_steps`` (the sampled-stability check with the delay, for the current law, rate and
-  contact stiffness, computed when the parameters are set) plus half a period, the controller goes to the safe
+  contact stiffness, computed when the parameters are set) plus half a period, judged over a window
+  (fc_impedance.core.latency.LatencyJudge: the mean age of the last ``latency.window_steps`` states, or one state
+  older than ``latency.max_age_s``), the controller goes to the safe
   state: ``safe_state`` hold commands the gravity of its model minus joint damping (``safe_state_damping``), zero
   commands nothing; ERROR with the reason in the status and on /diagnostics. The safe state is latched until
   ~/reset_fault, or until ``latency.recover_steps`` consecutive states are young enough again; the laws do not run
@@ -47,24 +52,22 @@ Fault tolerance (issue 5):
 Parameters: CONTROLLER_SPECS (fc_impedance.core.parameters). ``mode``, the gains, the adaptive settings and the
 fault settings can be changed while running; each set is validated like the core does (the laws are built with the
 core builders, the sampled-stability check is required) and a rejected set returns the reason and changes nothing.
-Switching mode takes effect at the next step and creates or destroys the /wall/wrench subscription; there is one law
+Switching mode takes effect at the next step and creates or destroys the /wall/wrench subscription (volatile, as
+ros2_control's force_torque_sensor_broadcaster publishes: a switch to hogan while running takes effect at the first
+step after the new subscription has received a wrench; the law in use goes on until then); there is one law
 per mode, so the adaptive weights survive a switch away and back.
 """
 
-import gc
 import math
-import sys
 import time
 
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -72,6 +75,7 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from fc_impedance.core.errors import ConfigurationError, FcImpedanceError
+from fc_impedance.core.latency import LatencyJudge
 from fc_impedance.core.laws import MODES, AdaptiveLaw
 from fc_impedance.core.parameters import (
     CONTROLLER_SPECS,
@@ -79,7 +83,12 @@ from fc_impedance.core.parameters import (
     effort_limiter_from_parameters,
     impedance_from_parameters,
     law_from_parameters,
+    robot_from_parameters,
+    task_impedance_from_parameters,
+    task_law_from_parameters,
+    uses_urdf,
 )
+from fc_impedance.core.realtime import apply_realtime_scheduling
 from fc_impedance.core.sampling import require_sampled_stability, tolerated_delay_steps
 from fc_impedance.core.wrench_estimate import ContactWrenchEstimator
 from fc_impedance.nodes import (
@@ -87,23 +96,35 @@ from fc_impedance.nodes import (
     JOINT_STATES_TOPIC,
     REFERENCE_TOPIC,
     WRENCH_TOPIC,
-    make_executor,
-    parse_node_options,
-    spin_while,
+    run_node,
 )
 from fc_impedance.nodes.diagnostics import ERROR, OK, WARN, DiagnosticsPublisher, key_values
 from fc_impedance.nodes.messages import (
+    CommandVectorWriter,
     CommandWriter,
     InvalidMessageError,
     JointStateReader,
     WrenchWriter,
+    read_pose_reference,
     read_reference,
     read_wrench,
+    read_wrench_vector,
     stamp_time,
 )
-from fc_impedance.nodes.qos import COMMAND_QOS, JOINT_STATE_QOS, REFERENCE_QOS, STATUS_QOS, STREAM_DEPTH, WRENCH_QOS
+from fc_impedance.nodes.qos import (
+    COMMAND_QOS,
+    JOINT_STATE_QOS,
+    REFERENCE_QOS,
+    STATUS_QOS,
+    STREAM_DEPTH,
+    WRENCH_QOS,
+    create_publisher,
+    create_subscription,
+)
 from fc_impedance.nodes.ros_parameters import candidate_values, declare_specs, read_specs
 
+#: Where robot_state_publisher (and the description node) publish the URDF, latched.
+ROBOT_DESCRIPTION_TOPIC = '/robot_description'
 #: A repeated stamp this long (wall s) after its answer means the answer was lost: send it again.
 RESEND_AFTER_S = 0.5
 STATUS_PERIOD_S = 0.2
@@ -124,7 +145,7 @@ HEALTH_MEMORY_S = 2.0
 ESTIMATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=STREAM_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
                           durability=DurabilityPolicy.VOLATILE)
 #: Joint-state rejection kinds (the counters in the status).
-REJECTION_KINDS = ('names', 'length', 'non_finite', 'stamp_back', 'stamp_jump')
+REJECTION_KINDS = ('names', 'partial', 'length', 'non_finite', 'stamp_back', 'stamp_jump')
 
 
 def contact_apparent_mass_bound(arm, samples: int = 36) -> float:
@@ -146,19 +167,30 @@ class ImpedanceControllerNode(Node):
         super().__init__(node_name, **kwargs)
         declare_specs(self, CONTROLLER_SPECS)
         self._params = read_specs(self, CONTROLLER_SPECS)
-        self._arm = arm_from_parameters(self._params, 'model')  # read-only: shared by the three laws
-        self._apparent_mass = contact_apparent_mass_bound(self._arm)
+        #: Any arm from its URDF (issue 9): the task-space laws over arrays; else the paper's closed-form arm on its
+        #: plain-float fast path.
+        self._generic = uses_urdf(self._params)
+        if self._generic:
+            self._robot = robot_from_parameters(self._params, None, self._params['model.gravity'])
+            self._arm = None
+            # The sampled-stability check's contact mass: the target's own translational inertia (the laws divide by
+            # it); the true apparent mass depends on the posture, which the node sees only once states arrive.
+            self._apparent_mass = float(min(self._params['impedance.inertia'][:3]))
+        else:
+            self._robot = None
+            self._arm = arm_from_parameters(self._params, 'model')  # read-only: shared by the three laws
+            self._apparent_mass = contact_apparent_mass_bound(self._arm)
         self._laws, self._limiter, self._estimator = self._build(self._params)  # ConfigurationError, with the reason
         self._law = self._laws[self._params['mode']]
         self._rate = self._params['control_rate_hz']
         self._period = 1.0 / self._rate
         self._on_sim_time = bool(self.get_parameter('use_sim_time').value)
         self._clock = self.get_clock()
-        self._l1l2 = self._arm.l1 * self._arm.l2  # |det J| = l1 l2 |sin q2|
+        self._l1l2 = 0.0 if self._generic else self._arm.l1 * self._arm.l2  # |det J| = l1 l2 |sin q2|
 
         self._joint_reader = JointStateReader(self._params['joint_names'],
                                               self._params['joint_states.allow_extra_joints'])
-        self._command = CommandWriter()
+        self._command = CommandVectorWriter(len(self._params['joint_names'])) if self._generic else CommandWriter()
         self._estimate_writer = WrenchWriter()
         # Latest inputs: stamps in integer ns.
         self._state = None          # (ns, q1, q2, dq1, dq2), not yet answered
@@ -170,7 +202,7 @@ class ImpedanceControllerNode(Node):
         self._last_ns = None        # stamp last answered
         self._last_t = 0.0          # its time (s)
         self._last_answer_wall = 0.0
-        self._last_tau = (0.0, 0.0)
+        self._last_tau = (0.0,) * len(self._params['joint_names'])
         self._restart = False       # the next step integrates the laws over one period (after a gap or the safe state)
         self._restart_limiter = False  # ... and the rate limit starts from its command (after a stop)
         # Loop statistics (status).
@@ -181,6 +213,7 @@ class ImpedanceControllerNode(Node):
         self.rejections = dict.fromkeys(REJECTION_KINDS, 0)
         self.last_rejection = ''
         self.rejected_inputs = 0    # references and wrenches
+        self.foreign_states = 0     # /joint_states messages with none of our joints (a shared topic): ignored
         self.skipped_steps = 0
         self.episodes = 1
         self.last_compute_us = 0.0
@@ -191,6 +224,7 @@ class ImpedanceControllerNode(Node):
         self._error = ''
         # Stale states.
         self._last_valid_wall = None
+        self._run_finished = False  # run_finished()
         self.stale = False
         self.stale_episodes = 0
         # Latency.
@@ -201,6 +235,11 @@ class ImpedanceControllerNode(Node):
         self.latency_faults = 0
         self.safe_steps = 0
         self._young_streak = 0
+        self.late_states = 0
+        # A switch to hogan waits for the first wrench of its new subscription (the law in use goes on until then).
+        self.pending_mode = ''
+        self._pending_since = 0.0
+        self.mode_switch_ns = None  # stamp of the first step of the last switch to a wrench mode
         # Hogan's sensor.
         self.wrench_fallback = False
         self.wrench_fallbacks = 0
@@ -216,14 +255,15 @@ class ImpedanceControllerNode(Node):
         self._last_singular_wall = -math.inf
         self._apply_safety_settings(self._params)
 
-        self._command_pub = self.create_publisher(Float64MultiArray, COMMAND_TOPIC, COMMAND_QOS)
-        self.create_subscription(JointState, JOINT_STATES_TOPIC, self._on_joint_state, JOINT_STATE_QOS)
-        self.create_subscription(MultiDOFJointTrajectory, REFERENCE_TOPIC, self._on_reference, REFERENCE_QOS)
+        self._command_pub = create_publisher(self, Float64MultiArray, COMMAND_TOPIC, COMMAND_QOS)
+        create_subscription(self, JointState, JOINT_STATES_TOPIC, self._on_joint_state, JOINT_STATE_QOS)
+        create_subscription(self, MultiDOFJointTrajectory, REFERENCE_TOPIC, self._on_reference, REFERENCE_QOS)
         self._wrench_sub = None
         self._update_wrench_subscription()
-        self._estimate_pub = self.create_publisher(WrenchStamped, '~/wrench_estimate', ESTIMATE_QOS)
+        self._estimate_pub = create_publisher(self, WrenchStamped, '~/wrench_estimate', ESTIMATE_QOS)
         self._estimate_wanted = False
         self.create_service(Trigger, '~/reset_fault', self._on_reset_fault)
+        self.create_service(Trigger, '~/reset', self._on_reset)
         self._status_pub = self.create_publisher(DiagnosticStatus, '~/status', STATUS_QOS)
         self._status = DiagnosticStatus(name=self.get_fully_qualified_name(), hardware_id='fc_impedance')
         steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -233,13 +273,24 @@ class ImpedanceControllerNode(Node):
 
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
+        # Last: every thread of the process (the middleware's receive threads too) exists by now.
+        self.scheduling = apply_realtime_scheduling(self._params['realtime.sched_priority'],
+                                                    self._params['realtime.cpu'])
+        for warning in self.scheduling.warnings:
+            self.get_logger().warning(warning)
         self.get_logger().info(f"mode {self.mode} at {self._params['control_rate_hz']:g} Hz, "
                                f"{'sim time' if self._on_sim_time else 'wall time'}; tolerates "
-                               f'{self.tolerated_delay_steps} period(s) of state delay')
+                               f'{self.tolerated_delay_steps} period(s) of state delay sustained over '
+                               f"{self._params['latency.window_steps']} states; {self.scheduling.describe()}")
 
     # ---- parameters -----------------------------------------------------------------------------------------------
     @property
     def mode(self) -> str:
+        """The mode asked for (parameter ``mode``); ``active_mode`` is the law in use while a switch is pending."""
+        return self._params['mode']
+
+    @property
+    def active_mode(self) -> str:
         return self._law.mode
 
     @property
@@ -254,7 +305,7 @@ class ImpedanceControllerNode(Node):
     @property
     def tolerated_delay_steps(self) -> int:
         """Whole periods of state delay the gains of the law in use tolerate (the hogan fallback's when in it)."""
-        return self._tolerated['force_cancel' if self.wrench_fallback else self.mode]
+        return self._tolerated['force_cancel' if self.wrench_fallback else self.active_mode]
 
     def _stability_kwargs(self, params, mode):
         return dict(min_decay_rate=params['stability.min_decay_rate'],
@@ -265,6 +316,8 @@ class ImpedanceControllerNode(Node):
         """Laws of all modes, the effort limiter and the wrench estimator from ``params``; the sampled-stability
         check of its mode. Raises ConfigurationError (the core's messages) when anything is invalid."""
         try:
+            if self._generic:
+                return self._build_generic(params)
             laws = {mode: law_from_parameters(params, mode=mode, arm=self._arm) for mode in MODES}
             limiter = effort_limiter_from_parameters(params)
             impedance = impedance_from_parameters(params)
@@ -278,9 +331,31 @@ class ImpedanceControllerNode(Node):
             raise ConfigurationError(str(error)) from None
         return laws, limiter, estimator
 
+    def _build_generic(self, params):
+        """The task-space laws of every mode for the URDF model (no wrench estimator: that is the 2-link path's)."""
+        from fc_impedance.core.safety import JointEffortLimiter
+        laws = {mode: task_law_from_parameters(params, self._robot, mode) for mode in MODES}
+        limits = params['effort_limits']
+        joints = self._robot.dof
+        if len(limits) not in (1, joints):
+            raise ConfigurationError(f'parameter effort_limits needs one limit per joint ({joints} values) or one for '
+                                     f'all, got {limits!r}')
+        limiter = JointEffortLimiter(np.broadcast_to(np.asarray(limits, dtype=float), (joints,)).copy(),
+                                     params['max_effort_rate'])
+        period = 1.0 / params['control_rate_hz']
+        require_sampled_stability(laws['force_cancel'].impedance, period,
+                                  **self._stability_kwargs(params, params['mode']))
+        return laws, limiter, None
+
+    def _impedance(self, params):
+        if self._generic:
+            from fc_impedance.core.task_space import TASK_ROWS
+            return task_impedance_from_parameters(params, len(TASK_ROWS[params['task']]))
+        return impedance_from_parameters(params)
+
     def _apply_safety_settings(self, params) -> None:
         """Cache what the per-step path reads, and the delay the gains tolerate (sampled check with delay)."""
-        impedance = impedance_from_parameters(params)
+        impedance = self._impedance(params)
         period = 1.0 / params['control_rate_hz']
         # hogan feeds the force back; force_cancel and adaptive do not (same check; the hogan fallback uses the latter).
         without = tolerated_delay_steps(impedance, period, **self._stability_kwargs(params, 'force_cancel'))
@@ -288,6 +363,10 @@ class ImpedanceControllerNode(Node):
         self._tolerated = {'hogan': with_force, 'force_cancel': without, 'adaptive': without}
         margin = LATENCY_MARGIN_PERIODS * period
         self._age_bounds = {mode: round((steps * period + margin) * 1e9) for mode, steps in self._tolerated.items()}
+        max_age = params['latency.max_age_s']
+        self._judges = {mode: LatencyJudge(bound, params['latency.window_steps'],
+                                           max(round(max_age * 1e9), bound + 1) if max_age > 0.0 else None)
+                        for mode, bound in self._age_bounds.items()}
         self._max_lead_ns = round(max(params['joint_states.max_lead_s'], 2.0 * period) * 1e9)
         self._latency_check = params['latency.check']
         self._recover_steps = params['latency.recover_steps']
@@ -295,8 +374,8 @@ class ImpedanceControllerNode(Node):
         self._state_timeout = params['state_timeout_s']
         self._singular_threshold = params['singularity.threshold']
 
-    def _age_bound_ns(self) -> int:
-        return self._age_bounds['force_cancel' if self.wrench_fallback else self.mode]
+    def _judge(self) -> LatencyJudge:
+        return self._judges['force_cancel' if self.wrench_fallback else self.active_mode]
 
     def _validate_parameters(self, parameters) -> SetParametersResult:
         try:
@@ -322,25 +401,38 @@ class ImpedanceControllerNode(Node):
         limiter.previous = self._limiter.previous
         limiter.saturation_count = self._limiter.saturation_count
         old_mode = self.mode
+        active = self.active_mode
         self._laws, self._limiter, self._params = fresh, limiter, params
         self._estimator = estimator  # it restarts its difference quotient from the next sample
         self._law = self._laws[params['mode']]
         self._apply_safety_settings(params)
         self._joint_reader.allow_extra_joints = params['joint_states.allow_extra_joints']
         if self.mode != old_mode:
-            self.get_logger().info(f'mode {old_mode} -> {self.mode} from the next step')
             self._end_wrench_fallback('mode changed')
+            self.pending_mode = ''
+            if self._law.needs_wrench and self._wrench_sub is None and self._last_ns is not None:
+                # Running: the law in use goes on until the new subscription has the wrench of a step.
+                self._law = self._laws[active]
+                self.pending_mode = self.mode
+                self._pending_since = time.monotonic()
+                self.get_logger().info(f'mode {old_mode} -> {self.mode} from the first step whose wrench arrives '
+                                       f'on {WRENCH_TOPIC} ({active} until then)')
+            else:
+                self.get_logger().info(f'mode {old_mode} -> {self.mode} from the next step')
+        elif self.pending_mode:
+            self._law = self._laws[active]
         self._update_wrench_subscription()
         if self._state is not None:
             self._try_step()  # a pending step may have been waiting for a wrench the new mode does not need
 
     def _update_wrench_subscription(self) -> None:
-        if self._law.needs_wrench and self._wrench_sub is None:
+        needs_wrench = self._laws[self.mode].needs_wrench
+        if needs_wrench and self._wrench_sub is None:
             self._wrench = None
             self._wrenches = {}
             self._wrench_seen = False
-            self._wrench_sub = self.create_subscription(WrenchStamped, WRENCH_TOPIC, self._on_wrench, WRENCH_QOS)
-        elif not self._law.needs_wrench and self._wrench_sub is not None:
+            self._wrench_sub = create_subscription(self, WrenchStamped, WRENCH_TOPIC, self._on_wrench, WRENCH_QOS)
+        elif not needs_wrench and self._wrench_sub is not None:
             self.destroy_subscription(self._wrench_sub)
             self._wrench_sub = None
             self._wrench = None
@@ -349,8 +441,12 @@ class ImpedanceControllerNode(Node):
     # ---- inputs ---------------------------------------------------------------------------------------------------
     def _on_joint_state(self, msg) -> None:
         try:
-            state = self._joint_reader.read_checked(msg)
+            state = (self._joint_reader.read_checked_vectors(msg) if self._generic
+                     else self._joint_reader.read_checked(msg))
         except InvalidMessageError as error:
+            if error.kind == 'foreign':  # another broadcaster's joints on the shared topic: not ours, not an error
+                self.foreign_states += 1
+                return
             self._reject(error.kind, str(error))
             return
         ns = state[0]
@@ -359,12 +455,11 @@ class ImpedanceControllerNode(Node):
             if ns == last:
                 self._on_duplicate()
                 return
-            if ns < last:
-                if ns != 0:
-                    self._reject('stamp_back', f'JointState stamp {ns / 1e9:.6f} s is older than the last one '
-                                               f'answered ({last / 1e9:.6f} s)')
-                    return
-                self._new_episode(ns)
+            if ns < last:  # a stamp 0 too: episodes begin only through ~/reset, never from a foreign stamp
+                self._reject('stamp_back', f'JointState stamp {ns / 1e9:.6f} s is older than the last one '
+                                           f'answered ({last / 1e9:.6f} s); a new episode needs '
+                                           f'{self.get_fully_qualified_name()}/reset')
+                return
         now = self._clock.now().nanoseconds
         if now > 0 and ns - now > self._max_lead_ns:  # now == 0: no /clock yet, nothing to compare with
             self._reject('stamp_jump', f'JointState stamp {ns / 1e9:.6f} s is {(ns - now) / 1e9:.6g} s ahead of the '
@@ -395,12 +490,15 @@ class ImpedanceControllerNode(Node):
 
     def _on_reference(self, msg) -> None:
         try:
-            ns, sample = read_reference(msg)
+            if self._generic:
+                ns, sample = self._read_pose_reference(msg)
+            else:
+                ns, sample = read_reference(msg)
         except FcImpedanceError as error:
             self._reject_input('reference', str(error))
             return
-        if not math.isfinite(sum(sample)):
-            self._reject_input('reference', f'non-finite sample {list(sample)} at t = {ns / 1e9:.6f} s')
+        if sample is None or (not self._generic and not math.isfinite(sum(sample))):
+            self._reject_input('reference', f'non-finite sample at t = {ns / 1e9:.6f} s')
             return
         references = self._references
         references[ns] = sample
@@ -411,7 +509,43 @@ class ImpedanceControllerNode(Node):
         if self._state is not None:
             self._try_step()
 
+    def _read_pose_reference(self, msg):
+        """(ns, PoseSample) of a 3-D reference in the base frame; (ns, None) if it is not finite."""
+        import pinocchio as pin
+
+        from fc_impedance.core.task_space import PoseSample
+        ns, position, quaternion, velocity, acceleration = read_pose_reference(msg)
+        frame = msg.header.frame_id
+        if frame not in ('', self._robot.base_frame):
+            raise FcImpedanceError(f"reference in frame {frame!r}; this controller's base_frame is "
+                                   f'{self._robot.base_frame!r}')
+        values = (*position, *quaternion, *velocity, *acceleration)
+        if not math.isfinite(sum(values)):
+            return ns, None
+        x, y, z, w = quaternion
+        norm = math.sqrt(x * x + y * y + z * z + w * w)
+        rotation = np.eye(3) if norm < 1e-9 else pin.Quaternion(w / norm, x / norm, y / norm, z / norm).matrix()
+        return ns, PoseSample(np.array(position), np.array(velocity), np.array(acceleration), rotation)
+
     def _on_wrench(self, msg) -> None:
+        if self._generic:
+            ns, frame, values = read_wrench_vector(msg)
+            if frame not in ('', self._robot.base_frame, self._robot.tool_frame):
+                self._reject_input('wrench', f"frame {frame!r} is neither the base frame {self._robot.base_frame!r} "
+                                             f'nor the tool frame {self._robot.tool_frame!r}')
+                return
+            self._wrench_seen = True
+            self._wrenches[ns] = (frame, values)
+            self._wrench = (ns, frame, values)
+            if self.wrench_fallback and not self._wrench_back and ns > self.wrench_fallback_since_ns \
+                    and math.isfinite(sum(values)):
+                self._wrench_back = True
+            if len(self._wrenches) > REFERENCE_BUFFER:
+                for old in sorted(self._wrenches)[:-REFERENCE_BUFFER // 2]:
+                    del self._wrenches[old]
+            if self._state is not None:
+                self._try_step()
+            return
         ns, fx, fy = read_wrench(msg)
         self._wrench_seen = True
         wrenches = self._wrenches
@@ -436,37 +570,56 @@ class ImpedanceControllerNode(Node):
         else:
             self.ignored_duplicates += 1
 
-    def _new_episode(self, ns) -> None:
-        self.get_logger().info(f'time went back to {ns / 1e9:.6f} s: new episode, laws reset')
+    def _on_reset(self, request, response):
+        """A new episode (the plant was reset): the laws, the limiter and the step count start over."""
+        self._new_episode()
+        response.success = True
+        response.message = f'new episode {self.episodes}: laws reset; waiting for the first joint state'
+        return response
+
+    def _new_episode(self) -> None:
+        self.get_logger().info(f'~/reset: episode {self.episodes + 1}, laws reset')
         for law in self._laws.values():
-            if isinstance(law, AdaptiveLaw):
+            if isinstance(law, AdaptiveLaw) or self._generic:
                 law.reset()
         self._limiter.reset()
-        self._estimator.reset()
+        if self._estimator is not None:
+            self._estimator.reset()
         self._last_ns = None
-        self._references = {key: value for key, value in self._references.items() if key >= ns}
-        self._wrenches = {key: value for key, value in self._wrenches.items() if key >= ns}
+        self._state = None
+        self._run_finished = False
         self.episodes += 1
         self.peak_abs_weight = 0.0
+        for judge in self._judges.values():
+            judge.reset()
 
     # ---- faults ---------------------------------------------------------------------------------------------------
     def _check_age(self, age_ns: int, ns: int) -> None:
-        """The latency check: the state about to be acted on against the delay the gains tolerate."""
+        """The latency check: the ages of the last states against the delay the gains tolerate (core.latency:
+        a sustained or growing delay goes to the safe state, one late state does not)."""
         if age_ns < 0:
             age_ns = 0  # lockstep: /clock t_k follows state k
         self.last_age_ns = age_ns
         if age_ns > self.max_age_ns:
             self.max_age_ns = age_ns
-        bound = self._age_bound_ns()
-        if age_ns <= bound:
+        judge = self._judge()
+        verdict = judge.judge(age_ns)
+        if verdict.late:
+            self.late_states += 1
+        if not verdict.late:
             if self.fault and self._recover_steps > 0:
                 self._young_streak += 1
                 if self._young_streak >= self._recover_steps:
-                    self._clear_fault(f'{self._young_streak} states in a row younger than {bound / 1e6:.3g} ms')
+                    self._clear_fault(f'{self._young_streak} states in a row younger than '
+                                      f'{judge.bound_ns / 1e6:.3g} ms')
+            if not verdict.fault:
+                return
+        else:
+            self._young_streak = 0
+        if not verdict.fault:
             return
-        self._young_streak = 0
         tolerated = self.tolerated_delay_steps
-        reason = (f'joint state t = {ns / 1e9:.4f} s is {age_ns / 1e6:.3g} ms old; the gains tolerate {tolerated} '
+        reason = (f'joint state delay at t = {ns / 1e9:.4f} s: {verdict.fault}; the gains tolerate {tolerated} '
                   f'period(s) ({tolerated * self._period * 1e3:.3g} ms) at {self._rate:g} Hz')
         if not self._latency_check:
             self.get_logger().warning(f'{reason} (latency.check is off: not acting)', throttle_duration_sec=1.0)
@@ -486,6 +639,8 @@ class ImpedanceControllerNode(Node):
         self.fault_since_ns = None
         self._young_streak = 0
         self._restart = True
+        for judge in self._judges.values():
+            judge.reset()
 
     def _on_reset_fault(self, request, response):
         cleared = []
@@ -527,7 +682,13 @@ class ImpedanceControllerNode(Node):
         self.wrench_fallback_reason = ''
 
     def _restart_estimator(self) -> None:
-        self._estimator.reset()
+        if self._estimator is not None:
+            self._estimator.reset()
+
+    def run_finished(self) -> None:
+        """The plant finished its scenario (an in-process bring-up knows): no states are expected (the final one may
+        still be in flight), so their absence is not staleness; the stale check resumes with the next episode."""
+        self._run_finished = True
 
     def _go_stale(self, idle_s: float) -> None:
         self.stale = True
@@ -556,8 +717,8 @@ class ImpedanceControllerNode(Node):
                 if self._start_wrench_fallback(ns, f'no wrench on {WRENCH_TOPIC} for t = {ns / 1e9:.6f} s within '
                                                    f'{timeout:g} s'):
                     self._try_step()
-        if (self._state_timeout > 0.0 and not self.stale and self._last_valid_wall is not None
-                and now - self._last_valid_wall > self._state_timeout):
+        if (self._state_timeout > 0.0 and not self.stale and not self._run_finished
+                and self._last_valid_wall is not None and now - self._last_valid_wall > self._state_timeout):
             self._go_stale(now - self._last_valid_wall)
         wanted = self._estimate_pub.get_subscription_count() > 0
         if wanted and not self._estimate_wanted:
@@ -571,6 +732,11 @@ class ImpedanceControllerNode(Node):
         if self.fault:
             self._answer_safe(state)
             return
+        if self.pending_mode and self._wrench_seen:
+            self._law = self._laws[self.pending_mode]
+            self.pending_mode = ''
+            self.mode_switch_ns = ns
+            self.get_logger().info(f'{WRENCH_TOPIC} is received: {self.mode} from t = {ns / 1e9:.6f} s')
         law = self._law
         if self._on_sim_time:
             reference = self._references.get(ns)
@@ -581,7 +747,7 @@ class ImpedanceControllerNode(Node):
             if reference is None:
                 return
         fx = fy = 0.0
-        if law.needs_wrench:
+        if law.needs_wrench and not self._generic:
             if self.wrench_fallback and self._wrench_back and self._params['wrench.recover']:
                 self._end_wrench_fallback(f'{WRENCH_TOPIC} is back')
             if not self.wrench_fallback:
@@ -602,6 +768,9 @@ class ImpedanceControllerNode(Node):
         last = self._last_ns
         if last is None and self._command_pub.get_subscription_count() < 1:
             return  # start-up: nobody would hear the answer yet; the simulator re-sends the state
+        if self._generic:
+            self._step_generic(state, law, reference)
+            return
         _, q1, q2, dq1, dq2 = state
         t = stamp_time(ns, self._rate)
         dt = self._step_dt(t)
@@ -624,17 +793,65 @@ class ImpedanceControllerNode(Node):
             near = abs(self._l1l2 * math.sin(q2)) < self._singular_threshold  # the law uses J^T only: no spike
         else:
             near = law.near_singularity
-        self.near_singularity = near
-        if near:
-            self.singular_steps += 1
-            self._last_singular_wall = time.monotonic()
         if self._estimate_wanted and not law.needs_wrench:
             self._publish_estimate(law.mode, ns, t, q1, q2, dq1, dq2, reference)
-        self.last_compute_us = elapsed
-        if elapsed > self.max_compute_us:
-            self.max_compute_us = elapsed
+        self._note_step(near, elapsed)
+
+    def _note_step(self, near_singularity: bool, elapsed_us: float) -> None:
+        """Statistics of an answered step (both paths): singular steps, compute time; a past law error is over."""
+        self.near_singularity = near_singularity
+        if near_singularity:
+            self.singular_steps += 1
+            self._last_singular_wall = time.monotonic()
+        self.last_compute_us = elapsed_us
+        if elapsed_us > self.max_compute_us:
+            self.max_compute_us = elapsed_us
         if self._error:
             self._error = ''
+
+    def _step_generic(self, state, law, reference) -> None:
+        """One step of the task-space law (any arm): the wrench (hogan) in the base frame, the limiter, the answer."""
+        ns, q, dq = state
+        wrench = None
+        if law.needs_wrench:
+            if self.wrench_fallback and self._wrench_back and self._params['wrench.recover']:
+                self._end_wrench_fallback(f'{WRENCH_TOPIC} is back')
+            if self.wrench_fallback:
+                law = self._laws['force_cancel']
+        if law.needs_wrench:
+            entry = self._wrenches.get(ns) if self._on_sim_time else (None if self._wrench is None
+                                                                       else self._wrench[1:])
+            if entry is None:
+                return  # wait for it; the supervisor falls back after wrench.timeout_s
+            frame, values = entry
+            wrench = np.array(values)
+            if not np.all(np.isfinite(wrench)):
+                if not self._start_wrench_fallback(ns, f'non-finite wrench {values} on {WRENCH_TOPIC} at '
+                                                       f't = {ns / 1e9:.6f} s'):
+                    self._state = None
+                    return
+                law, wrench = self._laws['force_cancel'], None
+            elif frame == self._robot.tool_frame:  # the F/T sensor's own frame: into the base frame
+                rotation = self._robot.tool_pose(np.array(q))[1]
+                wrench = np.concatenate([rotation @ wrench[:3], rotation @ wrench[3:]])
+        t = stamp_time(ns, self._rate)
+        dt = self._step_dt(t)
+        started = time.perf_counter_ns()
+        try:
+            if law.mode == 'adaptive':
+                self._track_weights(law)
+            tau = self._limiter.limit_array(law.torque(t, np.array(q), np.array(dq), reference, wrench), dt)
+        except FcImpedanceError as error:
+            self._error = f'law failed at t = {ns / 1e9:.6f} s: {error}'
+            self.get_logger().error(f'{self._error}; sending the safe command', throttle_duration_sec=1.0)
+            self._answer_safe(state)
+            return
+        law.advance(min(dt, MAX_ADVANCE_PERIODS * self._period))
+        elapsed = (time.perf_counter_ns() - started) / 1000.0
+        self._publish_answer(ns, t, *tau.tolist())
+        if law is not self._law:
+            self.wrench_fallback_steps += 1
+        self._note_step(law.near_singularity, elapsed)
 
     def _step_dt(self, t: float) -> float:
         """Time since the last answer: one period at the start and after a stop (stale states, safe state)."""
@@ -655,19 +872,30 @@ class ImpedanceControllerNode(Node):
             dt = period  # one step: exactly the runner's period, not t_k - t_k-1 rounded
         return dt
 
-    def _publish_answer(self, ns: int, t: float, tau1: float, tau2: float) -> None:
-        self._command_pub.publish(self._command.fill(tau1, tau2))
+    def _publish_answer(self, ns: int, t: float, *tau) -> None:
+        self._command_pub.publish(self._command.fill(tau) if self._generic else self._command.fill(*tau))
         self._last_answer_wall = time.monotonic()
         self._references.pop(ns, None)
         self._wrenches.pop(ns, None)
         self._state = None
         self._last_ns = ns
         self._last_t = t
-        self._last_tau = (tau1, tau2)
+        self._last_tau = tau
         self.steps += 1
 
     def _answer_safe(self, state) -> None:
         """The safe command for ``state``: the model's gravity minus joint damping (hold) or zero, limited."""
+        if self._generic:
+            ns, q, dq = state
+            q, dq = np.array(q), np.array(dq)
+            hold = self._params['safe_state'] == 'hold'
+            tau = self._robot.gravity_torque(q) - self._params['safe_state_damping'] * dq if hold else 0.0 * q
+            t = stamp_time(ns, self._rate)
+            dt = self._period if self._last_ns is None else max(t - self._last_t, self._period)
+            self._publish_answer(ns, t, *self._limiter.limit_array(tau, dt).tolist())
+            self.safe_steps += 1
+            self._restart = True
+            return
         ns, q1, q2, dq1, dq2 = state
         if self._params['safe_state'] == 'hold':
             g1, g2 = self._arm.dynamics_scalars(q1, q2, 0.0, 0.0)[5:7]
@@ -702,8 +930,7 @@ class ImpedanceControllerNode(Node):
                                   'command within one period)', throttle_duration_sec=1.0)
 
     def _track_weights(self, law) -> None:
-        wx, wy = law.weight_columns
-        peak = max(max(map(abs, wx)), max(map(abs, wy)))
+        peak = max(max(map(abs, column)) for column in law.weight_columns)
         if peak > self.peak_abs_weight:
             self.peak_abs_weight = peak
 
@@ -711,6 +938,8 @@ class ImpedanceControllerNode(Node):
     def status_values(self) -> dict:
         values = {
             'mode': self.mode,
+            'active_mode': self.active_mode,
+            'pending_mode': self.pending_mode,
             'steps': self.steps,
             'last_compute_us': round(self.last_compute_us, 1),
             'max_compute_us': round(self.max_compute_us, 1),
@@ -720,11 +949,13 @@ class ImpedanceControllerNode(Node):
             **{f'rejected_{kind}': count for kind, count in self.rejections.items()},
             'last_rejection': self.last_rejection,
             'rejected_inputs': self.rejected_inputs,
+            'foreign_states': self.foreign_states,
             'skipped_steps': self.skipped_steps,
             'episodes': self.episodes,
             'saturations': self._limiter.saturation_count,
             'saturated': self._limiter.saturated,
-            'effort_limits': [self._limiter.limit1, self._limiter.limit2],
+            'effort_limits': (self._limiter.limits.tolist() if self._generic
+                              else [self._limiter.limit1, self._limiter.limit2]),
             'near_singularity': self.near_singularity,
             'singular_steps': self.singular_steps,
             'stale': self.stale,
@@ -732,6 +963,8 @@ class ImpedanceControllerNode(Node):
             'state_age_ms': round(self.last_age_ns / 1e6, 3),
             'max_state_age_ms': round(self.max_age_ns / 1e6, 3),
             'tolerated_delay_steps': self.tolerated_delay_steps,
+            'late_states': self.late_states,
+            'mean_state_age_ms': round(self._judge().mean_age_ns / 1e6, 3),
             'latency_fault': bool(self.fault),
             'latency_faults': self.latency_faults,
             'safe_steps': self.safe_steps,
@@ -742,9 +975,9 @@ class ImpedanceControllerNode(Node):
         }
         if self.wrench_fallback:
             values['wrench_fallback_since_s'] = self.wrench_fallback_since_ns / 1e9
-        wx, wy = self._laws['adaptive'].weight_columns  # kept while another mode is active
-        values['weights_norm'] = round(math.sqrt(sum(w * w for w in wx) + sum(w * w for w in wy)), 6)
-        values['max_abs_weight'] = max(max(map(abs, wx)), max(map(abs, wy)))
+        columns = self._laws['adaptive'].weight_columns  # kept while another mode is active
+        values['weights_norm'] = round(math.sqrt(sum(w * w for column in columns for w in column)), 6)
+        values['max_abs_weight'] = max(max(map(abs, column)) for column in columns)
         values['peak_abs_weight'] = self.peak_abs_weight
         return values
 
@@ -762,6 +995,9 @@ class ImpedanceControllerNode(Node):
         elif self.stale:
             level, message = WARN, (f'stale: no valid joint state on {JOINT_STATES_TOPIC} for more than '
                                     f'{self._state_timeout:g} s; not commanding')
+        elif self.pending_mode and time.monotonic() - self._pending_since > WRENCH_FIRST_TIMEOUT_S:
+            level, message = WARN, (f'{self.pending_mode} asked for, but no wrench on {WRENCH_TOPIC} yet: '
+                                    f'{self.active_mode} goes on')
         elif self.wrench_fallback:
             level, message = WARN, (f'hogan without its force sensor ({self.wrench_fallback_reason}): force_cancel '
                                     f'since t = {self.wrench_fallback_since_ns / 1e9:.6f} s')
@@ -785,28 +1021,50 @@ class ImpedanceControllerNode(Node):
         self._status_pub.publish(status)
 
 
-def main(args=None) -> int:
-    options = parse_node_options(args, 'impedance_controller',
-                                 'Impedance controller node (modes hogan, force_cancel, adaptive).')
-    rclpy.init(args=args)
+def robot_description_from_topic(timeout_s: float | None = None, context=None):
+    """The URDF text on /robot_description (transient local: robot_state_publisher's latched message), or
+    ConfigurationError after the timeout. A probe node of the controller's name reads its parameters (so the file's
+    impedance_controller section applies) and is gone before the controller starts."""
+    from rclpy.executors import SingleThreadedExecutor
+    from std_msgs.msg import String
+    probe = Node('impedance_controller', context=context)
     try:
-        node = ImpedanceControllerNode()
-    except (ConfigurationError, ParameterException) as error:
-        print(f'impedance_controller: {error}', file=sys.stderr, flush=True)
-        rclpy.try_shutdown()
-        return 2
-    executor = make_executor(options.executor, node.context)
-    executor.add_node(node)
-    gc.freeze()  # what start-up made is never scanned again: shorter collections inside the loop
-    try:
-        spin_while(executor, node.context.ok)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
+        wanted = probe.declare_parameter('robot_description_topic', False).value
+        if not wanted:
+            return None
+        timeout = timeout_s if timeout_s is not None else probe.declare_parameter(
+            'robot_description_timeout_s', 30.0).value
+        received = []
+        qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL,
+                         history=HistoryPolicy.KEEP_LAST)
+        probe.create_subscription(String, ROBOT_DESCRIPTION_TOPIC, lambda msg: received.append(msg.data), qos)
+        executor = SingleThreadedExecutor(context=probe.context)
+        executor.add_node(probe)
+        deadline = time.monotonic() + timeout
+        while not received and time.monotonic() < deadline and probe.context.ok():
+            executor.spin_once(timeout_sec=0.1)
         executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+        if not received:
+            raise ConfigurationError(f'no URDF on {ROBOT_DESCRIPTION_TOPIC} within {timeout:g} s (is '
+                                     'robot_state_publisher or the description node running?)')
+        return received[0]
+    finally:
+        probe.destroy_node()
+
+
+def _controller():
+    """The controller node; with robot_description_topic, its model from /robot_description."""
+    text = robot_description_from_topic()
+    if text is None:
+        return ImpedanceControllerNode()
+    node = ImpedanceControllerNode(parameter_overrides=[Parameter('robot_description', value=text)])
+    node.get_logger().info(f'model from {ROBOT_DESCRIPTION_TOPIC} ({len(text)} characters of URDF)')
+    return node
+
+
+def main(args=None) -> int:
+    return run_node(_controller, 'impedance_controller',
+                    'Impedance controller node (modes hogan, force_cancel, adaptive).', args)
 
 
 if __name__ == '__main__':

@@ -13,20 +13,16 @@ robot_state_publisher running this node is not needed; it is for graphs without 
 RViz").
 """
 
-import sys
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
-import rclpy
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import String
 
 from fc_impedance.core.errors import ConfigurationError
-from fc_impedance.nodes import make_executor, parse_node_options, spin_while
+from fc_impedance.nodes import run_node
 from fc_impedance.nodes.diagnostics import OK, DiagnosticsPublisher
 
 PACKAGE = 'fc_impedance'
@@ -107,25 +103,8 @@ class DescriptionNode(Node):
 
 
 def main(args=None) -> int:
-    options = parse_node_options(args, 'description', 'Publishes the URDF on /robot_description (latched).')
-    rclpy.init(args=args)
-    try:
-        node = DescriptionNode()
-    except (ConfigurationError, ParameterException) as error:
-        print(f'description: {error}', file=sys.stderr, flush=True)
-        rclpy.try_shutdown()
-        return 2
-    executor = make_executor(options.executor, node.context)
-    executor.add_node(node)
-    try:
-        spin_while(executor, node.context.ok)  # serves the latched sample to late subscribers, and the parameters
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node(DescriptionNode, 'description', 'Publishes the URDF on /robot_description (latched).', args,
+                    freeze_gc=False)
 
 
 if __name__ == '__main__':

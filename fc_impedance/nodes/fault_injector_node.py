@@ -20,15 +20,10 @@ deliver. Parameters: FAULT_INJECTOR_SPECS (read-only: a run's faults are fixed w
 /diagnostics with the counts.
 """
 
-import gc
-import sys
 import time
 
-import rclpy
 from geometry_msgs.msg import WrenchStamped
 from rclpy.clock import Clock, ClockType
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -45,9 +40,7 @@ from fc_impedance.nodes import (
     COMMAND_TOPIC,
     JOINT_STATES_TOPIC,
     WRENCH_TOPIC,
-    make_executor,
-    parse_node_options,
-    spin_while,
+    run_node,
 )
 from fc_impedance.nodes.diagnostics import OK, DiagnosticsPublisher
 from fc_impedance.nodes.messages import NS_PER_S, JointStateReader, JointStateWriter, stamp_ns
@@ -184,26 +177,8 @@ class FaultInjectorNode(Node):
 
 
 def main(args=None) -> int:
-    options = parse_node_options(args, 'fault_injector', 'Fault-injecting relay of one stream of the loop (tests).')
-    rclpy.init(args=args)
-    try:
-        node = FaultInjectorNode()
-    except (ConfigurationError, ParameterException) as error:
-        print(f'fault_injector: {error}', file=sys.stderr, flush=True)
-        rclpy.try_shutdown()
-        return 2
-    executor = make_executor(options.executor, node.context)
-    executor.add_node(node)
-    gc.freeze()
-    try:
-        spin_while(executor, node.context.ok)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node(FaultInjectorNode, 'fault_injector', 'Fault-injecting relay of one stream of the loop (tests).',
+                    args)
 
 
 if __name__ == '__main__':

@@ -7,8 +7,9 @@ nanoseconds so that equal sim times compare exactly (``stamp_ns``); ``stamp_time
 seconds.
 
 - JointState: read by joint NAME (``JointStateReader``), never by position in the message. ``read_checked`` is
-  the controller's strict reading: it refuses (``InvalidMessageError`` with a ``kind`` for the counters) missing,
-  duplicated or (unless allowed) unknown names, sequences whose length is not the number of names, and
+  the controller's strict reading: it refuses (``InvalidMessageError`` with a ``kind`` for the counters) messages
+  with none of the joints ('foreign': /joint_states is shared), some of them ('partial'), duplicated or (if not
+  allowed) unknown names, sequences whose length is not the number of names, and
   non-finite values of the two joints.
 - Reference: trajectory_msgs/MultiDOFJointTrajectory with one point: transforms[0].translation = x_d,
   velocities[0].linear = x_d', accelerations[0].linear = x_d'' (z = 0), header.stamp = t_k.
@@ -153,12 +154,14 @@ class JointStateReader:
     """Reads the two joints named ``joint_names`` out of a JointState, wherever they sit in the message.
 
     ``allow_extra_joints``: whether ``read_checked`` accepts names other than ``joint_names`` (a /joint_states that
-    aggregates more joints); ``read`` always ignores them."""
+    aggregates more joints, the usual case on a real robot); ``read`` always ignores them. ``read_checked`` tells a
+    message with none of the joints (kind 'foreign': another broadcaster's, to be ignored) from one with some of
+    them (kind 'partial': a defect to report)."""
 
-    def __init__(self, joint_names, allow_extra_joints: bool = False):
+    def __init__(self, joint_names, allow_extra_joints: bool = True):
         self.joint_names = tuple(joint_names)
-        if len(self.joint_names) != 2:
-            raise ShapeError(f'joint_names must name the 2 joints, got {list(joint_names)}')
+        if not self.joint_names:
+            raise ShapeError('joint_names must name the joints, got none')
         self._allow_extra_joints = bool(allow_extra_joints)
         self._names = None
         self._index = None
@@ -199,8 +202,12 @@ class JointStateReader:
         (and, unless allowed, nothing else is)."""
         problems = []
         missing = [n for n in self.joint_names if n not in names]
+        if len(missing) == len(self.joint_names):  # another broadcaster's joints on a shared /joint_states
+            raise InvalidMessageError('foreign', f"JointState names {list(names)} hold none of "
+                                                 f"{', '.join(self.joint_names)}")
         if missing:
-            problems.append(f"lack joint(s) {', '.join(missing)}")
+            raise InvalidMessageError('partial', f"JointState names {list(names)} hold only some of the joints: "
+                                                 f"{', '.join(missing)} missing")
         repeated = sorted({n for n in names if names.count(n) > 1})
         if repeated:
             problems.append(f"repeat {', '.join(repeated)}")
@@ -209,7 +216,7 @@ class JointStateReader:
             problems.append(f"name unknown joint(s) {', '.join(unknown)} (expected {', '.join(self.joint_names)})")
         if problems:
             raise InvalidMessageError('names', f"JointState names {list(names)} {'; '.join(problems)}")
-        self._checked_index = (names.index(self.joint_names[0]), names.index(self.joint_names[1]))
+        self._checked_index = tuple(names.index(name) for name in self.joint_names)
         self._checked_names = list(names)
         return self._checked_index
 
@@ -218,7 +225,7 @@ class JointStateReader:
         'length' (position or velocity not one entry per name) or 'non_finite' (NaN/inf in a joint's values)."""
         names = msg.name
         i1, i2 = self._checked_index if names == self._checked_names else self._check_names(names)
-        position, velocity = msg.position, msg.velocity
+        position, velocity = msg.position, msg.velocity  # (the 2-joint fast path; read_checked_vectors for n)
         count = len(names)
         if len(position) != count or len(velocity) != count:
             raise InvalidMessageError('length', f'JointState has {count} names but {len(position)} positions and '
@@ -228,6 +235,23 @@ class JointStateReader:
             raise InvalidMessageError('non_finite', f'JointState holds non-finite values: position [{q1}, {q2}], '
                                                     f'velocity [{dq1}, {dq2}] of {", ".join(self.joint_names)}')
         return stamp_ns(msg.header.stamp), q1, q2, dq1, dq2
+
+    def read_checked_vectors(self, msg):
+        """(stamp_ns, q, q') as tuples in ``joint_names`` order, for any number of joints; the same refusals as
+        ``read_checked``."""
+        names = msg.name
+        index = self._checked_index if names == self._checked_names else self._check_names(names)
+        position, velocity = msg.position, msg.velocity
+        count = len(names)
+        if len(position) != count or len(velocity) != count:
+            raise InvalidMessageError('length', f'JointState has {count} names but {len(position)} positions and '
+                                                f'{len(velocity)} velocities')
+        q = tuple(position[i] for i in index)
+        dq = tuple(velocity[i] for i in index)
+        if not math.isfinite(sum(q) + sum(dq)):
+            raise InvalidMessageError('non_finite', f'JointState holds non-finite values: position {list(q)}, '
+                                                    f'velocity {list(dq)} of {", ".join(self.joint_names)}')
+        return stamp_ns(msg.header.stamp), q, dq
 
     def read_effort(self, msg):
         """(tau1, tau2) of ``msg``; ShapeError if absent."""
@@ -308,3 +332,105 @@ def read_command(msg):
     if len(data) != 2:
         raise ShapeError(f'effort command must hold 2 values (joint order of joint_names), got {len(data)}')
     return data[0], data[1]
+
+
+# ---- any number of joints, 3-D references and wrenches (issue 9) -------------------------------------------------
+class JointStateVectorWriter:
+    """n joints: position, velocity and effort (the torque being applied), in ``joint_names`` order."""
+
+    def __init__(self, joint_names):
+        count = len(joint_names)
+        zeros = [0.0] * count
+        self.msg = JointState(name=list(joint_names), position=list(zeros), velocity=list(zeros), effort=list(zeros))
+        msg = self.msg
+
+        def setter(field):
+            def set_values(values):
+                setattr(msg, field, list(values))
+            return set_values
+        group = f'{count}d'
+        self._template = SerializedTemplate(msg, [('iI', _stamp_setter(msg.header.stamp)), (group, setter('position')),
+                                                  (group, setter('velocity')), (group, setter('effort'))])
+
+    def fill(self, ns, q, dq, tau) -> bytes:
+        return self._template.fill(divmod(ns, NS_PER_S), tuple(q), tuple(dq), tuple(tau))
+
+
+class PoseReferenceWriter:
+    """The 3-D reference: transforms[0] = (x_d, R_d as a quaternion x, y, z, w), velocities[0].linear = x_d',
+    accelerations[0].linear = x_d'' (angular parts zero: the orientation is held), in ``frame_id``."""
+
+    def __init__(self, frame_id: str):
+        self.msg = MultiDOFJointTrajectory(joint_names=[REFERENCE_JOINT], points=[MultiDOFJointTrajectoryPoint(
+            transforms=[Transform()], velocities=[Twist()], accelerations=[Twist()])])
+        self.msg.header.frame_id = frame_id
+        point = self.msg.points[0]
+        transform = point.transforms[0]
+
+        def vector_setter(vector):
+            def set_values(values):
+                vector.x, vector.y, vector.z = values
+            return set_values
+
+        def set_rotation(values):
+            rotation = transform.rotation
+            rotation.x, rotation.y, rotation.z, rotation.w = values
+        self._template = SerializedTemplate(self.msg, [
+            ('iI', _stamp_setter(self.msg.header.stamp)), ('3d', vector_setter(transform.translation)),
+            ('4d', set_rotation), ('3d', vector_setter(point.velocities[0].linear)),
+            ('3d', vector_setter(point.accelerations[0].linear))])
+
+    def fill(self, ns, position, quaternion, velocity, acceleration) -> bytes:
+        return self._template.fill(divmod(ns, NS_PER_S), tuple(position), tuple(quaternion), tuple(velocity),
+                                   tuple(acceleration))
+
+
+def read_pose_reference(msg):
+    """(stamp_ns, position, quaternion (x, y, z, w), velocity, acceleration) of a one-point MultiDOFJointTrajectory,
+    as tuples; the frame is the sender's (header.frame_id)."""
+    try:
+        point = msg.points[0]
+        transform, v, a = point.transforms[0], point.velocities[0].linear, point.accelerations[0].linear
+    except IndexError:
+        raise ShapeError('reference must hold one point with a transform, a velocity and an acceleration') from None
+    p, r = transform.translation, transform.rotation
+    return (stamp_ns(msg.header.stamp), (p.x, p.y, p.z), (r.x, r.y, r.z, r.w), (v.x, v.y, v.z), (a.x, a.y, a.z))
+
+
+class WrenchVectorWriter:
+    """WrenchStamped with force and torque, in ``frame_id`` (the simulator's base frame)."""
+
+    def __init__(self, frame_id: str):
+        self.msg = WrenchStamped()
+        self.msg.header.frame_id = frame_id
+        wrench = self.msg.wrench
+
+        def setter(vector):
+            def set_values(values):
+                vector.x, vector.y, vector.z = values
+            return set_values
+        self._template = SerializedTemplate(self.msg, [('iI', _stamp_setter(self.msg.header.stamp)),
+                                                       ('3d', setter(wrench.force)), ('3d', setter(wrench.torque))])
+
+    def fill(self, ns, force, torque=(0.0, 0.0, 0.0)) -> bytes:
+        return self._template.fill(divmod(ns, NS_PER_S), tuple(force), tuple(torque))
+
+
+def read_wrench_vector(msg):
+    """(stamp_ns, frame_id, (Fx, Fy, Fz, Tx, Ty, Tz))."""
+    force, torque = msg.wrench.force, msg.wrench.torque
+    return (stamp_ns(msg.header.stamp), msg.header.frame_id,
+            (force.x, force.y, force.z, torque.x, torque.y, torque.z))
+
+
+class CommandVectorWriter:
+    def __init__(self, joints: int):
+        self.msg = Float64MultiArray(data=[0.0] * joints)
+        msg = self.msg
+
+        def set_data(values):
+            msg.data = list(values)
+        self._template = SerializedTemplate(msg, [(f'{joints}d', set_data)])
+
+    def fill(self, tau) -> bytes:
+        return self._template.fill(tuple(tau))

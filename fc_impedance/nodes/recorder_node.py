@@ -20,39 +20,52 @@ appeared and then found to face a best-effort one is made again BEST_EFFORT. Los
 seen by a best-effort reader) are counted, logged and written to ``custom_data``; an overflow of a reader history
 is not reported by Fast DDS, hence the deep queue.
 
+Start-up order: the simulator starts the run once /joint_states has the subscribers it waits for. Subscribed first,
+as before, /joint_states opened that gate while the recorder's other subscriptions were still being made (about
+25 ms each here): with the recorder started after the simulator, 36-38 messages per topic were missing at the start.
+So the topics in START_GATE_TOPICS are subscribed last: once the graph shows a publisher of the gate topic and every
+other subscription has matched every publisher the graph shows for its topic (or after GATE_TIMEOUT_S, with a
+warning). When the simulator sees the recorder, the recorder is already listening on everything else.
+
+Losses: the middleware's message-lost events are counted from their cumulative total; an event that adds nothing
+(Fast DDS sends many 'lost 0') is not reported.
+
+Write errors (disk full, file too large, I/O error): the recording stops at once with ONE error line, the bag is
+sealed as it is on disk (the MCAP file ends after its last complete record; metadata.yaml is written for what is
+there, rebuilt from the records as ``fc_impedance.bags.recover`` does; BagWriter keeps RESERVE_BYTES free for this),
+the subscriptions are dropped and the process exits with EXIT_WRITE_FAILED (3). The other nodes are not affected;
+in fc-bringup the run goes on to its end and fc-bringup then exits 3 with the reason. An output that cannot be
+created (under /proc or /sys, a read-only file system, a file in the way, an existing bag): one line, exit 2.
+
 Readiness: ``~/status`` (latched DiagnosticStatus) says 'waiting' until every configured topic has a matched
 publisher, then 'recording' (``all_matched()`` in process), and 'closed' at the end. Data published before the
 recorder has matched a publisher is not in the bag (DDS discovery took up to a second here): start the run when the
 recorder says 'recording'.
 
 Closing: ``close()`` (also from ``destroy_node()`` and on context shutdown) flushes the bag and writes the summary
-and metadata.yaml. ``main()`` closes it on SIGINT (KeyboardInterrupt), SIGTERM (rclpy 7.1.6 shuts the context down:
-ExternalShutdownException), an exception in a callback, and after ``duration_s`` of node-clock time. After kill -9
+and metadata.yaml. ``main()`` (``run_node``) closes it on SIGINT and SIGTERM (the loop ends, then destroy_node), an
+exception in a callback, and after ``duration_s`` of node-clock time. After kill -9
 the bag lacks at most its last unwritten chunk (1 MiB); ``python -m fc_impedance.bags.recover`` rebuilds the rest.
 """
 
 import importlib
 import json
-import signal
-import sys
 import threading
 import time
 
-import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import IntegerRange, ParameterDescriptor, ParameterType
 from rclpy.clock import Clock, ClockType
 from rclpy.event_handler import SubscriptionEventCallbacks
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
-from rclpy.experimental import EventsExecutor
 from rclpy.logging import get_logger
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from fc_impedance.bags import BagWriteError
 from fc_impedance.bags.writer import COMPRESSIONS, STORAGES, BagWriter, message_definition, qos_from_profile
 from fc_impedance.core.errors import ConfigurationError, FcImpedanceError
-from fc_impedance.nodes.diagnostics import OK, WARN, DiagnosticsPublisher
+from fc_impedance.nodes import run_node
+from fc_impedance.nodes.diagnostics import ERROR, OK, WARN, DiagnosticsPublisher
 
 #: Types of the graph's topics (design.md § 3), subscribed at start-up without waiting for discovery.
 CONTRACT_TOPIC_TYPES = {
@@ -64,6 +77,13 @@ CONTRACT_TOPIC_TYPES = {
     '/impedance_controller/status': 'diagnostic_msgs/msg/DiagnosticStatus',
 }
 DEFAULT_TOPICS = list(CONTRACT_TOPIC_TYPES)
+#: Default of ``start_gate_topics``: topics whose subscribers gate the start of a run (the simulator waits for
+#: /joint_states), subscribed last.
+START_GATE_TOPICS = ('/joint_states',)
+#: Longest the gate topics wait for the other subscriptions to match (wall s) once the graph shows their publisher.
+GATE_TIMEOUT_S = 10.0
+#: Exit code of the recorder process after a write error stopped the recording (2 is bad input, as for every node).
+EXIT_WRITE_FAILED = 3
 #: ~/status: reliable, transient local, depth 1 ("latched", as the graph's other status topics): 'waiting' until every
 #: topic has a matched publisher, then 'recording', then 'closed'; values: publishers and messages per topic.
 STATUS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
@@ -99,7 +119,10 @@ class Recorder(Node):
         self._stop_at_ns = None
         self._last_write = time.monotonic()
         self.finished = False
+        self.write_error = ''      # why the recording stopped early (a write error), '' while all is well
         self._closed = False
+        self._gated = []           # gate topics (START_GATE_TOPICS) not yet subscribed
+        self._gate_seen_at = None  # wall time the graph first showed a publisher of a gate topic
 
         self._node_clock = self.get_clock()
         self._lock = threading.RLock()  # close() may come from another thread (a context shutdown) than callbacks
@@ -118,11 +141,15 @@ class Recorder(Node):
             sim_time = self.get_parameter('use_sim_time').value
             self._writer.set_custom_data('fc_impedance.recorder', 'log time = receive time on the node clock '
                                          f'(use_sim_time {str(sim_time).lower()})')
+            gate = {self.resolve_topic_name(t) for t in self.get_parameter('start_gate_topics').value if t}
             for topic in resolved:
-                if topic in known:
+                if topic in known and topic in gate and len(resolved) > 1:
+                    self._gated.append(topic)
+                elif topic in known:
                     self._subscribe(topic, CONTRACT_TOPIC_TYPES[topic], known[topic])
                 else:
                     self._pending.append(topic)
+            self._known_classes = known
             self._status_pub = self.create_publisher(DiagnosticStatus, '~/status', STATUS_QOS)
             self._phase = None
             self._discovery = self.create_timer(self.get_parameter('discovery_period_s').value, self._discover,
@@ -157,6 +184,10 @@ class Recorder(Node):
         self.declare_parameter('discovery_period_s', 0.2, fixed(
             'wall-clock period of the search for configured topics not yet subscribed (s)',
             type=ParameterType.PARAMETER_DOUBLE))
+        self.declare_parameter('start_gate_topics', list(START_GATE_TOPICS), fixed(
+            'topics subscribed last, once every other subscription matched the publishers the graph shows (another '
+            'process waits for their subscribers before it starts); empty: all at once (in-process bring-up)',
+            type=ParameterType.PARAMETER_STRING_ARRAY))
         self.declare_parameter('duration_s', 0.0, fixed(
             'stop after this much node-clock time from the first message (s); 0: until stopped',
             type=ParameterType.PARAMETER_DOUBLE))
@@ -178,8 +209,14 @@ class Recorder(Node):
                           durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
 
     def _subscribe(self, topic: str, msgtype: str, cls=None) -> None:
+        reported = [0]  # this subscription's cumulative lost count, as last reported
+
+        def on_lost(info) -> None:
+            self._on_lost(topic, info.total_count - reported[0])
+            reported[0] = max(reported[0], info.total_count)
+
         events = SubscriptionEventCallbacks(
-            message_lost=lambda info, t=topic: self._on_lost(t, info),
+            message_lost=on_lost,
             incompatible_qos=lambda info, t=topic: self._on_incompatible_qos(t, info))
         message_definition(msgtype)  # fails here, not at the first message, for a type without a definition
         qos = self._qos_for(topic)
@@ -206,11 +243,35 @@ class Recorder(Node):
             if self._stop_at_ns is not None and stamp >= self._stop_at_ns:
                 self.finished = True
                 return
-            connection = self._connections.get(topic)
-            if connection is None:
-                connection = self._open_connection(topic, stamp)
-            self._writer.write(connection, stamp, data)
+            try:
+                connection = self._connections.get(topic)
+                if connection is None:
+                    connection = self._open_connection(topic, stamp)
+                self._writer.write(connection, stamp, data)
+            except BagWriteError as error:
+                self._stop_on_write_error(str(error), seal=True)
+                return
             self._last_write = time.monotonic()
+
+    def _stop_on_write_error(self, reason: str, seal: bool) -> None:
+        """Stop recording, seal what is on disk, say so in one line. Never raises: the node and the graph go on."""
+        self.finished = True
+        self._closed = True
+        try:
+            if seal:
+                self._writer.seal_after_write_error(reason)
+            counts = self._writer.counts
+            if not self._writer.sealed:
+                raise BagWriteError(reason)
+            outcome = (f'the bag keeps the {sum(counts.values())} messages that reached the disk ('
+                       + ', '.join(f'{topic}={count}' for topic, count in counts.items())
+                       + '), metadata.yaml written')
+        except BagWriteError as error:
+            reason, outcome = str(error), ('the bag has no metadata.yaml: python -m fc_impedance.bags.recover '
+                                           'rebuilds it')
+        self.write_error = reason
+        logger = self.get_logger() if self.context.ok() else get_logger('recorder.bag')
+        logger.error(f'recording stopped: {reason}; {outcome}; exit code {EXIT_WRITE_FAILED}')
 
     def _offered_qos(self, topic: str) -> list:
         try:
@@ -225,10 +286,13 @@ class Recorder(Node):
         self._connections[topic] = connection
         return connection
 
-    def _on_lost(self, topic: str, info) -> None:
-        self._lost[topic] = self._lost.get(topic, 0) + info.total_count_change
-        self.get_logger().error(f'{topic}: the middleware lost {info.total_count_change} messages '
-                                f'({self._lost[topic]} so far): deepen the publisher history or queue_depth')
+    def _on_lost(self, topic: str, newly_lost: int) -> None:
+        """Only a real loss is counted and reported: events whose cumulative total did not grow are not."""
+        if newly_lost <= 0:
+            return
+        self._lost[topic] = self._lost.get(topic, 0) + newly_lost
+        self.get_logger().error(f'{topic}: the middleware lost {newly_lost} messages ({self._lost[topic]} so far): '
+                                'deepen the publisher history or queue_depth')
 
     def _on_incompatible_qos(self, topic: str, info) -> None:
         """A publisher offers BEST_EFFORT to our RELIABLE reader: the housekeeping timer subscribes again."""
@@ -242,6 +306,14 @@ class Recorder(Node):
         Polled rather than event-driven: with the EventsExecutor the 'matched' events of several subscriptions are
         often never delivered (seen here with rclpy 7.1.6), and incompatible-QoS events may go the same way.
         """
+        if self.write_error:  # stopped: the graph's writers need not send to this node any more
+            for subscription in self._subs.values():
+                self.destroy_subscription(subscription)
+            self._subs.clear()
+            self._pending.clear()
+            self._gated.clear()
+            self._publish_status('stopped')
+            return
         for topic, subscription in list(self._subs.items()):
             matched = subscription.get_publisher_count()
             before = self._matched.get(topic, 0)
@@ -257,6 +329,7 @@ class Recorder(Node):
             if topic in self._best_effort and subscription.qos_profile.reliability != ReliabilityPolicy.BEST_EFFORT:
                 self.destroy_subscription(subscription)
                 self._subscribe(topic, self._types[topic])
+        self._open_gate()
         self._publish_status()
         if not self._pending:
             return
@@ -274,6 +347,26 @@ class Recorder(Node):
             except FcImpedanceError as error:
                 self.get_logger().error(f'{topic} not recorded: {error}')
 
+    def _open_gate(self) -> None:
+        """Subscribe the gate topics once every other subscription has matched what the graph shows (see module)."""
+        if not self._gated:
+            return
+        if not any(self.count_publishers(topic) for topic in self._gated):
+            return
+        now = time.monotonic()
+        if self._gate_seen_at is None:
+            self._gate_seen_at = now
+        behind = [topic for topic, subscription in self._subs.items()
+                  if subscription.get_publisher_count() < self.count_publishers(topic)]
+        if behind and now - self._gate_seen_at < GATE_TIMEOUT_S:
+            return
+        if behind:
+            self.get_logger().warning(f'{", ".join(behind)} not matched to every publisher after {GATE_TIMEOUT_S:g} s;'
+                                      f' subscribing {", ".join(self._gated)} anyway')
+        for topic in self._gated:
+            self._subscribe(topic, CONTRACT_TOPIC_TYPES[topic], self._known_classes[topic])
+        self._gated = []
+
     # ---- status ----------------------------------------------------------------------------------------------------
     def all_matched(self) -> bool:
         """Every configured topic is subscribed and has a matched publisher: from now on nothing published is missed.
@@ -281,7 +374,8 @@ class Recorder(Node):
         Start the graph's run only then (fc-bringup: spin until this is true; other processes: wait for
         ``/recorder/status`` to say 'recording'), or the first messages of a late-matched topic are not in the bag.
         """
-        return not self._pending and all(self._matched.get(topic, 0) > 0 for topic in self._subs)
+        return (not self._pending and not self._gated
+                and all(self._matched.get(topic, 0) > 0 for topic in self._subs))
 
     def _publish_status(self, phase: str | None = None) -> None:
         phase = phase or ('recording' if self.all_matched() else 'waiting')
@@ -291,7 +385,7 @@ class Recorder(Node):
         self._phase = (phase, matched)
         counts = self._writer.counts
         values = [KeyValue(key='bag', value=str(self._writer.path))]
-        for topic in list(self._subs) + self._pending:
+        for topic in list(self._subs) + self._pending + self._gated:
             values.append(KeyValue(key=f'{topic} publishers', value=str(self._matched.get(topic, 0))))
             values.append(KeyValue(key=f'{topic} messages', value=str(counts.get(topic, 0))))
         level = DiagnosticStatus.WARN if self._lost else DiagnosticStatus.OK
@@ -302,6 +396,8 @@ class Recorder(Node):
         """(level, message, values) for /diagnostics: WARN while waiting for publishers or after a reported loss."""
         values = {'bag': self._writer.path, 'messages': sum(self._writer.counts.values()),
                   'lost': sum(self._lost.values())}
+        if self.write_error:
+            return ERROR, f'recording stopped: {self.write_error}', values
         if self._closed:
             return OK, 'closed', values
         if self._lost:
@@ -341,7 +437,11 @@ class Recorder(Node):
                 return
             self._closed = True
             self.finished = True
-            self._close_bag()
+            try:
+                self._close_bag()
+            except BagWriteError as error:  # the disk filled up at the very end: sealed as it is on disk
+                self._stop_on_write_error(str(error), seal=False)
+                return
         if self.context.ok():
             self._publish_status('closed')
         counts = self._writer.counts
@@ -354,6 +454,8 @@ class Recorder(Node):
             + (f'; never seen: {", ".join(self._pending)}' if self._pending else ''))
 
     def _close_bag(self) -> None:
+        for topic in self._gated:  # a gate topic no publisher ever showed up for is listed too, with 0 messages
+            self._types[topic] = CONTRACT_TOPIC_TYPES[topic]
         try:
             for topic in self._types:
                 if topic not in self._connections:  # listed with 0 messages, as rosbag2 lists subscribed topics
@@ -369,29 +471,13 @@ class Recorder(Node):
         return super().destroy_node()
 
 
-def main(args=None):
-    rclpy.init(args=args)
-    recorder = None
-    try:
-        recorder = Recorder()
-        # EventsExecutor: about 4x less CPU per message than SingleThreadedExecutor and callbacks in arrival order.
-        # A spin_once loop, not spin(): EventsExecutor.spin() does not return on SIGINT or SIGTERM (design.md § 4).
-        executor = EventsExecutor()
-        executor.add_node(recorder)
-        while rclpy.ok() and not recorder.finished:
-            executor.spin_once(timeout_sec=0.1)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (FcImpedanceError, ParameterException) as error:
-        print(f'recorder: error: {error}', file=sys.stderr)
-        sys.exit(2)
-    finally:
-        if threading.current_thread() is threading.main_thread():
-            signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C must not cut the bag's closing short
-        if recorder is not None:
-            recorder.destroy_node()
-        rclpy.try_shutdown()
+def main(args=None) -> int:
+    # EventsExecutor (the default): about 4x less CPU per message than SingleThreadedExecutor, callbacks in arrival
+    # order. A signal ends the loop; destroy_node closes the bag (a second signal does not cut that short).
+    return run_node(Recorder, 'recorder', 'Records topics of the loop into a rosbag2 bag (MCAP).', args,
+                    keep_going=lambda recorder: not recorder.finished, freeze_gc=False,
+                    exit_code=lambda recorder: EXIT_WRITE_FAILED if recorder.write_error else 0)
 
 
 if __name__ == '__main__':
-    main()
+    raise SystemExit(main())

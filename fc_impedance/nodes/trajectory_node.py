@@ -18,24 +18,20 @@ shape can be changed while running (validated by building the new reference with
 changes nothing).
 """
 
-import gc
-import sys
 import time
 
-import rclpy
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from fc_impedance.core.errors import ConfigurationError
-from fc_impedance.core.parameters import TRAJECTORY_SPECS, reference_from_parameters
-from fc_impedance.nodes import CLOCK_TOPIC, REFERENCE_TOPIC, make_executor, parse_node_options, spin_while
+from fc_impedance.core.parameters import TRAJECTORY_SPECS, pose_reference_from_parameters, reference_from_parameters
+from fc_impedance.core.realtime import apply_realtime_scheduling
+from fc_impedance.nodes import CLOCK_TOPIC, REFERENCE_TOPIC, run_node
 from fc_impedance.nodes.diagnostics import OK, WARN, DiagnosticsPublisher
-from fc_impedance.nodes.messages import ReferenceWriter, stamp_ns, step_index, step_stamp_ns
+from fc_impedance.nodes.messages import PoseReferenceWriter, ReferenceWriter, stamp_ns, step_index, step_stamp_ns
 from fc_impedance.nodes.qos import CLOCK_TRIGGER_QOS, REFERENCE_QOS
 from fc_impedance.nodes.ros_parameters import candidate_values, declare_specs, read_specs
 
@@ -50,13 +46,21 @@ class TrajectoryNode(Node):
         super().__init__(node_name, **kwargs)
         declare_specs(self, TRAJECTORY_SPECS)
         self._params = read_specs(self, TRAJECTORY_SPECS)
+        #: A 3-centre reference (any arm, issue 9) goes out with its z, orientation and the base frame.
+        self._pose = len(self._params['center']) == 3
         self._reference = self._build(self._params)
-        self._writer = ReferenceWriter()
+        self._writer = PoseReferenceWriter(self._params['base_frame']) if self._pose else ReferenceWriter()
         self._publisher = self.create_publisher(MultiDOFJointTrajectory, REFERENCE_TOPIC, REFERENCE_QOS)
         self.samples = 0
         self._on_sim_time = bool(self.get_parameter('use_sim_time').value)
         self._rate = self._params['control_rate_hz']
         self._lookahead = self._params['lookahead_steps']
+        self.scheduling = apply_realtime_scheduling(self._params['realtime.sched_priority'],
+                                                    self._params['realtime.cpu'])
+        for warning in self.scheduling.warnings:
+            self.get_logger().warning(warning)
+        #: Stamp ns -> (x_d, y_d) of every sample published, when a bring-up asks for it (None: not kept).
+        self.sample_log = None
         self._published_up_to = None  # step index of the latest sample published on sim time
         self._last_tick = None        # step index of the latest /clock tick
         self._last_tick_wall = None   # monotonic time of it
@@ -87,6 +91,8 @@ class TrajectoryNode(Node):
     @staticmethod
     def _build(params):
         try:
+            if len(params['center']) == 3:
+                return pose_reference_from_parameters(params)
             return reference_from_parameters(params)
         except ConfigurationError:
             raise
@@ -103,12 +109,36 @@ class TrajectoryNode(Node):
     def _apply_parameters(self, parameters) -> None:
         params = candidate_values(self._params, TRAJECTORY_SPECS, parameters)
         if params != self._params:
+            if (len(params['center']) == 3) != self._pose:
+                self.get_logger().error('center changed between 2 and 3 values: the message layout cannot change '
+                                        'while running; restart the node')
+                return
             self._reference, self._params = self._build(params), params
 
     def publish_sample(self, ns: int, t: float) -> None:
         """Publish the reference at time ``t`` (s) stamped ``ns``."""
-        self._publisher.publish(self._writer.fill(ns, self._reference.sample_scalars(t)))
+        if self._pose:
+            pose = self._reference.sample_pose(t)
+            self._publisher.publish(self._writer.fill(ns, pose.position, self._quaternion(), pose.velocity,
+                                                      pose.acceleration))
+            self.samples += 1
+            if self.sample_log is not None:
+                self.sample_log[ns] = tuple(pose.position)
+            return
+        sample = self._reference.sample_scalars(t)
+        self._publisher.publish(self._writer.fill(ns, sample))
         self.samples += 1
+        if self.sample_log is not None:
+            self.sample_log[ns] = (sample[0], sample[1])
+
+    def _quaternion(self):
+        """(x, y, z, w) of the held orientation (computed once per reference)."""
+        reference = self._reference
+        if getattr(self, '_quaternion_of', None) is not reference:
+            import pinocchio as pin
+            self._quaternion_value = tuple(pin.Quaternion(reference.rotation).coeffs().tolist())
+            self._quaternion_of = reference
+        return self._quaternion_value
 
     def _on_clock(self, msg) -> None:
         """Publish the samples up to t_k + lookahead periods that no earlier tick covered (one in steady state)."""
@@ -136,26 +166,7 @@ class TrajectoryNode(Node):
 
 
 def main(args=None) -> int:
-    options = parse_node_options(args, 'trajectory', 'Reference trajectory node (circle or fixed point).')
-    rclpy.init(args=args)
-    try:
-        node = TrajectoryNode()
-    except (ConfigurationError, ParameterException) as error:
-        print(f'trajectory: {error}', file=sys.stderr, flush=True)
-        rclpy.try_shutdown()
-        return 2
-    executor = make_executor(options.executor, node.context)
-    executor.add_node(node)
-    gc.freeze()  # what start-up made is never scanned again: shorter collections inside the loop
-    try:
-        spin_while(executor, node.context.ok)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node(TrajectoryNode, 'trajectory', 'Reference trajectory node (circle or fixed point).', args)
 
 
 if __name__ == '__main__':

@@ -24,14 +24,11 @@ Parameters: VISUALIZER_SPECS. force_scale, the wall and force_components can be 
 """
 
 import struct
-import sys
 
-import rclpy
 from geometry_msgs.msg import Point, WrenchStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
@@ -48,9 +45,7 @@ from fc_impedance.nodes import (
     JOINT_STATES_TOPIC,
     REFERENCE_TOPIC,
     WRENCH_TOPIC,
-    make_executor,
-    parse_node_options,
-    spin_while,
+    run_node,
 )
 from fc_impedance.nodes.description_node import URDF_PATH_DEFAULT, resolve_urdf_path
 from fc_impedance.nodes.diagnostics import OK, DiagnosticsPublisher
@@ -92,7 +87,7 @@ VISUALIZER_SPECS = [
     ParameterSpec('reference_length', _DEFAULTS.reference_length, 'reference path: points kept', 2, 100000,
                   read_only=True),
     ParameterSpec('wall.position_x', _DEFAULTS.wall_position_x, "the wall is the plane x = position_x (m); set it to "
-                  "the simulator's wall.position_x", -100.0, 100.0),
+                  "the simulator's wall.point[0]", -100.0, 100.0),
     ParameterSpec('wall.span_y', list(_DEFAULTS.wall_span_y), "the wall's extent along the plane's y (m): [low, high]"),
     ParameterSpec('force_components', 'plane', 'force.x, force.y of the wrench topics are the plane\'s x, y (plane: '
                   'what the simulator and controller publish) or force.x, y, z are world axes (world)',
@@ -271,25 +266,8 @@ class VisualizerNode(Node):
 
 
 def main(args=None) -> int:
-    options = parse_node_options(args, 'visualizer', 'RViz markers of the run: wall, reference, trace, forces.')
-    rclpy.init(args=args)
-    try:
-        node = VisualizerNode()
-    except (ConfigurationError, ParameterException) as error:
-        print(f'visualizer: {error}', file=sys.stderr, flush=True)
-        rclpy.try_shutdown()
-        return 2
-    executor = make_executor(options.executor, node.context)
-    executor.add_node(node)
-    try:
-        spin_while(executor, node.context.ok)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node(VisualizerNode, 'visualizer', 'RViz markers of the run: wall, reference, trace, forces.', args,
+                    freeze_gc=False)
 
 
 if __name__ == '__main__':

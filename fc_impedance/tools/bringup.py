@@ -8,13 +8,20 @@ reads its own section; --duration and --timing override the simulator's paramete
 fc_sim.core.scenario.load_scenario first: bad input exits 2 with one line. A run that fails (lockstep timeout,
 divergence) exits 1; a finished run prints a one-line summary and exits 0.
 
-``run_graph`` does the same from Python and returns the TimeSeries a collector node saw on the topics. ``Graph`` is
-the composition itself (nodes, executor, collector), for tests and benchmarks that act on the graph while it runs.
+``run_graph`` does the same from Python and returns the TimeSeries of the run. ``Graph`` is the composition itself
+(nodes, executor), for tests and benchmarks that act on the graph while it runs. Where the series comes from
+(``collect``): True (what fc-bringup does) takes it from what the simulator and the trajectory node published, kept
+by the nodes themselves as they publish (SimulatorNode.keep_series, TrajectoryNode.sample_log): no extra subscriber,
+no message decoded twice, so the bring-up runs at the loop's own speed (a Python subscriber decoding every message
+halved it: 2 308 against ~5 000 steps/s). 'topics' adds the Collector node, a subscriber of the loop topics, for
+tests that check what went over the wire (and the controller's status); False keeps nothing.
 
 Hook for more nodes (the recorder of issue 4): ``Graph(extra_node_factories=[...])`` or ``EXTRA_NODE_FACTORIES``;
 a factory is ``callable(context) -> rclpy.node.Node``, called after the core nodes exist and before anything spins,
 on the same context (so the node reads its section of the parameter file). ``--record BAG_DIR`` adds
-``recorder_factory(BAG_DIR)``.
+``recorder_factory(BAG_DIR)``. When the recording stops early (a write error: the disk is full), the run goes on to
+its end (the recorder seals its bag and drops its subscriptions; simulator and controller do not notice), the summary
+is printed, then one line on stderr gives the reason and fc-bringup exits EXIT_RECORDING_FAILED (3).
 """
 
 import argparse
@@ -64,6 +71,7 @@ from fc_impedance.nodes.messages import (
 from fc_impedance.nodes.qos import COMMAND_QOS, JOINT_STATE_QOS, REFERENCE_QOS, STATUS_QOS, WRENCH_QOS
 from fc_impedance.nodes.trajectory_node import TrajectoryNode
 from fc_impedance.tools.cli import UsageError, exits_cleanly
+from fc_sim.core.engine import ENGINES
 from fc_sim.core.scenario import load_scenario
 from fc_sim.nodes.simulator_node import SimulatorNode
 
@@ -72,6 +80,8 @@ TIMINGS = ('lockstep', 'realtime')
 EXTRA_NODE_FACTORIES = []
 #: Wall seconds a Graph waits for discovery to match every endpoint before it starts anyway.
 MATCH_TIMEOUT_S = 30.0
+#: Exit code of a run whose recording stopped early (a write error: disk full); the recorder process exits the same.
+EXIT_RECORDING_FAILED = 3
 #: At the end of a recorded run, the recorder has written everything once nothing arrived for this long (wall s).
 RECORDER_QUIET_S = 0.2
 
@@ -95,7 +105,10 @@ def recorder_factory(bag_dir):
         raise RecorderUnavailableError('fc_impedance.nodes.recorder_node has no Recorder node class')
 
     def make(context):
-        return recorder_class(context=context, parameter_overrides=[Parameter('output', value=str(bag_dir))])
+        # No start gate in one process: the graph spins nothing before every recorder subscription exists.
+        return recorder_class(context=context, parameter_overrides=[
+            Parameter('output', value=str(bag_dir)),
+            Parameter('start_gate_topics', value=[''])])  # [''] is 'none': rclpy types [] as bytes
     return make
 
 
@@ -185,12 +198,19 @@ class Graph:
         self.nodes = []
         self._detached = []
         self.executor = None
+        self.collector = None
         try:
             self.simulator = self._add(SimulatorNode(context=self.context, parameter_overrides=overrides))
             self.trajectory = self._add(TrajectoryNode(context=self.context))
             self.controller = self._add(ImpedanceControllerNode(context=self.context))
+            if collect not in (True, False, 'topics'):
+                raise UsageError(f"collect must be True, False or 'topics', got {collect!r}")
+            self.collect = collect
             self.collector = (self._add(Collector(self.scenario.simulator['joint_names'], context=self.context))
-                              if collect else None)
+                              if collect == 'topics' else None)
+            if collect:
+                self.simulator.keep_series()
+                self.trajectory.sample_log = {}
             for factory in (*EXTRA_NODE_FACTORIES, *extra_node_factories):
                 self._add(factory(self.context))
             self.executor = make_executor(executor, self.context)
@@ -263,6 +283,7 @@ class Graph:
         if not self._spin_until_done(timeout_sec):
             raise GraphError(f'the graph did not finish within {timeout_sec} s (simulator at step '
                              f'{self.simulator.k}, {self.simulator.phase})')
+        self.controller.run_finished()  # the states stop because the scenario ended, not because they are stale
         if self.simulator.failed:
             raise GraphError(f'simulator failed: {self.simulator.error}')
         if self.collector is not None:
@@ -305,30 +326,57 @@ class Graph:
     def time_series(self) -> TimeSeries:
         """Row k: state, reference and wrench stamped t_k, and the torque applied over [t_k, t_k+1) (the effort the
         simulator reports with state k+1; the command answering t_k in lockstep)."""
-        if self.collector is None:
+        if not self.collect:
             raise GraphError('this graph was built without a collector (collect=False)')
-        collector = self.collector
         steps = self.simulator.k
         rate = self.scenario.simulator['control_rate_hz']
         stamps = [step_stamp_ns(k, rate) for k in range(steps + 1)]
+        if self.collector is not None:
+            collector = self.collector
+            states_by_ns, references, wrenches = collector.states, collector.references, collector.wrenches
+            source = 'the collector missed messages'
+        else:  # the nodes' own records of what they published
+            log = self.simulator.series_log
+            width = 3 * len(self.scenario.simulator['joint_names'])  # q, q', applied torque; then the force
+            states_by_ns = {ns: row[:width] for ns, row in log.items()}
+            wrenches = {ns: row[width:] for ns, row in log.items()}
+            references = self.trajectory.sample_log
+            source = 'the nodes did not publish'
         missing = {name: sum(ns not in table for ns in stamps[:steps]) for name, table in
-                   (('joint states', collector.states), ('references', collector.references),
-                    ('wrenches', collector.wrenches))}
-        if stamps[steps] not in collector.states:
+                   (('joint states', states_by_ns), ('references', references), ('wrenches', wrenches))}
+        if stamps[steps] not in states_by_ns:
             missing['final joint state'] = 1
         if any(missing.values()):
-            raise GraphError('the collector missed messages: ' + ', '.join(f'{count} {name}' for name, count in
-                                                                         missing.items() if count))
-        states = np.array([collector.states[ns] for ns in stamps])
+            raise GraphError(f'{source}: ' + ', '.join(f'{count} {name}' for name, count in missing.items()
+                                                       if count))
+        states = np.array([states_by_ns[ns] for ns in stamps])
+        if self.scenario.uses_urdf:
+            return self._task_time_series(states, stamps, steps, references, wrenches)
         arm = self.scenario.plant_arm()
         x = np.array([arm.kinematics_scalars(q1, q2, 0.0, 0.0)[:2] for q1, q2 in states[:steps, :2]])
         return TimeSeries(
             name=self.scenario.name, mode=self.controller.mode, t=np.array(stamps[:steps]) / 1e9,
             q=states[:steps, 0:2].copy(), dq=states[:steps, 2:4].copy(), x=x,
-            x_d=np.array([collector.references[ns] for ns in stamps[:steps]]),
-            wrench=np.array([collector.wrenches[ns] for ns in stamps[:steps]]),
+            x_d=np.array([references[ns] for ns in stamps[:steps]]),
+            wrench=np.array([wrenches[ns][:2] for ns in stamps[:steps]]),  # the plane's (a 3-D engine gives Fz)
             torque=states[1:, 4:6].copy(), h_hat=None, weights=None,
-            wall_position_x=float(self.simulator.get_parameter('wall.position_x').value))
+            wall_position_x=float(self.simulator.get_parameter('wall.point').value[0]))
+
+    def _task_time_series(self, states, stamps, steps, references, wrenches) -> TimeSeries:
+        """The same rows for any arm: x is the tool position of the plant's model (as the offline runner logs it)."""
+        joints = len(self.scenario.simulator['joint_names'])
+        robot = self.scenario.plant_robot()
+        linear = 2 if self.scenario.controller['task'] == 'planar_xy' else 3
+        x = np.array([robot.tool_pose(q)[0][:linear] for q in states[:steps, :joints]])
+        wall = self.scenario.plane_wall()
+        return TimeSeries(
+            name=self.scenario.name, mode=self.controller.mode, t=np.array(stamps[:steps]) / 1e9,
+            q=states[:steps, :joints].copy(), dq=states[:steps, joints:2 * joints].copy(), x=x,
+            x_d=np.array([references[ns][:linear] for ns in stamps[:steps]]),
+            wrench=np.array([wrenches[ns][:linear] for ns in stamps[:steps]]),
+            torque=states[1:, 2 * joints:3 * joints].copy(), h_hat=None, weights=None,
+            wall_position_x=wall.point[0] if np.allclose(wall.normal, (1.0, 0.0, 0.0)) else float('nan'),
+            wall_normal=tuple(wall.normal[:linear]))
 
     # ---- teardown -------------------------------------------------------------------------------------------------
     def close(self) -> None:
@@ -394,14 +442,17 @@ def parse_args(argv):
                         help=f'executor for all nodes (default: {DEFAULT_EXECUTOR}, the faster)')
     parser.add_argument('--log-level', choices=('debug', 'info', 'warn', 'error', 'fatal'), default=None,
                         help='ROS log level of all nodes (default: info)')
+    parser.add_argument('--engine', choices=ENGINES, default=None,
+                        help="override the simulator's plant engine (builtin or mujoco)")
     parser.add_argument('--record', type=Path, default=None, metavar='BAG_DIR',
                         help='record the loop topics into BAG_DIR (needs the recorder node)')
     return parser.parse_args(argv)
 
 
-@exits_cleanly
-def main(argv=None) -> int:
-    args = parse_args(argv)
+def bringup(args, out=None) -> tuple:
+    """What ``fc-bringup`` does with its parsed arguments: (exit code, the Graph's figures). Benchmarks call this, so
+    they measure the command as users run it (series, metrics and summary included), not a stripped loop."""
+    out = sys.stdout if out is None else out
     if args.duration is not None and not args.duration > 0.0:
         raise UsageError(f'--duration must be > 0 s, got {args.duration:g}')
     load_scenario(args.config)  # validate before any ROS start-up
@@ -410,19 +461,42 @@ def main(argv=None) -> int:
     if args.record is not None:
         args.record.parent.mkdir(parents=True, exist_ok=True)
     extra = [recorder_factory(args.record)] if args.record is not None else []
+    overrides = [('engine', args.engine)] if getattr(args, 'engine', None) else []
     with Graph(args.config, args.duration, args.timing, args.executor, True, extra,
-               log_level=args.log_level) as graph:
+               simulator_overrides=overrides, log_level=args.log_level) as graph:
         gc.freeze()  # what start-up made is never scanned again: shorter collections inside the loop
         try:
-            graph.run()
-        except GraphError as error:
-            print(f'fc-bringup: {error}', file=sys.stderr)
-            return 1
-        print(summary(graph, graph.time_series()))
+            try:
+                graph.run()
+            except GraphError as error:
+                print(f'fc-bringup: {error}', file=sys.stderr)
+                return 1, {}
+            print(summary(graph, graph.time_series()), file=out)
+        finally:
+            gc.unfreeze()
+        sim = graph.simulator
+        figures = {'steps': sim.k, 'steps_per_s': graph.steps_per_second, 'timing': sim.timing}
+        if sim.timing == 'realtime':
+            figures.update(latency_us=sim.latency_stats_us(), missed_cycles=sim.missed_cycles, ticks=sim.ticks,
+                           command_timeouts=sim.command_timeouts, safe_steps=graph.controller.safe_steps,
+                           latency_faults=graph.controller.latency_faults)
+        write_errors = [r.write_error for r in graph.recorders() if getattr(r, 'write_error', '')]
     if args.record is not None:
-        save_scenario_beside_bag(args.config, args.record)
-        print(f'bag: {args.record}')
-    return 0
+        try:
+            save_scenario_beside_bag(args.config, args.record)
+        except OSError as error:  # the disk that stopped the recorder may have no room for the scenario either
+            write_errors.append(f'the scenario was not saved beside the bag: {error}')
+        print(f'bag: {args.record}', file=out)
+    if write_errors:  # the run went on to its end without the recorder: its figures above stand, the bag is short
+        print(f'fc-bringup: recording stopped early, the run went on to its end: {"; ".join(write_errors)}',
+              file=sys.stderr)
+        return EXIT_RECORDING_FAILED, figures
+    return 0, figures
+
+
+@exits_cleanly
+def main(argv=None) -> int:
+    return bringup(parse_args(argv))[0]
 
 
 if __name__ == '__main__':

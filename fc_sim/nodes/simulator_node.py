@@ -20,6 +20,10 @@ Timing (parameter ``timing``):
   ``command_timeout_s`` is replaced by zero torque (reported once per timeout episode). Latency state -> command and
   cycles without a fresh command are measured. /clock t_k goes out when the command for t_k is in (at the latest at
   the next tick), so that its readers are off the state -> command path.
+  The first ``realtime_warmup_s`` of sim time step on their commands, as in lockstep: the first messages between
+  processes take milliseconds, and one command held that long in the initial transient makes the plant diverge.
+Real-time scheduling: ``realtime.sched_priority`` / ``realtime.cpu`` (fc_impedance.core.realtime), applied to every
+thread of the process once the node exists; a refusal by the OS is one WARN line.
 Start-up, both modes: wait until /joint_states has ``wait_for_subscribers`` matched subscriptions and the command
 topic a matched publisher, publish step 0 and re-send it every RESEND_PERIOD_S until the first command arrives
 (discovery may have matched only one direction). When duration_s is reached the simulator publishes the final state
@@ -27,20 +31,16 @@ topic a matched publisher, publish step 0 and re-send it every RESEND_PERIOD_S u
 acknowledgements and exits when ``exit_when_finished``).
 """
 
-import gc
 import math
-import sys
 import time
 from collections import deque
 
-import rclpy
+import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import WrenchStamped
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.task import Future
@@ -50,26 +50,42 @@ from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
 
 from fc_impedance.core.errors import ConfigurationError, FcImpedanceError
-from fc_impedance.core.parameters import arm_from_parameters
+from fc_impedance.core.parameters import arm_from_parameters, uses_urdf
+from fc_impedance.core.realtime import apply_realtime_scheduling
 from fc_impedance.nodes import (
     CLOCK_TOPIC,
     COMMAND_TOPIC,
     JOINT_STATES_TOPIC,
     WRENCH_TOPIC,
-    make_executor,
-    parse_node_options,
-    spin_while,
+    run_node,
 )
 from fc_impedance.nodes.diagnostics import ERROR, OK, WARN, DiagnosticsPublisher, key_values
-from fc_impedance.nodes.messages import ClockWriter, JointStateWriter, WrenchWriter, step_stamp_ns
-from fc_impedance.nodes.qos import CLOCK_PUBLISHER_QOS, COMMAND_QOS, JOINT_STATE_QOS, STATUS_QOS, WRENCH_QOS
+from fc_impedance.nodes.messages import (
+    ClockWriter,
+    JointStateVectorWriter,
+    JointStateWriter,
+    WrenchVectorWriter,
+    WrenchWriter,
+    step_stamp_ns,
+)
+from fc_impedance.nodes.qos import (
+    CLOCK_PUBLISHER_QOS,
+    COMMAND_QOS,
+    JOINT_STATE_QOS,
+    STATUS_QOS,
+    WRENCH_QOS,
+    create_publisher,
+    create_subscription,
+)
 from fc_impedance.nodes.ros_parameters import candidate_values, declare_specs, read_specs
 from fc_sim.core.contact import Wall
 from fc_sim.core.plant import ArmPlant
-from fc_sim.core.scenario import SIMULATOR_SPECS
+from fc_sim.core.scenario import SIMULATOR_SPECS, plant_from_parameters
 
 #: Re-send period of step 0 during the start-up handshake (wall s).
 RESEND_PERIOD_S = 0.1
+#: Lockstep, running: a step unanswered this long (wall s) is re-sent, as often, until lockstep_timeout_s.
+PENDING_RESEND_S = 0.25
 #: Period of the supervisor timer: matching, re-sends, timeouts, status (wall s).
 SUPERVISOR_PERIOD_S = 0.02
 STATUS_PERIOD_S = 0.5
@@ -96,48 +112,65 @@ class SimulatorNode(Node):
         self._rate = params['control_rate_hz']
         self._steps = int(round(params['duration_s'] * self._rate))
         self._period = 1.0 / self._rate
+        self._warmup_steps = 0 if self._lockstep else int(round(params['realtime_warmup_s'] * self._rate))
         self._substeps = params['physics_substeps']
-        self._arm = arm_from_parameters(params, 'arm')
-        self._wall = self._build_wall(params)
+        self._joints = len(params['joint_names'])
+        #: Any arm from its URDF, or the mujoco engine (issue 9/10): the Plant interface over arrays; else the paper's
+        #: closed-form arm on its plain-float fast path.
+        self._generic = uses_urdf(params) or params['engine'] != 'builtin'
+        self._arm = None if self._generic else arm_from_parameters(params, 'arm')
+        self._wall = None if self._generic else self._build_wall(params)
         self._q0, self._dq0 = self._initial_state(params)
+        self._plant_template = plant_from_parameters(params) if self._generic else None  # bad input fails here
         self._wall_clock = Clock(clock_type=ClockType.STEADY_TIME)
         if params['publish_clock'] and self.get_parameter('use_sim_time').value:
             # The simulator is the clock: following its own /clock back would cost a message per step and serve
             # nothing (its stamps come from the step count, its timers run on the steady clock).
             self.set_parameters([Parameter('use_sim_time', value=False)])
 
-        self._clock_pub = (self.create_publisher(ClockMsg, CLOCK_TOPIC, CLOCK_PUBLISHER_QOS)
+        self._clock_pub = (create_publisher(self, ClockMsg, CLOCK_TOPIC, CLOCK_PUBLISHER_QOS)
                            if params['publish_clock'] else None)
-        self._state_pub = self.create_publisher(JointState, JOINT_STATES_TOPIC, JOINT_STATE_QOS)
-        self._wrench_pub = self.create_publisher(WrenchStamped, WRENCH_TOPIC, WRENCH_QOS)
+        self._state_pub = create_publisher(self, JointState, JOINT_STATES_TOPIC, JOINT_STATE_QOS)
+        self._wrench_pub = create_publisher(self, WrenchStamped, WRENCH_TOPIC, WRENCH_QOS)
         self._status_pub = self.create_publisher(DiagnosticStatus, '~/status', STATUS_QOS)
-        self._command_sub = self.create_subscription(Float64MultiArray, COMMAND_TOPIC, self._on_command, COMMAND_QOS)
+        self._command_sub = create_subscription(self, Float64MultiArray, COMMAND_TOPIC, self._on_command,
+                                                COMMAND_QOS)
+        self.scheduling = apply_realtime_scheduling(params['realtime.sched_priority'], params['realtime.cpu'])
+        for warning in self.scheduling.warnings:
+            self.get_logger().warning(warning)
         self.create_service(Trigger, '~/reset', self._on_reset)
         self.create_service(SetBool, '~/pause', self._on_pause)
         self._clock_writer = ClockWriter()
-        self._state_writer = JointStateWriter(params['joint_names'])
-        self._wrench_writer = WrenchWriter()
+        if self._generic:
+            self._state_writer = JointStateVectorWriter(params['joint_names'])
+            self._wrench_writer = WrenchVectorWriter(params['base_frame'])
+        else:
+            self._state_writer = JointStateWriter(params['joint_names'])
+            self._wrench_writer = WrenchWriter()
         self._status = DiagnosticStatus(name=self.get_fully_qualified_name(), hardware_id='fc_sim')
         self._tick_timer = None
+        self._keep_series = False
         self._reset_state()
         self.create_timer(SUPERVISOR_PERIOD_S, self._supervise, clock=self._wall_clock)
         self.diagnostics = DiagnosticsPublisher(self, 'fc_sim', self.health)
         self.add_on_set_parameters_callback(self._validate_parameters)
         self.add_post_set_parameters_callback(self._apply_parameters)
         self.get_logger().info(f"{self.timing} at {self._rate:g} Hz for {params['duration_s']:g} s "
-                               f"({self.steps or 'unlimited'} steps)")
+                               f"({self.steps or 'unlimited'} steps); {self.scheduling.describe()}")
 
     # ---- configuration --------------------------------------------------------------------------------------------
     @staticmethod
     def _build_wall(params) -> Wall:
-        return Wall(params['wall.position_x'], params['wall.stiffness'], params['wall.damping'])
+        return Wall(params['wall.point'][0], params['wall.stiffness'], params['wall.damping'])
 
     @staticmethod
     def _initial_state(params):
         q0, dq0 = params['initial_positions'], params['initial_velocities']
+        joints = len(params['joint_names'])
         for name, value in (('initial_positions', q0), ('initial_velocities', dq0)):
-            if len(value) != 2:
-                raise ConfigurationError(f'simulator parameter {name} needs 2 values, got {value!r}')
+            if len(value) != joints:
+                raise ConfigurationError(f'simulator parameter {name} needs {joints} values (one per joint of '
+                                         f'joint_names), got {value!r}')
         return q0, dq0
 
     @property
@@ -146,8 +179,14 @@ class SimulatorNode(Node):
         return self._steps
 
     def _validate_parameters(self, parameters) -> SetParametersResult:
+        if self._generic and any(parameter.name.startswith('wall.') for parameter in parameters):
+            return SetParametersResult(successful=False, reason='the wall of a URDF/mujoco plant is built at start: '
+                                                                'set wall.* in the parameter file and restart')
         try:
-            self._build_wall(candidate_values(self._params, SIMULATOR_SPECS, parameters))
+            if not self._generic:
+                self._build_wall(candidate_values(self._params, SIMULATOR_SPECS, parameters))
+            else:
+                candidate_values(self._params, SIMULATOR_SPECS, parameters)
         except ValueError as error:
             return SetParametersResult(successful=False, reason=str(error))
         return SetParametersResult(successful=True)
@@ -156,29 +195,39 @@ class SimulatorNode(Node):
         params = candidate_values(self._params, SIMULATOR_SPECS, parameters)
         self._params = params
         self._steps = int(round(params['duration_s'] * self._rate))
-        self._wall = self._build_wall(params)
-        self.plant.wall = self._wall
+        if not self._generic:
+            self._wall = self._build_wall(params)
+            self.plant.wall = self._wall
         self.plant.max_joint_speed = params['max_joint_speed']
 
     # ---- state ----------------------------------------------------------------------------------------------------
     def _reset_state(self) -> None:
         params = self._params
-        self.plant = ArmPlant(self._arm, self._wall, self._q0, self._dq0, params['max_joint_speed'])
+        if self._generic:
+            self.plant = self._plant_template
+            self.plant.reset(self._q0, self._dq0)
+        else:
+            self.plant = ArmPlant(self._arm, self._wall, self._q0, self._dq0, params['max_joint_speed'])
         self.k = 0
         self.phase = WAITING
         self.paused = False
         self.error = ''
-        self._applied = (0.0, 0.0)
+        self._applied = (0.0,) * self._joints
         self._held = None               # lockstep: command received while paused
         self._created = time.monotonic()
         self._not_before = 0.0          # no step 0 before this (after a reset)
         self._first_sent = 0.0
         self._last_sent = 0.0
-        self._last_publish = 0.0        # monotonic time of the last state published (lockstep timeout)
+        self._last_publish = 0.0        # monotonic time of the last state published
+        self._step_since = 0.0          # monotonic time step k was first published (lockstep timeout)
+        self.pending_resends = 0        # re-sends of the current step (a controller restarted mid-run)
+        self.waiting_episodes = 0
+        self._command_publishers = 0    # matched on the command topic at the last supervisor check
+        self._controller_left = False   # they dropped since the last answered step
         self._last_publish_ns = 0       # perf_counter_ns of the same (latency)
         self._last_status = 0.0
         # Real time.
-        self._command = (0.0, 0.0)
+        self._command = (0.0,) * self._joints
         self._command_time = 0.0
         self._fresh = False
         self._answered = True
@@ -199,6 +248,15 @@ class SimulatorNode(Node):
         self.finished_wall = None
         #: Completed (with the phase) when the run is finished or failed: spin_until_future_complete on it.
         self.done_future = Future()
+        #: With keep_series(): stamp ns -> (q1, q2, dq1, dq2, applied tau1, tau2, Fx, Fy) of every step published.
+        self.series_log = {} if self._keep_series else None
+
+    def keep_series(self) -> None:
+        """Keep what every published step carries (``series_log``, this episode's): an in-process bring-up takes its
+        time series from here instead of decoding every message again in a Python subscriber."""
+        self._keep_series = True
+        if self.series_log is None:
+            self.series_log = {}
 
     @property
     def finished(self) -> bool:
@@ -247,10 +305,20 @@ class SimulatorNode(Node):
         tick), which takes its readers off the path altogether."""
         ns = step_stamp_ns(self.k, self._rate)
         plant = self.plant
-        fx, fy = plant.contact_wrench_scalars()
-        self._state_pub.publish(self._state_writer.fill(ns, plant.q1, plant.q2, plant.dq1, plant.dq2,
-                                                        *self._applied))
-        self._wrench_pub.publish(self._wrench_writer.fill(ns, fx, fy))
+        log = self.series_log
+        if self._generic:
+            q, dq, force = plant.position, plant.velocity, plant.contact_force()
+            if log is not None:
+                log[ns] = (*q, *dq, *self._applied, *force)
+            self._state_pub.publish(self._state_writer.fill(ns, q, dq, self._applied))
+            self._wrench_pub.publish(self._wrench_writer.fill(ns, force))
+        else:
+            fx, fy = plant.contact_wrench_scalars()
+            if log is not None:
+                log[ns] = (plant.q1, plant.q2, plant.dq1, plant.dq2, *self._applied, fx, fy)
+            self._state_pub.publish(self._state_writer.fill(ns, plant.q1, plant.q2, plant.dq1, plant.dq2,
+                                                            *self._applied))
+            self._wrench_pub.publish(self._wrench_writer.fill(ns, fx, fy))
         if self._clock_pub is not None:
             if clock:
                 self._clock_pub.publish(self._clock_writer.fill(ns))
@@ -260,19 +328,34 @@ class SimulatorNode(Node):
         self._last_publish_ns = time.perf_counter_ns()
         self._answered = False
 
-    def _advance(self, tau1: float, tau2: float) -> None:
-        """Apply (tau1, tau2) over one period, then publish the next step or finish."""
+    def _advance(self, *tau) -> None:
+        """Apply the torques (one per joint) over one period, then publish the next step or finish."""
         try:
-            self.plant.step(tau1, tau2, self._period, self._substeps)
+            if self._generic:
+                self.plant.step(np.array(tau), self._period)
+            else:
+                self.plant.step(tau[0], tau[1], self._period, self._substeps)
         except FcImpedanceError as error:  # DivergenceError
-            self._fail(str(error))
+            if self._in_timeout:  # name the cause: the controller went silent, not the gains
+                self._fail(f'no command since step {self._timeout_since_k} (fallback {self._fallback_text()}): '
+                           f'{error}')
+            else:
+                self._fail(str(error))
             return
-        self._applied = (tau1, tau2)
+        self._applied = tau
         self.k += 1
+        self._step_since = time.monotonic()  # a new step: its wait (lockstep timeout, re-sends) starts now
+        if self.pending_resends:
+            self.get_logger().info(f'step {self.k - 1} answered after {self.pending_resends} re-send(s): running')
+        self._controller_left = False  # publisher changes count from here on
+        self.pending_resends = 0
         finished = self._steps and self.k >= self._steps
-        self._publish_step(clock=self._lockstep or finished)
+        warming_up = self.k <= self._warmup_steps
+        self._publish_step(clock=self._lockstep or finished or warming_up)
         if finished:
             self._finish()
+        elif warming_up and self.k == self._warmup_steps:
+            self._start_ticks()
 
     def _publish_pending_clock(self) -> None:
         if self._clock_pending is not None:
@@ -290,12 +373,14 @@ class SimulatorNode(Node):
 
     def _on_command(self, msg) -> None:
         data = msg.data
-        if len(data) != 2:
-            self._reject_command(f'{len(data)} values on {COMMAND_TOPIC} (need 2, joint order of joint_names)')
+        if len(data) != self._joints:
+            self._reject_command(f'{len(data)} values on {COMMAND_TOPIC} (need {self._joints}, joint order of '
+                                 'joint_names)')
             return
-        if not (math.isfinite(data[0]) and math.isfinite(data[1])):
-            self._reject_command(f'non-finite effort [{data[0]}, {data[1]}] on {COMMAND_TOPIC}')
+        if not math.isfinite(sum(data)):
+            self._reject_command(f'non-finite effort {list(data)} on {COMMAND_TOPIC}')
             return
+        data = tuple(data)
         phase = self.phase
         if phase == RUNNING:
             pass
@@ -305,17 +390,17 @@ class SimulatorNode(Node):
             self.ignored_commands += 1
             return
         self.commands += 1
-        if self._lockstep:
+        if self._lockstep or self.k < self._warmup_steps:
             if self.paused:
-                self._held = (data[0], data[1])
+                self._held = data
             else:
-                self._advance(data[0], data[1])
+                self._advance(*data)
             return
         now = time.perf_counter_ns()
         if not self._answered:
             self.latencies_ns.append(now - self._last_publish_ns)
             self._answered = True
-        self._command = (data[0], data[1])
+        self._command = data
         self._command_time = time.monotonic()
         self._fresh = True
         self._publish_pending_clock()
@@ -326,10 +411,20 @@ class SimulatorNode(Node):
     def _start_running(self) -> None:
         self.phase = RUNNING
         self.started_wall = time.monotonic()
-        self.get_logger().info(f'first command after {self.resends} re-send(s) of step 0: running')
-        if self.timing == 'realtime':
-            self._tick_timer = self.create_timer(self._period, self._tick, clock=self._wall_clock)
+        self._command_publishers = self._command_sub.get_publisher_count()  # changes count from here on
+        warmup = (f' (the first {self._warmup_steps} steps on their commands, then on the wall clock)'
+                  if self._warmup_steps else '')
+        self.get_logger().info(f'first command after {self.resends} re-send(s) of step 0: running{warmup}')
+        if self.timing == 'realtime' and not self._warmup_steps:
+            self._start_ticks()
         self.publish_status()
+
+    def _start_ticks(self) -> None:
+        """Real time: the wall-clock timer steps the plant from now on, the last command held."""
+        self._command = self._applied  # held until the command for the state just published arrives
+        self._command_time = time.monotonic()
+        self._fresh = True
+        self._tick_timer = self.create_timer(self._period, self._tick, clock=self._wall_clock)
 
     def _tick(self) -> None:
         """Real time: one period with the last command held (zero torque once it is older than the timeout)."""
@@ -340,17 +435,53 @@ class SimulatorNode(Node):
         if not self._fresh:
             self.missed_cycles += 1
         self._fresh = False
-        tau1, tau2 = self._command
+        tau = self._command
         if time.monotonic() - self._command_time > self._params['command_timeout_s']:
-            tau1 = tau2 = 0.0
             if not self._in_timeout:
                 self._in_timeout = True
                 self.command_timeouts += 1
+                self._timeout_since_k = self.k
+                self._timeout_posture = tuple(self._positions())
                 self.get_logger().error(
-                    f"no command on {COMMAND_TOPIC} for {self._params['command_timeout_s']:g} s at step {self.k}: "
-                    'applying zero torque until commands return')
+                    f"no command on {COMMAND_TOPIC} since step {self.k} (t = {self.k * self._period:.6g} s; "
+                    f"timeout {self._params['command_timeout_s']:g} s): fallback {self._fallback_text()} active until "
+                    'commands return')
                 self.publish_status()
-        self._advance(tau1, tau2)
+            tau = self._fallback_torque()
+        self._advance(*tau)
+
+    def _fallback_text(self) -> str:
+        kind = self._params['command_fallback']
+        if kind == 'zero':
+            return 'zero (no torque, on request)'
+        damping = self._params['command_fallback_damping']
+        text = f"{kind} (the plant's gravity minus {damping:g} N m s/rad of joint damping"
+        if kind == 'position':
+            text += f", a {self._params['command_fallback_stiffness']:g} N m/rad spring to the posture at the timeout"
+        return text + ')'
+
+    def _positions(self):
+        plant = self.plant
+        return plant.position if self._generic else (plant.q1, plant.q2)
+
+    def _fallback_torque(self) -> tuple:
+        """What a real arm's controller does when its commands stop: hold it against its own gravity, damped."""
+        params = self._params
+        kind = params['command_fallback']
+        if kind == 'zero':
+            return (0.0,) * self._joints
+        plant = self.plant
+        if self._generic:
+            q, dq = plant.position, plant.velocity
+            gravity = (plant.robot.gravity_torque(q) if hasattr(plant, 'robot')
+                       else plant.bias_torque() + 0.0 * dq)  # MuJoCo: its own bias forces
+        else:
+            q, dq = np.array([plant.q1, plant.q2]), np.array([plant.dq1, plant.dq2])
+            gravity = np.array(self._arm.dynamics_scalars(plant.q1, plant.q2, 0.0, 0.0)[5:7])
+        tau = gravity - params['command_fallback_damping'] * dq
+        if kind == 'position':
+            tau = tau - params['command_fallback_stiffness'] * (q - np.asarray(self._timeout_posture))
+        return tuple(float(v) for v in tau)
 
     # ---- supervisor: start-up, re-sends, timeouts, status ---------------------------------------------------------
     def _supervise(self) -> None:
@@ -382,13 +513,38 @@ class SimulatorNode(Node):
                 self._publish_step()
                 self._last_sent = now
                 self.resends += 1
-        elif phase == RUNNING and self.timing == 'lockstep' and not self.paused:
+        elif phase == RUNNING and (self._lockstep or self.k < self._warmup_steps) and not self.paused:
             limit = self._params['lockstep_timeout_s']
-            if now - self._last_publish > limit:
+            waited = now - self._step_since
+            if waited > limit:
                 self._fail(f'no command on {COMMAND_TOPIC} for step {self.k} (t = {self.k * self._period:.6g} s) '
-                           f'within {limit:g} s: the controller stopped answering')
+                           f'within {limit:g} s ({self.pending_resends} re-sends): the controller stopped answering')
+            elif (self._rejoined(now) and waited >= PENDING_RESEND_S
+                  and now - self._last_publish >= PENDING_RESEND_S):
+                # A controller restarted mid-run gets the pending step again: state, wrench and /clock, so the
+                # trajectory node re-publishes its reference too. Only after its publisher left and came back: a
+                # controller that is slow (a loaded machine) must not see the step twice, it would answer twice.
+                if not self.pending_resends:
+                    self.get_logger().warning(f'no command for step {self.k} (t = {self.k * self._period:.6g} s) '
+                                              f'for {waited:.2f} s: re-sending it until a controller answers (at '
+                                              f'most {limit:g} s)')
+                    self.waiting_episodes += 1
+                self._publish_step()
+                self.pending_resends += 1
+                self.resends += 1
+                self.publish_status()
         if now - self._last_status >= STATUS_PERIOD_S:
             self.publish_status()
+
+    def _rejoined(self, now: float) -> bool:
+        """True once a command publisher joined since the last answered step, or they dropped and came back (a
+        controller restarted: after kill -9 the old one stays matched until its DDS lease ends, so a join is the
+        sign that counts)."""
+        count = self._command_sub.get_publisher_count()
+        if count != self._command_publishers:
+            self._controller_left = True
+        self._command_publishers = count
+        return self._controller_left and count > 0
 
     # ---- services -------------------------------------------------------------------------------------------------
     def _on_reset(self, request, response):
@@ -407,7 +563,7 @@ class SimulatorNode(Node):
             return response
         self.paused = pause
         if not pause:
-            self._last_publish = time.monotonic()   # the lockstep timeout restarts
+            self._last_publish = self._step_since = time.monotonic()   # the lockstep timeout restarts
             self._command_time = time.monotonic()    # real time: the held command is not stale
             if self._held is not None:
                 held, self._held = self._held, None
@@ -448,6 +604,8 @@ class SimulatorNode(Node):
             'rejected_commands': self.rejected_commands,
             'last_rejection': self.last_rejection,
             'resends': self.resends,
+            'pending_resends': self.pending_resends,
+            'waiting_episodes': self.waiting_episodes,
         }
         if self.timing == 'realtime':
             values.update(ticks=self.ticks, missed_cycles=self.missed_cycles, command_timeouts=self.command_timeouts,
@@ -466,7 +624,11 @@ class SimulatorNode(Node):
         if self.failed:
             level, message = ERROR, f'failed: {self.error}'
         elif self._in_timeout:
-            level, message = WARN, 'command timeout: applying zero torque'
+            level, message = WARN, (f'no command since step {self._timeout_since_k}: fallback '
+                                    f'{self._fallback_text()} active')
+        elif self.pending_resends and self.phase == RUNNING:
+            level, message = WARN, (f'waiting for the command of step {self.k} (t = {self.k * self._period:.6g} s): '
+                                    f're-sent {self.pending_resends} time(s)')
         elif time.monotonic() - self._last_reject_wall < 2.0:
             level, message = WARN, f'{self.rejected_commands} command(s) rejected; last: {self.last_rejection}'
         else:
@@ -481,29 +643,16 @@ class SimulatorNode(Node):
         self._last_status = time.monotonic()
 
 
+def _flush_at_exit(node) -> None:
+    """The final state and status reach their subscribers before the process ends (the run ended by itself)."""
+    if node.should_exit:
+        node.flush()
+
+
 def main(args=None) -> int:
-    options = parse_node_options(args, 'simulator', 'Simulated two-link arm against a wall (lockstep or real time).')
-    rclpy.init(args=args)
-    try:
-        node = SimulatorNode()
-    except (ConfigurationError, ParameterException) as error:
-        print(f'simulator: {error}', file=sys.stderr, flush=True)
-        rclpy.try_shutdown()
-        return 2
-    executor = make_executor(options.executor, node.context)
-    executor.add_node(node)
-    gc.freeze()  # what start-up made is never scanned again: shorter collections inside the loop
-    try:
-        spin_while(executor, lambda: node.context.ok() and not node.should_exit)
-        if node.should_exit:
-            node.flush()  # the final state and status reach their subscribers before the process ends
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        executor.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 1 if node.failed else 0
+    return run_node(SimulatorNode, 'simulator', 'Simulated two-link arm against a wall (lockstep or real time).', args,
+                    keep_going=lambda node: not node.should_exit, at_end=_flush_at_exit,
+                    exit_code=lambda node: 1 if node.failed else 0)
 
 
 if __name__ == '__main__':

@@ -1,0 +1,182 @@
+"""Three processes in real time, as a robot driver and this controller run on a real arm (issue 11).
+
+``run_trial`` starts the console scripts simulator, trajectory and impedance_controller (and, for a delay, a
+fault_injector between /joint_states and the controller) with ``timing: realtime``, listens to /joint_states,
+/reference, /wall/wrench and both ~/status topics from this process, and returns the figures: whether the controller
+went to its safe state (and when), its state ages, the simulator's latency and missed cycles, the peak contact force
+and the tracking error outside contact. Every process it starts is stopped (SIGINT, then kill) before it returns.
+Used by test/test_realtime_processes.py (short runs) and bench/bench_realtime_processes.py (60 s).
+"""
+
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticStatus
+from geometry_msgs.msg import WrenchStamped
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+from fc_impedance.core.errors import FcImpedanceError
+from fc_impedance.nodes import JOINT_STATES_TOPIC, REFERENCE_TOPIC, WRENCH_TOPIC, make_executor, spin_while
+from fc_impedance.nodes.messages import JointStateReader, read_reference, read_wrench
+from fc_impedance.nodes.qos import JOINT_STATE_QOS, REFERENCE_QOS, STATUS_QOS, WRENCH_QOS
+from fc_sim.core.scenario import load_scenario
+
+BIN = Path(sys.executable).parent
+
+
+class TrialListener(Node):
+    """What the run carried, for the figures: states, references, wrenches, and both statuses (latest)."""
+
+    def __init__(self, joint_names, context):
+        super().__init__('process_trial_listener', context=context)
+        self._reader = JointStateReader(joint_names)
+        self.states, self.references, self.forces = {}, {}, {}
+        self.simulator_status, self.controller_status = {}, {}
+        self.create_subscription(JointState, JOINT_STATES_TOPIC, self._on_state, JOINT_STATE_QOS)
+        self.create_subscription(MultiDOFJointTrajectory, REFERENCE_TOPIC, self._on_reference, REFERENCE_QOS)
+        self.create_subscription(WrenchStamped, WRENCH_TOPIC, self._on_wrench, WRENCH_QOS)
+        self.create_subscription(DiagnosticStatus, '/simulator/status', self._on_simulator, STATUS_QOS)
+        self.create_subscription(DiagnosticStatus, '/impedance_controller/status', self._on_controller, STATUS_QOS)
+
+    def _on_state(self, msg):
+        try:
+            ns, q1, q2, _, _ = self._reader.read(msg)
+        except FcImpedanceError:
+            return
+        self.states[ns] = (q1, q2)
+
+    def _on_reference(self, msg):
+        ns, sample = read_reference(msg)
+        self.references[ns] = sample[:2]
+
+    def _on_wrench(self, msg):
+        ns, fx, _ = read_wrench(msg)
+        self.forces[ns] = fx
+
+    def _on_simulator(self, msg):
+        self.simulator_status = {value.key: value.value for value in msg.values}
+
+    def _on_controller(self, msg):
+        self.controller_status = {value.key: value.value for value in msg.values}
+        self.controller_status['_level'] = int.from_bytes(msg.level, 'little') if isinstance(msg.level, bytes) \
+            else int(msg.level)
+        self.controller_status['_message'] = msg.message
+
+
+def _start(name, args, log_dir, prefix=()):
+    log = open(Path(log_dir) / f'{name}.log', 'w')  # noqa: SIM115 (closed in _stop)
+    process = subprocess.Popen([*prefix, str(BIN / name), *args], stdout=log, stderr=subprocess.STDOUT, text=True,
+                               start_new_session=True)
+    process.log = log
+    process.log_path = Path(log_dir) / f'{name}.log'
+    return process
+
+
+def _stop(processes):
+    for process in processes:
+        if process.poll() is None:
+            process.send_signal(signal.SIGINT)
+    for process in processes:
+        try:
+            process.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait()
+        process.log.close()
+
+
+def run_trial(config, duration_s: float, log_dir, delay_steps: int = 0, delay_from_s: float = 1.0,
+              priority: int = 0, lookahead: int = 5, timeout_s: float | None = None) -> dict:
+    """Run ``config`` for ``duration_s`` (wall = sim) in three processes in real time; the figures (see module)."""
+    config = Path(config)
+    scenario = load_scenario(config)
+    joint_names = scenario.simulator['joint_names']
+    ros_args = ['--ros-args', '--params-file', str(config)]
+    rt = ['-p', f'realtime.sched_priority:={priority}'] if priority else []
+    controller_args = [*ros_args, *rt]
+    processes = []
+    if delay_steps:  # the controller reads the injector's delayed copy of /joint_states
+        controller_args += ['-r', f'{JOINT_STATES_TOPIC}:={JOINT_STATES_TOPIC}_faulty']
+    context = rclpy.Context()
+    rclpy.init(args=[], context=context)
+    listener = TrialListener(joint_names, context)
+    executor = make_executor('events', context)
+    executor.add_node(listener)
+    started = time.monotonic()
+    try:
+        processes.append(_start('impedance_controller', controller_args, log_dir))
+        # Off the state -> command path: the reference for t_k is at the controller several periods ahead.
+        processes.append(_start('trajectory', [*ros_args, *rt, '-p', f'trajectory:lookahead_steps:={lookahead}'],
+                                log_dir))
+        if delay_steps:
+            processes.append(_start('fault_injector', [
+                *ros_args, '-p', 'stream:=joint_states', '-p', f'delay_steps:={delay_steps}', '-p',
+                f'start_s:={delay_from_s}', '-p', 'lockstep_hold:=false'], log_dir,
+                # test equipment on the state path: as real-time as the nodes (it has no scheduling option)
+                prefix=('chrt', '-f', str(priority)) if priority else ()))
+        subscribers = 2  # this listener and the controller (or the injector in front of it)
+        simulator = _start('simulator', [*ros_args, '-p', f'simulator:duration_s:={float(duration_s)}', '-p',
+                                         'simulator:timing:=realtime', '-p',
+                                         f'simulator:wait_for_subscribers:={subscribers}', *rt], log_dir)
+        processes.append(simulator)
+        limit = timeout_s if timeout_s is not None else duration_s * 3 + 90
+        finished = spin_while(executor, lambda: simulator.poll() is None, context, limit)
+        # The latched statuses and the last messages reach the listener.
+        spin_while(executor, lambda: listener.simulator_status.get('state') not in ('finished', 'failed'), context,
+                   10.0)
+        spin_while(executor, lambda: False, context, 0.5)
+        controller_status = dict(listener.controller_status)
+    finally:
+        _stop(processes)
+        executor.shutdown()
+        listener.destroy_node()
+        context.try_shutdown()
+    return _figures(scenario, listener, controller_status, finished, simulator, time.monotonic() - started,
+                    delay_steps, delay_from_s)
+
+
+def _figures(scenario, listener, controller, finished, simulator, wall_s, delay_steps, delay_from_s) -> dict:
+    arm = scenario.plant_arm()
+    wall_x = scenario.simulator['wall.point'][0]
+    errors = []
+    for ns, (q1, q2) in listener.states.items():
+        reference = listener.references.get(ns)
+        if reference is None or ns < 200_000_000:  # after the transient (metrics: free space after 0.2 s)
+            continue
+        x, y = arm.kinematics_scalars(q1, q2, 0.0, 0.0)[:2]
+        if x < wall_x and reference[0] < wall_x:  # free space
+            errors.append(math.hypot(x - reference[0], y - reference[1]))
+    sim = listener.simulator_status
+    log = simulator.log_path.parent / 'impedance_controller.log'
+    text = log.read_text() if log.exists() else ''
+    faults = [line for line in text.splitlines() if 'safe state' in line and 'ERROR' in line]
+    return {
+        'duration_s': float(sim.get('sim_time_s', 'nan')), 'wall_s': round(wall_s, 1), 'finished': finished,
+        'simulator_state': sim.get('state'), 'simulator_exit': simulator.returncode,
+        'latency_faults': int(controller.get('latency_faults', -1)),
+        'safe_steps': int(controller.get('safe_steps', -1)),
+        'controller_steps': int(controller.get('steps', -1)),
+        'max_state_age_ms': float(controller.get('max_state_age_ms', 'nan')),
+        'late_states': int(controller.get('late_states', -1)),
+        'skipped_steps': int(controller.get('skipped_steps', -1)),
+        'first_fault': faults[0].split(']: ', 1)[-1] if faults else '',
+        'latency_p50_us': float(sim.get('latency_p50_us', 'nan')),
+        'latency_p99_us': float(sim.get('latency_p99_us', 'nan')),
+        'latency_max_us': float(sim.get('latency_max_us', 'nan')),
+        'missed_cycles': int(sim.get('missed_cycles', -1)), 'ticks': int(sim.get('ticks', -1)),
+        'command_timeouts': int(sim.get('command_timeouts', -1)),
+        'peak_contact_force_n': max(listener.forces.values(), default=math.nan),
+        'contact_states': sum(force > 0.0 for force in listener.forces.values()),
+        'free_space_rms_error_mm': float(np.sqrt(np.mean(np.square(errors)))) * 1e3 if errors else math.nan,
+        'states_seen': len(listener.states), 'delay_steps': delay_steps, 'delay_from_s': delay_from_s,
+        'load_average': os.getloadavg()[0],
+    }
