@@ -12,6 +12,8 @@
 
 PYTHON ?= python3
 VENV   ?= .venv
+# The upstream Jazzy ros2 CLI and launch as wheels (not on PyPI), beside the project as in CI; optional.
+ROS2_WHEELS ?= ../shared/ros2-wheels
 VPY    := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
@@ -49,6 +51,11 @@ $(STAMP): requirements.txt setup.py setup.cfg | $(VPY)
 	$(VPY) -m pip install --upgrade pip
 	$(VPY) -m pip install -r requirements.txt
 	$(VPY) -m pip install --no-deps -e .
+	@# --no-deps: the wheels name upstream distributions that PyPI spells differently or lacks; their PyPI run-time
+	@# deps (packaging, psutil, osrf-pycommon) are pinned in requirements.txt. Tests that need `ros2` skip without them.
+	@if ls $(ROS2_WHEELS)/*.whl >/dev/null 2>&1; then \
+	  $(VPY) -m pip install --no-deps $(ROS2_WHEELS)/*.whl && test -x $(VENV)/bin/ros2; \
+	else echo "make venv: no $(ROS2_WHEELS)/*.whl: the ros2 CLI and launch tests will be skipped"; fi
 	@test -x $(VENV)/bin/fc-reproduce || { echo "console scripts missing from $(VENV)/bin" >&2; exit 1; }
 	touch $@
 
@@ -56,21 +63,30 @@ venv: $(STAMP)
 
 # --- targets ------------------------------------------------------------------
 # The main job: the paper's section 5 through the ROS stack.
-#  1. fc-reproduce: the offline runner (the reference), with its figures
+#  1. fc-reproduce: the offline runner (the reference), with its figures, every scenario on the builtin engine
+#     and again on MuJoCo
 #  2. fc-bringup --record: each scenario through the ROS graph (simulator,
 #     trajectory, impedance controller, recorder) in lockstep, into a rosbag2 bag
-#  3. fc-report: metrics, figures and report from the bags, beside the offline
+#  3. the Panda scenarios on MuJoCo through the ROS graph (fc-bringup --engine mujoco)
+#  4. fc-report: metrics, figures and report from the bags, beside the offline (and MuJoCo)
 #     values; prints the claims table and the report's path
 DEMO      ?= runs/demo
 SCENARIOS ?= case1_hogan case1_force_cancel case2_adaptive
+ARM_SCENARIOS ?= panda_wall_hogan panda_wall_force_cancel panda_wall_adaptive
 demo: venv
 	@if [ -e $(DEMO) ]; then echo "make demo: replacing the previous $(DEMO)"; rm -rf $(DEMO); fi
 	$(VENV)/bin/fc-reproduce --out $(DEMO)/offline
+	$(VENV)/bin/fc-reproduce --engine mujoco --no-figures --out $(DEMO)/offline_mujoco
 	@for s in $(SCENARIOS); do \
 	  echo "== $$s through the ROS graph, recorded to $(DEMO)/bags/$$s"; \
 	  $(VENV)/bin/fc-bringup config/$$s.yaml --record $(DEMO)/bags/$$s --log-level warn || exit 1; \
 	done
-	$(VENV)/bin/fc-report $(addprefix $(DEMO)/bags/,$(SCENARIOS)) --offline $(DEMO)/offline --out $(DEMO)/report
+	@for s in $(ARM_SCENARIOS); do \
+	  echo "== $$s (7-joint Panda) on MuJoCo through the ROS graph"; \
+	  $(VENV)/bin/fc-bringup config/$$s.yaml --engine mujoco --log-level warn || exit 1; \
+	done
+	$(VENV)/bin/fc-report $(addprefix $(DEMO)/bags/,$(SCENARIOS)) --offline $(DEMO)/offline \
+	  --mujoco $(DEMO)/offline_mujoco --out $(DEMO)/report
 
 test: venv
 	@echo "ROS_DOMAIN_ID=$(ROS_DOMAIN_ID) ROS_AUTOMATIC_DISCOVERY_RANGE=$(ROS_AUTOMATIC_DISCOVERY_RANGE)"
