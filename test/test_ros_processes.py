@@ -20,12 +20,14 @@ import yaml
 from conftest import CONFIG, DEADLINE_S, spin_until
 from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
 
 from fc_impedance.core.errors import ShapeError
-from fc_impedance.nodes import JOINT_STATES_TOPIC
-from fc_impedance.nodes.messages import JointStateReader
-from fc_impedance.nodes.qos import JOINT_STATE_QOS, STATUS_QOS
+from fc_impedance.nodes import COMMAND_TOPIC, JOINT_STATES_TOPIC
+from fc_impedance.nodes.messages import CommandWriter, JointStateReader
+from fc_impedance.nodes.qos import COMMAND_QOS, STATUS_QOS
 from fc_sim.core.runner import run_scenario
 from fc_sim.core.scenario import load_scenario
 
@@ -33,6 +35,7 @@ pytestmark = pytest.mark.ros
 
 BIN = Path(sys.executable).parent
 EXECUTABLES = ('simulator', 'impedance_controller', 'trajectory')
+LISTENER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5000, reliability=ReliabilityPolicy.RELIABLE)
 
 
 @pytest.fixture
@@ -68,7 +71,9 @@ class Listener(Node):
         self.states = {}
         self.status = {}
         self._reader = JointStateReader(['joint1', 'joint2'])
-        self.create_subscription(JointState, JOINT_STATES_TOPIC, self._on_state, JOINT_STATE_QOS)
+        # Test equipment must not lose a state when this process falls behind on a loaded machine: a reader queue
+        # that holds the whole run (DDS acknowledges what is queued, so the simulator's history never overflows).
+        self.create_subscription(JointState, JOINT_STATES_TOPIC, self._on_state, LISTENER_QOS)
         self.create_subscription(DiagnosticStatus, '/simulator/status', self._on_status, STATUS_QOS)
 
     def _on_state(self, msg):
@@ -175,6 +180,48 @@ def test_a_controller_killed_and_restarted_mid_run_resumes_the_lockstep_run(laun
     last = listener.states[999_000_000]
     np.testing.assert_allclose(last[:4], [*expected.q[-1], *expected.dq[-1]], rtol=0, atol=1e-12)
     _stop_cleanly([replacement, trajectory])
+
+
+def test_a_second_command_publisher_is_reported_and_never_applied(launch, ros_nodes):
+    """Issue 12: a rogue node publishes [500, 500] on the command topic (and a command tagged for a step not yet
+    published) from about step 300 on; the simulator applies only its paired controller's answers, counts the rest,
+    names the publishers in a WARN, and the run ends where the offline run does, bit for bit."""
+    config = CONFIG / 'case1_force_cancel.yaml'
+    listener = ros_nodes.add(Listener(ros_nodes.context))
+    rogue = ros_nodes.add(Node('rogue_commander', context=ros_nodes.context))
+    ros_args = ['--ros-args', '--params-file', str(config)]
+    others = [launch('impedance_controller', *ros_args), launch('trajectory', *ros_args)]
+    simulator = launch('simulator', *ros_args, '-p', 'simulator:wait_for_subscribers:=2',
+                       '-p', 'simulator:duration_s:=1.0')
+    assert spin_until(ros_nodes.executor, lambda: len(listener.states) >= 300, 120.0), _log(simulator)
+    publisher = rogue.create_publisher(Float64MultiArray, COMMAND_TOPIC, COMMAND_QOS)
+    sent = 0
+    future_step = CommandWriter(2)
+
+    def flood():
+        nonlocal sent
+        if simulator.poll() is not None:
+            return True
+        if publisher.get_subscription_count() >= 1:
+            publisher.publish(Float64MultiArray(data=[500.0, 500.0]))
+            publisher.publish(future_step.fill(5_000_000_000, (500.0, 500.0)))  # "the answer to t = 5 s"
+            sent += 2
+        return False
+    assert spin_until(ros_nodes.executor, flood, 120.0), _log(simulator)
+    log = _log(simulator)
+    assert simulator.returncode == 0, log
+    assert spin_until(ros_nodes.executor, lambda: len(listener.states) == 1001, DEADLINE_S), len(listener.states)
+    assert spin_until(ros_nodes.executor, lambda: listener.status.get('state') == 'finished', DEADLINE_S)
+    status = listener.status
+    print(f"\n[issue 12] rogue commands sent {sent}; simulator: commands applied {status['commands']}, foreign "
+          f"{status['foreign_commands']}, stale {status['stale_commands']}; last: {status['last_foreign_command']}")
+    assert sent > 0 and int(status['foreign_commands']) > 0 and int(status['commands']) == 1000
+    assert 'foreign command(s)' in log and '/rogue_commander' in log and '/impedance_controller' in log
+    scenario = load_scenario(config)
+    scenario.simulator['duration_s'] = 1.0
+    expected = run_scenario(scenario)
+    np.testing.assert_array_equal(listener.states[999_000_000][:4], [*expected.q[-1], *expected.dq[-1]])
+    _stop_cleanly(others)
 
 
 def test_the_controller_takes_its_model_from_the_robot_description_topic(launch, ros_nodes):

@@ -39,8 +39,7 @@ Fault tolerance (issue 5):
   commands nothing; ERROR with the reason in the status and on /diagnostics. The safe state is latched until
   ~/reset_fault, or until ``latency.recover_steps`` consecutive states are young enough again; the laws do not run
   in it (the adaptive weights are kept) and restart from the next normal step. ``latency.check`` false only
-  reports. In lockstep the safe command is the answer to each state, so the loop goes on; in real time the measured
-  age can be up to a period short (the simulator defers /clock until the command for t_k is in).
+  reports. In lockstep the safe command is the answer to each state, so the loop goes on.
 - Hogan without its sensor: a step that waits longer than ``wrench.timeout_s`` (wall) for the wrench with its stamp,
   or a non-finite wrench, switches to ``wrench.fallback`` (force_cancel: the same law without the force term, the
   paper's sensorless law; none: no command) at that very step, WARN in the status and a log line; with
@@ -100,7 +99,6 @@ from fc_impedance.nodes import (
 )
 from fc_impedance.nodes.diagnostics import ERROR, OK, WARN, DiagnosticsPublisher, key_values
 from fc_impedance.nodes.messages import (
-    CommandVectorWriter,
     CommandWriter,
     InvalidMessageError,
     JointStateReader,
@@ -190,7 +188,7 @@ class ImpedanceControllerNode(Node):
 
         self._joint_reader = JointStateReader(self._params['joint_names'],
                                               self._params['joint_states.allow_extra_joints'])
-        self._command = CommandVectorWriter(len(self._params['joint_names'])) if self._generic else CommandWriter()
+        self._command = CommandWriter(len(self._params['joint_names']))  # tagged with the stamp it answers
         self._estimate_writer = WrenchWriter()
         # Latest inputs: stamps in integer ns.
         self._state = None          # (ns, q1, q2, dq1, dq2), not yet answered
@@ -564,7 +562,7 @@ class ImpedanceControllerNode(Node):
 
     def _on_duplicate(self) -> None:
         if time.monotonic() - self._last_answer_wall >= RESEND_AFTER_S:
-            self._command_pub.publish(self._command.fill(*self._last_tau))
+            self._command_pub.publish(self._command.fill(self._last_ns, self._last_tau))
             self._last_answer_wall = time.monotonic()
             self.resent_commands += 1
         else:
@@ -873,7 +871,7 @@ class ImpedanceControllerNode(Node):
         return dt
 
     def _publish_answer(self, ns: int, t: float, *tau) -> None:
-        self._command_pub.publish(self._command.fill(tau) if self._generic else self._command.fill(*tau))
+        self._command_pub.publish(self._command.fill(ns, tau))
         self._last_answer_wall = time.monotonic()
         self._references.pop(ns, None)
         self._wrenches.pop(ns, None)

@@ -15,7 +15,10 @@ seconds.
   velocities[0].linear = x_d', accelerations[0].linear = x_d'' (z = 0), header.stamp = t_k.
 - Wrench: geometry_msgs/WrenchStamped in frame 'world', the force the arm exerts on the wall.
 - Command: std_msgs/Float64MultiArray, one effort per joint in the order of ``joint_names`` (the shape of
-  ros2_control's JointGroupEffortController).
+  ros2_control's JointGroupEffortController, which reads ``data`` only). The controller's commands carry a layout
+  of one dimension (``size`` = ``stride`` = the number of joints) labelled ``effort@stamp_ns:<19 digits>``: the
+  stamp of the joint state the command answers. The simulator pairs on it (a command from any other publisher, or
+  for another step, is not applied: rclpy Jazzy's MessageInfo has no publisher id); ``read_command_stamp``.
 """
 
 import math
@@ -25,7 +28,7 @@ from geometry_msgs.msg import Transform, Twist, WrenchStamped
 from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
 
 from fc_impedance.core.errors import FcImpedanceError, ShapeError
@@ -96,7 +99,9 @@ class SerializedTemplate:
         return bytes(raw)
 
 
-def _codes(fmt: str) -> str:
+def _codes(fmt: str):
+    if fmt.endswith('s'):  # '19s': one string of 19 bytes, not 19 values
+        return [fmt]
     count = ''.join(ch for ch in fmt if ch.isdigit())
     code = fmt.lstrip('0123456789')
     return code * int(count) if count else code
@@ -104,6 +109,9 @@ def _codes(fmt: str) -> str:
 
 def _sentinel(code: str, group: int, position: int):
     """A value unlikely to occur by chance in a serialized message."""
+    if code.endswith('s'):  # a fixed-width ASCII string: digits that no number serialises to
+        width = int(code[:-1])
+        return (f'{0x5A3C + group:05d}' * width)[:width].encode()
     if code == 'd':
         return -1.2345678901234567e-201 * (1 + group * 16 + position)
     return 0x5A3C0000 + group * 16 + position  # 'i' and 'I'
@@ -313,17 +321,43 @@ def read_wrench(msg):
     return stamp_ns(msg.header.stamp), force.x, force.y
 
 
+#: Label of the controller's command layout: the stamp (ns, 19 digits) of the joint state the command answers.
+COMMAND_STAMP_LABEL = 'effort@stamp_ns:'
+_STAMP_DIGITS = 19  # int64 nanoseconds
+
+
 class CommandWriter:
-    def __init__(self):
-        self.msg = Float64MultiArray(data=[0.0, 0.0])
+    """n efforts tagged with the stamp of the state they answer (module docstring: Command)."""
+
+    def __init__(self, joints: int = 2):
+        self.joints = joints
+        self.msg = Float64MultiArray(data=[0.0] * joints)
         msg = self.msg
+        msg.layout.dim = [MultiArrayDimension(label=COMMAND_STAMP_LABEL + '0' * _STAMP_DIGITS, size=joints,
+                                              stride=joints)]
 
         def set_data(values):
             msg.data = list(values)
-        self._template = SerializedTemplate(msg, [('2d', set_data)])
 
-    def fill(self, tau1, tau2) -> bytes:
-        return self._template.fill((tau1, tau2))
+        def set_label(values):
+            msg.layout.dim[0].label = COMMAND_STAMP_LABEL + values[0].decode()
+        self._template = SerializedTemplate(msg, [(f'{_STAMP_DIGITS}s', set_label), (f'{joints}d', set_data)])
+
+    def fill(self, ns: int, tau) -> bytes:
+        """The command ``tau`` (one value per joint) answering the state stamped ``ns``."""
+        return self._template.fill((b'%019d' % ns,), tuple(tau))
+
+
+def read_command_stamp(msg):
+    """The stamp (ns) a command says it answers, or None for a command without the tag (any other publisher)."""
+    dims = msg.layout.dim
+    if dims:
+        label = dims[0].label
+        if label.startswith(COMMAND_STAMP_LABEL):
+            digits = label[len(COMMAND_STAMP_LABEL):]
+            if len(digits) == _STAMP_DIGITS and digits.isdigit():
+                return int(digits)
+    return None
 
 
 def read_command(msg):
@@ -423,14 +457,3 @@ def read_wrench_vector(msg):
             (force.x, force.y, force.z, torque.x, torque.y, torque.z))
 
 
-class CommandVectorWriter:
-    def __init__(self, joints: int):
-        self.msg = Float64MultiArray(data=[0.0] * joints)
-        msg = self.msg
-
-        def set_data(values):
-            msg.data = list(values)
-        self._template = SerializedTemplate(msg, [(f'{joints}d', set_data)])
-
-    def fill(self, tau) -> bytes:
-        return self._template.fill(tuple(tau))

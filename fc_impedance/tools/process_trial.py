@@ -21,13 +21,14 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import WrenchStamped
 from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from fc_impedance.core.errors import FcImpedanceError
 from fc_impedance.nodes import JOINT_STATES_TOPIC, REFERENCE_TOPIC, WRENCH_TOPIC, make_executor, spin_while
 from fc_impedance.nodes.messages import JointStateReader, read_reference, read_wrench
-from fc_impedance.nodes.qos import JOINT_STATE_QOS, REFERENCE_QOS, STATUS_QOS, WRENCH_QOS
+from fc_impedance.nodes.qos import REFERENCE_QOS, STATUS_QOS, WRENCH_QOS
 from fc_sim.core.scenario import load_scenario
 
 BIN = Path(sys.executable).parent
@@ -41,7 +42,10 @@ class TrialListener(Node):
         self._reader = JointStateReader(joint_names)
         self.states, self.references, self.forces = {}, {}, {}
         self.simulator_status, self.controller_status = {}, {}
-        self.create_subscription(JointState, JOINT_STATES_TOPIC, self._on_state, JOINT_STATE_QOS)
+        # A reader queue of 10 s of states: the listener must not lose one when it falls behind (DDS acknowledges
+        # what is queued, so the publishers' histories never overflow on its account).
+        deep = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10_000, reliability=ReliabilityPolicy.RELIABLE)
+        self.create_subscription(JointState, JOINT_STATES_TOPIC, self._on_state, deep)
         self.create_subscription(MultiDOFJointTrajectory, REFERENCE_TOPIC, self._on_reference, REFERENCE_QOS)
         self.create_subscription(WrenchStamped, WRENCH_TOPIC, self._on_wrench, WRENCH_QOS)
         self.create_subscription(DiagnosticStatus, '/simulator/status', self._on_simulator, STATUS_QOS)

@@ -18,12 +18,19 @@ Timing (parameter ``timing``):
   runner's. No command within ``lockstep_timeout_s`` (wall) fails the run with an error naming topic and step.
 - realtime: a wall-clock timer at control_rate_hz steps the plant with the last command held; a command older than
   ``command_timeout_s`` is replaced by zero torque (reported once per timeout episode). Latency state -> command and
-  cycles without a fresh command are measured. /clock t_k goes out when the command for t_k is in (at the latest at
-  the next tick), so that its readers are off the state -> command path.
+  cycles without a fresh command are measured. /clock t_k goes out right after state k, as in lockstep: the
+  controller judges a state's age as clock - stamp, and a clock deferred until the command is in read every delay
+  one period short (a sustained 2 ms delay read 1 ms and was never judged; bench_realtime_processes).
   The first ``realtime_warmup_s`` of sim time step on their commands, as in lockstep: the first messages between
   processes take milliseconds, and one command held that long in the initial transient makes the plant diverge.
 Real-time scheduling: ``realtime.sched_priority`` / ``realtime.cpu`` (fc_impedance.core.realtime), applied to every
 thread of the process once the node exists; a refusal by the OS is one WARN line.
+Commands from one controller: the controller tags each command with the stamp of the state it answers
+(fc_impedance.nodes.messages, Command). In lockstep (and warm-up) only the command tagged with the pending step is
+applied; one tagged with a step already applied (a re-sent answer) is ``stale_commands``; an untagged command once
+paired, or one tagged for a step not yet published, is another publisher's: ``foreign_commands``, never applied,
+WARN naming the topic's publishers (a fault, ERROR, in real time). A controller that does not tag its commands
+(any third-party one) is applied as it comes, as before: nothing tells two such publishers apart.
 Start-up, both modes: wait until /joint_states has ``wait_for_subscribers`` matched subscriptions and the command
 topic a matched publisher, publish step 0 and re-send it every RESEND_PERIOD_S until the first command arrives
 (discovery may have matched only one direction). When duration_s is reached the simulator publishes the final state
@@ -66,6 +73,7 @@ from fc_impedance.nodes.messages import (
     JointStateWriter,
     WrenchVectorWriter,
     WrenchWriter,
+    read_command_stamp,
     step_stamp_ns,
 )
 from fc_impedance.nodes.qos import (
@@ -231,7 +239,6 @@ class SimulatorNode(Node):
         self._command_time = 0.0
         self._fresh = False
         self._answered = True
-        self._clock_pending = None      # real time: stamp of a /clock still to publish
         self._in_timeout = False
         # Statistics.
         self.commands = 0
@@ -239,6 +246,12 @@ class SimulatorNode(Node):
         self.rejected_commands = 0
         self.last_rejection = ''
         self._last_reject_wall = -math.inf
+        # Pairing (module docstring: Commands from one controller).
+        self._paired = False             # a command tagged with the step it answers was applied
+        self.foreign_commands = 0        # untagged commands once paired, or tagged for a step not yet published
+        self.stale_commands = 0          # tagged for a step already applied (a re-sent answer): ignored
+        self.last_foreign = ''
+        self._last_foreign_wall = -math.inf
         self.resends = 0
         self.missed_cycles = 0
         self.ticks = 0
@@ -296,13 +309,12 @@ class SimulatorNode(Node):
             self._tick_timer = None
 
     # ---- publishing -----------------------------------------------------------------------------------------------
-    def _publish_step(self, clock: bool = True) -> None:
-        """State, wrench and (unless deferred) clock of step k.
+    def _publish_step(self) -> None:
+        """State, wrench and clock of step k.
 
         The clock goes last: its readers (the trajectory node, the TimeSources) are not on the path state -> command,
         since the trajectory node published the reference for t_k on an earlier tick, and in one process the executor
-        handles events in order. In real time the clock is deferred until the command for t_k is in (or the next
-        tick), which takes its readers off the path altogether."""
+        handles events in order. Not deferred in real time either: the controller's age check reads clock - stamp."""
         ns = step_stamp_ns(self.k, self._rate)
         plant = self.plant
         log = self.series_log
@@ -320,10 +332,7 @@ class SimulatorNode(Node):
                                                             *self._applied))
             self._wrench_pub.publish(self._wrench_writer.fill(ns, fx, fy))
         if self._clock_pub is not None:
-            if clock:
-                self._clock_pub.publish(self._clock_writer.fill(ns))
-            else:
-                self._clock_pending = ns
+            self._clock_pub.publish(self._clock_writer.fill(ns))
         self._last_publish = time.monotonic()
         self._last_publish_ns = time.perf_counter_ns()
         self._answered = False
@@ -351,16 +360,11 @@ class SimulatorNode(Node):
         self.pending_resends = 0
         finished = self._steps and self.k >= self._steps
         warming_up = self.k <= self._warmup_steps
-        self._publish_step(clock=self._lockstep or finished or warming_up)
+        self._publish_step()
         if finished:
             self._finish()
         elif warming_up and self.k == self._warmup_steps:
             self._start_ticks()
-
-    def _publish_pending_clock(self) -> None:
-        if self._clock_pending is not None:
-            self._clock_pub.publish(self._clock_writer.fill(self._clock_pending))
-            self._clock_pending = None
 
     # ---- commands -------------------------------------------------------------------------------------------------
     def _reject_command(self, reason: str) -> None:
@@ -380,6 +384,16 @@ class SimulatorNode(Node):
         if not math.isfinite(sum(data)):
             self._reject_command(f'non-finite effort {list(data)} on {COMMAND_TOPIC}')
             return
+        stamp = read_command_stamp(msg)
+        if stamp is not None or self._paired:
+            expected = step_stamp_ns(self.k, self._rate)
+            if stamp is None or stamp > expected:
+                self._foreign_command(stamp, expected)
+                return
+            if stamp < expected and (self._lockstep or self.k < self._warmup_steps):
+                self.stale_commands += 1  # the answer to a step already applied (re-sent): never applied twice
+                return
+            self._paired = True
         data = tuple(data)
         phase = self.phase
         if phase == RUNNING:
@@ -403,10 +417,29 @@ class SimulatorNode(Node):
         self._command = data
         self._command_time = time.monotonic()
         self._fresh = True
-        self._publish_pending_clock()
         if self._in_timeout:
             self._in_timeout = False
             self.get_logger().info('commands are back')
+
+    def _foreign_command(self, stamp, expected: int) -> None:
+        """A command from another publisher than the paired controller: counted, reported, never applied."""
+        self.foreign_commands += 1
+        now = time.monotonic()
+        what = ('a command without the step tag while paired with a controller that tags them' if stamp is None
+                else f'a command for t = {stamp / 1e9:.6g} s, a step not yet published (now '
+                     f'{expected / 1e9:.6g} s)')
+        if now - self._last_foreign_wall >= 1.0:  # the graph query is throttled with the log line
+            publishers = sorted(f"{info.node_namespace.rstrip('/')}/{info.node_name}"
+                                for info in self.get_publishers_info_by_topic(COMMAND_TOPIC))
+            self.last_foreign = (f"{what}; {COMMAND_TOPIC} has {len(publishers)} publisher(s): "
+                                 f"{', '.join(publishers) or 'none known'}")
+            if self._lockstep:
+                self.get_logger().warning(f'ignored {self.foreign_commands} foreign command(s): {self.last_foreign}')
+            else:
+                self.get_logger().error(f'fault: a second publisher commands the arm ({self.foreign_commands} '
+                                        f'foreign command(s) ignored): {self.last_foreign}')
+            self.publish_status()
+        self._last_foreign_wall = now
 
     def _start_running(self) -> None:
         self.phase = RUNNING
@@ -430,7 +463,6 @@ class SimulatorNode(Node):
         """Real time: one period with the last command held (zero torque once it is older than the timeout)."""
         if self.paused or self.phase != RUNNING:
             return
-        self._publish_pending_clock()  # no command since the last tick: sim time must go on all the same
         self.ticks += 1
         if not self._fresh:
             self.missed_cycles += 1
@@ -519,11 +551,13 @@ class SimulatorNode(Node):
             if waited > limit:
                 self._fail(f'no command on {COMMAND_TOPIC} for step {self.k} (t = {self.k * self._period:.6g} s) '
                            f'within {limit:g} s ({self.pending_resends} re-sends): the controller stopped answering')
-            elif (self._rejoined(now) and waited >= PENDING_RESEND_S
+            elif ((self._rejoined(now) or self._paired) and waited >= PENDING_RESEND_S
                   and now - self._last_publish >= PENDING_RESEND_S):
-                # A controller restarted mid-run gets the pending step again: state, wrench and /clock, so the
-                # trajectory node re-publishes its reference too. Only after its publisher left and came back: a
-                # controller that is slow (a loaded machine) must not see the step twice, it would answer twice.
+                # A controller restarted mid-run, or a state lost (a flood on a shared topic), gets the pending step
+                # again: state, wrench and /clock, so the trajectory node re-publishes its reference too. Safe when
+                # paired: a second answer to the step carries the step's stamp and is never applied twice. Unpaired
+                # (a controller without the tag), only after its publisher left and came back: a slow controller
+                # must not see the step twice, it would answer twice.
                 if not self.pending_resends:
                     self.get_logger().warning(f'no command for step {self.k} (t = {self.k * self._period:.6g} s) '
                                               f'for {waited:.2f} s: re-sending it until a controller answers (at '
@@ -606,6 +640,10 @@ class SimulatorNode(Node):
             'resends': self.resends,
             'pending_resends': self.pending_resends,
             'waiting_episodes': self.waiting_episodes,
+            'paired': self._paired,
+            'foreign_commands': self.foreign_commands,
+            'stale_commands': self.stale_commands,
+            'last_foreign_command': self.last_foreign,
         }
         if self.timing == 'realtime':
             values.update(ticks=self.ticks, missed_cycles=self.missed_cycles, command_timeouts=self.command_timeouts,
@@ -629,6 +667,9 @@ class SimulatorNode(Node):
         elif self.pending_resends and self.phase == RUNNING:
             level, message = WARN, (f'waiting for the command of step {self.k} (t = {self.k * self._period:.6g} s): '
                                     f're-sent {self.pending_resends} time(s)')
+        elif time.monotonic() - self._last_foreign_wall < 2.0:
+            level = WARN if self._lockstep else ERROR  # real time: another node is trying to command the arm
+            message = f'{self.foreign_commands} foreign command(s) ignored; last: {self.last_foreign}'
         elif time.monotonic() - self._last_reject_wall < 2.0:
             level, message = WARN, f'{self.rejected_commands} command(s) rejected; last: {self.last_rejection}'
         else:
