@@ -26,6 +26,8 @@ simulator:
 
 impedance_controller:
   ros__parameters:
+    joint_states:                  # another publisher of our joints: counted and ignored here (lockstep
+      second_source: ignore        # reproductions); real time / a real arm: fault (the node's default)
     mode: force_cancel
     impedance:                     # M = 0.15 I, B = 100 I, K = 3000 I (diagonals)
       inertia: [0.15, 0.15]

@@ -26,6 +26,8 @@ simulator:
 
 impedance_controller:
   ros__parameters:
+    joint_states:                  # another publisher of our joints: counted and ignored here (lockstep
+      second_source: ignore        # reproductions); real time / a real arm: fault (the node's default)
     mode: adaptive
     impedance:
       inertia: [0.15, 0.15]

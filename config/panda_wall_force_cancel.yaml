@@ -29,6 +29,8 @@ simulator:
 
 impedance_controller:
   ros__parameters:
+    joint_states:                  # another publisher of our joints: counted and ignored here (lockstep
+      second_source: ignore        # reproductions); real time / a real arm: fault (the node's default)
     mode: force_cancel
     task: pose
     impedance:                     # x, y, z (kg, N s/m, N/m), then rx, ry, rz (kg m^2, N m s/rad, N m/rad)

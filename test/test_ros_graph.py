@@ -40,7 +40,7 @@ from fc_impedance.nodes.messages import (
     ReferenceWriter,
     WrenchWriter,
     read_command,
-    read_command_stamp,
+    read_command_tag,
     read_reference,
     read_wrench,
     stamp_ns,
@@ -97,10 +97,10 @@ def test_writers_serialize_what_the_readers_read_back():
     wrench = deserialize_message(WrenchWriter().fill(ns, 140.5, 0.0), WrenchStamped)
     assert read_wrench(wrench) == (ns, 140.5, 0.0) and wrench.header.frame_id == 'world'
     command = deserialize_message(CommandWriter().fill(ns, (-3.0, 4.5)), Float64MultiArray)
-    assert read_command(command) == (-3.0, 4.5) and read_command_stamp(command) == ns
+    assert read_command(command) == (-3.0, 4.5) and read_command_tag(command) == ('answer', ns)
     # The layout says what JointGroupEffortController's readers expect: one dimension of the joints.
     assert (command.layout.dim[0].size, command.layout.dim[0].stride, command.layout.data_offset) == (2, 2, 0)
-    assert read_command_stamp(Float64MultiArray(data=[1.0, 2.0])) is None  # anyone else's command: no tag
+    assert read_command_tag(Float64MultiArray(data=[1.0, 2.0])) is None  # anyone else's command: no tag
     assert stamp_ns(deserialize_message(ClockWriter().fill(ns), Clock).clock) == ns
     with pytest.raises(ShapeError, match='lack joint'):
         JointStateReader(['joint1', 'joint2']).read(JointState(name=['joint1'], position=[0.0], velocity=[0.0]))

@@ -9,6 +9,7 @@ the simulator's own section of the parameter file (rcl gives node-specific file 
 command-line ones).
 """
 
+import json
 import signal
 import subprocess
 import sys
@@ -28,6 +29,7 @@ from fc_impedance.core.errors import ShapeError
 from fc_impedance.nodes import COMMAND_TOPIC, JOINT_STATES_TOPIC
 from fc_impedance.nodes.messages import CommandWriter, JointStateReader
 from fc_impedance.nodes.qos import COMMAND_QOS, STATUS_QOS
+from fc_impedance.tools.process_trial import run_flood_trial
 from fc_sim.core.runner import run_scenario
 from fc_sim.core.scenario import load_scenario
 
@@ -222,6 +224,30 @@ def test_a_second_command_publisher_is_reported_and_never_applied(launch, ros_no
     expected = run_scenario(scenario)
     np.testing.assert_array_equal(listener.states[999_000_000][:4], [*expected.q[-1], *expected.dq[-1]])
     _stop_cleanly(others)
+
+
+@pytest.mark.parametrize('flood', ['offgrid', 'zero'])
+def test_a_flood_of_foreign_states_is_refused_and_the_lockstep_run_is_the_offline_one(flood, tmp_path):
+    """Issue 12: a fourth process floods /joint_states at 8 kHz with our joints (stamps off the grid, or 0) from
+    about step 200 on: the controller refuses them (from the bytes), the lockstep run finishes and every state is
+    the offline runner's, bit for bit. The speed under the flood is a benchmark (bench/bench_flood.py)."""
+    figures = run_flood_trial(CONFIG / 'case1_force_cancel.yaml', 3.0, tmp_path, flood)
+    print(f'\n[issue 12] {flood} flood: ' + json.dumps(figures))
+    assert figures['simulator_exit'] == 0 and figures['simulator_state'] == 'finished', figures
+    assert figures['flood_sent'] > 0 and figures['max_state_difference_rad'] == 0.0, figures
+    refused = figures['second_source_states'] + figures['stamp_back']
+    assert refused > 0 and figures['controller_fault'] == '', figures  # the lockstep configs say: ignore
+
+
+def test_a_second_source_of_our_joints_is_a_fault_where_the_controller_acts_on_its_states(tmp_path):
+    """joint_states.second_source: fault (the node's default, a real arm): the first off-grid state of our joints
+    puts the controller in its safe state with an ERROR naming the topic's publishers; the run goes on held."""
+    figures = run_flood_trial(CONFIG / 'case1_force_cancel.yaml', 1.0, tmp_path, 'offgrid',
+                              controller_args=['-p', 'impedance_controller:joint_states.second_source:=fault'])
+    print('\n[issue 12] second source, fault: ' + json.dumps(figures))
+    assert figures['simulator_exit'] == 0 and figures['safe_steps'] > 0 and figures['controller_level'] == 2
+    assert 'second source of joint1, joint2 on /joint_states' in figures['controller_fault']
+    assert '/state_flood' in figures['controller_fault'] and '/simulator' in figures['controller_fault']
 
 
 def test_the_controller_takes_its_model_from_the_robot_description_topic(launch, ros_nodes):

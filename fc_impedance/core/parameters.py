@@ -207,6 +207,10 @@ CONTROLLER_SPECS = [
     ParameterSpec('joint_states.allow_extra_joints', True, 'accept joint states that name joints besides '
                   'joint_names (a shared /joint_states; else they are rejected as unknown names). A state with none '
                   'of joint_names is ignored (counted), one with only some of them is rejected'),
+    ParameterSpec('joint_states.second_source', 'fault', 'a second publisher of joint_names on the state topic '
+                  '(on sim time: a stamp off the control-rate grid, or a second, different state for a stamp '
+                  'already answered): fault (safe state, ERROR; a real arm: the loop may have acted on it) or '
+                  'ignore (not used, counted, WARN; lockstep reproductions)', choices=('fault', 'ignore')),
     ParameterSpec('latency.check', True, 'compare the age of each joint state (clock - stamp) with the delay the '
                   'gains tolerate (sampled-stability check with delay) and go to the safe state beyond it'),
     ParameterSpec('latency.window_steps', 20, 'the delay is judged by the mean age of this many last states, '

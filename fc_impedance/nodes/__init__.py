@@ -43,6 +43,22 @@ DEFAULT_EXECUTOR = 'events'
 SPIN_PERIOD_S = 0.1
 
 
+class LineThrottle:
+    """At most one log line per ``period_s`` (wall): rclpy's ``throttle_duration_sec`` inspects the caller's frame
+    on every call, 180 us a call here, which a flood of refused messages turns into the node's whole budget."""
+
+    def __init__(self, period_s: float = 1.0):
+        self.period_s = period_s
+        self._last = -float('inf')
+
+    def ready(self) -> bool:
+        now = time.monotonic()
+        if now - self._last < self.period_s:
+            return False
+        self._last = now
+        return True
+
+
 def make_executor(kind: str = DEFAULT_EXECUTOR, context=None):
     """'events': the EventsExecutor (fast; use spin_once only); 'single': rclpy's SingleThreadedExecutor."""
     if kind == 'events':

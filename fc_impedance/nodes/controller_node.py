@@ -29,6 +29,11 @@ Fault tolerance (issue 5):
   rate limit from the first new command), so the adaptive weights never take a step over the gap.
 - Shared /joint_states: a message naming all of joint_names is used whatever else it names; one with none of them
   is another broadcaster's (ignored, counted: ``foreign_states``); one with only some is rejected ('partial').
+- States from one source (issue 12; rclpy Jazzy's MessageInfo carries no publisher id, so the stamps tell): on sim
+  time a state of our joints stamped off the control-rate grid, or a second, different state for a stamp already
+  answered, is another publisher's: never used, counted (``second_source_states``), named with the topic's
+  publishers; ``joint_states.second_source`` fault (the default, a real arm: safe state, ERROR, until
+  ~/reset_fault) or ignore (WARN; the lockstep reproductions).
 - Latency: the age of each state is clock - stamp (sim time: /clock is the simulator's t_k, published right after
   state k, so an undelayed state reads 0 and one delayed by d periods reads d periods). Beyond what the gains
   tolerate, ``tolerated_delay_steps`` (the sampled-stability check with the delay, for the current law, rate and
@@ -68,6 +73,7 @@ from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import Trigger
@@ -95,6 +101,7 @@ from fc_impedance.nodes import (
     JOINT_STATES_TOPIC,
     REFERENCE_TOPIC,
     WRENCH_TOPIC,
+    LineThrottle,
     run_node,
 )
 from fc_impedance.nodes.diagnostics import ERROR, OK, WARN, DiagnosticsPublisher, key_values
@@ -102,12 +109,14 @@ from fc_impedance.nodes.messages import (
     CommandWriter,
     InvalidMessageError,
     JointStateReader,
+    JointStateScreen,
     WrenchWriter,
     read_pose_reference,
     read_reference,
     read_wrench,
     read_wrench_vector,
     stamp_time,
+    step_stamp_ns,
 )
 from fc_impedance.nodes.qos import (
     COMMAND_QOS,
@@ -143,7 +152,7 @@ HEALTH_MEMORY_S = 2.0
 ESTIMATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=STREAM_DEPTH, reliability=ReliabilityPolicy.RELIABLE,
                           durability=DurabilityPolicy.VOLATILE)
 #: Joint-state rejection kinds (the counters in the status).
-REJECTION_KINDS = ('names', 'partial', 'length', 'non_finite', 'stamp_back', 'stamp_jump')
+REJECTION_KINDS = ('names', 'partial', 'length', 'non_finite', 'stamp_back', 'stamp_jump', 'second_source')
 
 
 def contact_apparent_mass_bound(arm, samples: int = 36) -> float:
@@ -212,6 +221,11 @@ class ImpedanceControllerNode(Node):
         self.last_rejection = ''
         self.rejected_inputs = 0    # references and wrenches
         self.foreign_states = 0     # /joint_states messages with none of our joints (a shared topic): ignored
+        self.second_source_states = 0  # states of our joints from another publisher than the state source
+        self._answered_state = None    # (ns, q1, q2, ...) the state last answered: a different one with its stamp
+        self._fault_kind = ''          # 'latency' (recovers with young states) or 'second_source' (~/reset_fault)
+        self._last_second_source_wall = -math.inf
+        self._state_log, self._input_log = LineThrottle(), LineThrottle()  # refusals: one line a second
         self.skipped_steps = 0
         self.episodes = 1
         self.last_compute_us = 0.0
@@ -254,7 +268,12 @@ class ImpedanceControllerNode(Node):
         self._apply_safety_settings(self._params)
 
         self._command_pub = create_publisher(self, Float64MultiArray, COMMAND_TOPIC, COMMAND_QOS)
-        create_subscription(self, JointState, JOINT_STATES_TOPIC, self._on_joint_state, JOINT_STATE_QOS)
+        # Serialized: a flood of states that are not ours, or old, or off the grid, is refused from the bytes,
+        # without rclpy's conversion to a message (JointStateScreen).
+        self._screen = JointStateScreen(self._params['joint_names'])
+        self._state_sub = create_subscription(self, JointState, JOINT_STATES_TOPIC, self._on_serialized_state,
+                                              JOINT_STATE_QOS, raw=True)
+        self._state_topic = self._state_sub.topic_name  # after remapping
         create_subscription(self, MultiDOFJointTrajectory, REFERENCE_TOPIC, self._on_reference, REFERENCE_QOS)
         self._wrench_sub = None
         self._update_wrench_subscription()
@@ -437,6 +456,29 @@ class ImpedanceControllerNode(Node):
             self._wrenches = {}
 
     # ---- inputs ---------------------------------------------------------------------------------------------------
+    def _on_serialized_state(self, raw: bytes) -> None:
+        """What the bytes already tell (stamp, whether our joints are named) first; the message only if needed."""
+        screen = self._screen
+        names = screen.names_present(raw)
+        if names == 0:
+            self.foreign_states += 1  # another broadcaster's joints on the shared topic: not ours, not an error
+            return
+        if names == screen.all_names:  # (partial: the full reading says what is wrong)
+            ns = screen.stamp_ns(raw)
+            last = self._last_ns
+            if last is not None and ns < last:
+                self._reject_stamp_back(ns, last)
+                return
+            if self._on_sim_time and ns != step_stamp_ns(round(ns * self._rate / 1e9), self._rate):
+                self._second_source(f'stamp {ns / 1e9:.9f} s is off the {self._rate:g} Hz grid of the state source')
+                return
+        self._on_joint_state(deserialize_message(raw, JointState))
+
+    def _reject_stamp_back(self, ns: int, last: int) -> None:
+        # a stamp 0 too: episodes begin only through ~/reset, never from a foreign stamp
+        self._reject('stamp_back', f'JointState stamp {ns / 1e9:.6f} s is older than the last one answered '
+                                   f'({last / 1e9:.6f} s); a new episode needs {self.get_fully_qualified_name()}/reset')
+
     def _on_joint_state(self, msg) -> None:
         try:
             state = (self._joint_reader.read_checked_vectors(msg) if self._generic
@@ -451,13 +493,17 @@ class ImpedanceControllerNode(Node):
         last = self._last_ns
         if last is not None:
             if ns == last:
+                if state != self._answered_state and self._answered_state is not None:
+                    self._second_source(f'a second, different state for t = {ns / 1e9:.6f} s, already answered')
+                    return
                 self._on_duplicate()
                 return
-            if ns < last:  # a stamp 0 too: episodes begin only through ~/reset, never from a foreign stamp
-                self._reject('stamp_back', f'JointState stamp {ns / 1e9:.6f} s is older than the last one '
-                                           f'answered ({last / 1e9:.6f} s); a new episode needs '
-                                           f'{self.get_fully_qualified_name()}/reset')
+            if ns < last:
+                self._reject_stamp_back(ns, last)
                 return
+        if self._on_sim_time and ns != step_stamp_ns(round(ns * self._rate / 1e9), self._rate):
+            self._second_source(f'stamp {ns / 1e9:.9f} s is off the {self._rate:g} Hz grid of the state source')
+            return
         now = self._clock.now().nanoseconds
         if now > 0 and ns - now > self._max_lead_ns:  # now == 0: no /clock yet, nothing to compare with
             self._reject('stamp_jump', f'JointState stamp {ns / 1e9:.6f} s is {(ns - now) / 1e9:.6g} s ahead of the '
@@ -478,13 +524,38 @@ class ImpedanceControllerNode(Node):
         self.rejections[kind] += 1
         self.last_rejection = reason
         self._last_reject_wall = time.monotonic()
-        self.get_logger().warning(f'rejected joint state ({kind}, {self.rejected_states} in all): {reason}',
-                                  throttle_duration_sec=1.0)
+        if self._state_log.ready():
+            self.get_logger().warning(f'rejected joint state ({kind}, {self.rejected_states} in all): {reason}')
+
+    def _second_source(self, reason: str) -> None:
+        """Our joints from another publisher than the state source: never used; a fault unless told to ignore."""
+        self.second_source_states += 1
+        self.rejections['second_source'] += 1
+        self.rejected_states += 1
+        now = self._last_reject_wall = time.monotonic()
+        if now - self._last_second_source_wall < 1.0:  # a flood: count it, nothing more (the line went out)
+            return
+        self._last_second_source_wall = now
+        publishers = sorted(f"{info.node_namespace.rstrip('/')}/{info.node_name}"
+                            for info in self.get_publishers_info_by_topic(self._state_topic))
+        self.last_rejection = (f'second source of {", ".join(self._params["joint_names"])} on {self._state_topic} '
+                               f'({len(publishers)} publisher(s): {", ".join(publishers)}): {reason}')
+        if self._params['joint_states.second_source'] == 'ignore':
+            self.get_logger().warning(f'ignored joint state ({self.second_source_states} in all): '
+                                      f'{self.last_rejection}')
+            return
+        if not self.fault:
+            self.fault = f'{self.last_rejection}: safe state ({self._params["safe_state"]}) until ~/reset_fault'
+            self._fault_kind = 'second_source'
+            self.fault_since_ns = self._last_ns
+            self.get_logger().error(self.fault)
+            self.publish_status()
 
     def _reject_input(self, what: str, reason: str) -> None:
         self.rejected_inputs += 1
         self._last_reject_wall = time.monotonic()
-        self.get_logger().warning(f'rejected {what}: {reason}', throttle_duration_sec=1.0)
+        if self._input_log.ready():
+            self.get_logger().warning(f'rejected {what} ({self.rejected_inputs} inputs in all): {reason}')
 
     def _on_reference(self, msg) -> None:
         try:
@@ -585,6 +656,7 @@ class ImpedanceControllerNode(Node):
             self._estimator.reset()
         self._last_ns = None
         self._state = None
+        self._answered_state = None
         self._run_finished = False
         self.episodes += 1
         self.peak_abs_weight = 0.0
@@ -605,7 +677,7 @@ class ImpedanceControllerNode(Node):
         if verdict.late:
             self.late_states += 1
         if not verdict.late:
-            if self.fault and self._recover_steps > 0:
+            if self.fault and self._recover_steps > 0 and self._fault_kind == 'latency':
                 self._young_streak += 1
                 if self._young_streak >= self._recover_steps:
                     self._clear_fault(f'{self._young_streak} states in a row younger than '
@@ -626,6 +698,7 @@ class ImpedanceControllerNode(Node):
             until = (f'{self._recover_steps} young states in a row' if self._recover_steps > 0
                      else '~/reset_fault')
             self.fault = f"{reason}: safe state ({self._params['safe_state']}) until {until}"
+            self._fault_kind = 'latency'
             self.fault_since_ns = ns
             self.latency_faults += 1
             self.get_logger().error(self.fault)
@@ -634,6 +707,8 @@ class ImpedanceControllerNode(Node):
     def _clear_fault(self, why: str) -> None:
         self.get_logger().info(f'leaving the safe state ({why}): control resumes from the next state')
         self.fault = ''
+        self._fault_kind = ''
+        self._last_second_source_wall = -math.inf  # a second source still there faults again, at once
         self.fault_since_ns = None
         self._young_streak = 0
         self._restart = True
@@ -875,6 +950,7 @@ class ImpedanceControllerNode(Node):
         self._last_answer_wall = time.monotonic()
         self._references.pop(ns, None)
         self._wrenches.pop(ns, None)
+        self._answered_state = self._state
         self._state = None
         self._last_ns = ns
         self._last_t = t
@@ -948,6 +1024,7 @@ class ImpedanceControllerNode(Node):
             'last_rejection': self.last_rejection,
             'rejected_inputs': self.rejected_inputs,
             'foreign_states': self.foreign_states,
+            'second_source_states': self.second_source_states,
             'skipped_steps': self.skipped_steps,
             'episodes': self.episodes,
             'saturations': self._limiter.saturation_count,
@@ -963,7 +1040,8 @@ class ImpedanceControllerNode(Node):
             'tolerated_delay_steps': self.tolerated_delay_steps,
             'late_states': self.late_states,
             'mean_state_age_ms': round(self._judge().mean_age_ns / 1e6, 3),
-            'latency_fault': bool(self.fault),
+            'latency_fault': self._fault_kind == 'latency',
+            'fault': self.fault,
             'latency_faults': self.latency_faults,
             'safe_steps': self.safe_steps,
             'wrench_subscription': self.has_wrench_subscription,

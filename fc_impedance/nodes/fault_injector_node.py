@@ -10,8 +10,9 @@ no node's code changes, e.g. in one process (``Graph(extra_ros_args=...)``, the 
 or ``ros2 run fc_impedance impedance_controller --ros-args -r /joint_states:=/joint_states_faulty`` in its own
 process. Lockstep: when a step gets no valid new joint state (dropped, delayed, held for a reorder, corrupted) nothing
 would answer the simulator, so with ``lockstep_hold`` the injector publishes the command the simulator applied last
-(the effort of the incoming state: a zero-order hold) on /effort_controller/commands. A delay of d steps then means
-what it means on a real bus: the command for step k is computed from the state of step k - d (forwarded with its own
+(the effort of the incoming state: a zero-order hold) on /effort_controller/commands, tagged with the stamp of the
+step it holds for (the simulator applies only tagged commands once paired). A delay of d steps then means what it
+means on a real bus: the command for step k is computed from the state of step k - d (forwarded with its own
 stamp, so the controller can measure its age), and the first d steps are held.
 
 Start-up: the input is read only once the output has ``wait_for_subscribers`` matched subscriptions (and the hold
@@ -43,7 +44,14 @@ from fc_impedance.nodes import (
     run_node,
 )
 from fc_impedance.nodes.diagnostics import OK, DiagnosticsPublisher
-from fc_impedance.nodes.messages import NS_PER_S, JointStateReader, JointStateWriter, stamp_ns
+from fc_impedance.nodes.messages import (
+    HOLD_STAMP_LABEL,
+    NS_PER_S,
+    CommandWriter,
+    JointStateReader,
+    JointStateWriter,
+    stamp_ns,
+)
 from fc_impedance.nodes.qos import COMMAND_QOS, JOINT_STATE_QOS, WRENCH_QOS
 from fc_impedance.nodes.ros_parameters import declare_specs, read_specs
 
@@ -164,7 +172,8 @@ class FaultInjectorNode(Node):
                 held = self._effort_reader.read_effort(msg)  # what the simulator applied over the last period
             except FcImpedanceError:
                 held = (0.0, 0.0)
-            self._hold_pub.publish(Float64MultiArray(data=list(held)))
+            # Tagged with the step it stands in for, like the controller's answers: the simulator pairs on it.
+            self._hold_pub.publish(CommandWriter(len(held), HOLD_STAMP_LABEL).fill(stamp_ns(msg.header.stamp), held))
             self._last_hold_wall = now
             self.holds_published += 1
 

@@ -17,8 +17,9 @@ seconds.
 - Command: std_msgs/Float64MultiArray, one effort per joint in the order of ``joint_names`` (the shape of
   ros2_control's JointGroupEffortController, which reads ``data`` only). The controller's commands carry a layout
   of one dimension (``size`` = ``stride`` = the number of joints) labelled ``effort@stamp_ns:<19 digits>``: the
-  stamp of the joint state the command answers. The simulator pairs on it (a command from any other publisher, or
-  for another step, is not applied: rclpy Jazzy's MessageInfo has no publisher id); ``read_command_stamp``.
+  stamp of the joint state the command answers (``hold@stamp_ns:`` for the fault injector's zero-order hold of a
+  step that got no state). The simulator pairs on it (a command from any other publisher, or for another step, is
+  not applied: rclpy Jazzy's MessageInfo has no publisher id); ``read_command_tag``.
 """
 
 import math
@@ -270,6 +271,29 @@ class JointStateReader:
             raise ShapeError(f'JointState has {len(msg.name)} names but {len(msg.effort)} efforts') from None
 
 
+class JointStateScreen:
+    """What a serialized JointState tells without rclpy's conversion: its stamp, and how many of our joints it names.
+
+    For the controller's refusals at the rate of a flood (issue 12): a state with none of our joints, one stamped
+    before the last answer or off the state source's grid needs no message object. The name test looks for each
+    name as CDR writes it (length, bytes, NUL), so it can only over-count (a name inside a longer one ends with
+    another byte before it: it counts only with its own length word); a state it passes is read in full anyway.
+    """
+
+    def __init__(self, joint_names):
+        self.all_names = len(joint_names)
+        self._little = [struct.pack('<I', len(name) + 1) + name.encode() + b'\0' for name in joint_names]
+        self._big = [struct.pack('>I', len(name) + 1) + name.encode() + b'\0' for name in joint_names]
+        self._stamp_le, self._stamp_be = struct.Struct('<iI'), struct.Struct('>iI')
+
+    def names_present(self, raw: bytes) -> int:
+        return sum(name in raw for name in (self._little if raw[1] & 1 else self._big))
+
+    def stamp_ns(self, raw: bytes) -> int:
+        sec, nanosec = (self._stamp_le if raw[1] & 1 else self._stamp_be).unpack_from(raw, 4)
+        return sec * NS_PER_S + nanosec
+
+
 class ReferenceWriter:
     def __init__(self):
         self.msg = MultiDOFJointTrajectory(joint_names=[REFERENCE_JOINT], points=[MultiDOFJointTrajectoryPoint(
@@ -323,24 +347,26 @@ def read_wrench(msg):
 
 #: Label of the controller's command layout: the stamp (ns, 19 digits) of the joint state the command answers.
 COMMAND_STAMP_LABEL = 'effort@stamp_ns:'
+#: The same for a hold: the command applied last, published for a step whose state the controller never got.
+HOLD_STAMP_LABEL = 'hold@stamp_ns:'
 _STAMP_DIGITS = 19  # int64 nanoseconds
+_TAG_KINDS = {COMMAND_STAMP_LABEL: 'answer', HOLD_STAMP_LABEL: 'hold'}
 
 
 class CommandWriter:
     """n efforts tagged with the stamp of the state they answer (module docstring: Command)."""
 
-    def __init__(self, joints: int = 2):
+    def __init__(self, joints: int = 2, label: str = COMMAND_STAMP_LABEL):
         self.joints = joints
         self.msg = Float64MultiArray(data=[0.0] * joints)
         msg = self.msg
-        msg.layout.dim = [MultiArrayDimension(label=COMMAND_STAMP_LABEL + '0' * _STAMP_DIGITS, size=joints,
-                                              stride=joints)]
+        msg.layout.dim = [MultiArrayDimension(label=label + '0' * _STAMP_DIGITS, size=joints, stride=joints)]
 
         def set_data(values):
             msg.data = list(values)
 
         def set_label(values):
-            msg.layout.dim[0].label = COMMAND_STAMP_LABEL + values[0].decode()
+            msg.layout.dim[0].label = label + values[0].decode()
         self._template = SerializedTemplate(msg, [(f'{_STAMP_DIGITS}s', set_label), (f'{joints}d', set_data)])
 
     def fill(self, ns: int, tau) -> bytes:
@@ -348,15 +374,15 @@ class CommandWriter:
         return self._template.fill((b'%019d' % ns,), tuple(tau))
 
 
-def read_command_stamp(msg):
-    """The stamp (ns) a command says it answers, or None for a command without the tag (any other publisher)."""
+def read_command_tag(msg):
+    """('answer' or 'hold', stamp ns) of a tagged command, or None for one without the tag (any other publisher)."""
     dims = msg.layout.dim
     if dims:
         label = dims[0].label
-        if label.startswith(COMMAND_STAMP_LABEL):
-            digits = label[len(COMMAND_STAMP_LABEL):]
-            if len(digits) == _STAMP_DIGITS and digits.isdigit():
-                return int(digits)
+        prefix, _, digits = label.partition('@stamp_ns:')
+        kind = _TAG_KINDS.get(prefix + '@stamp_ns:')
+        if kind is not None and len(digits) == _STAMP_DIGITS and digits.isdigit():
+            return kind, int(digits)
     return None
 
 

@@ -86,8 +86,9 @@ def create_publisher(node, msg_type, topic: str, qos: QoSProfile):
                        'publisher', topic, qos)
 
 
-def create_subscription(node, msg_type, topic: str, callback, qos: QoSProfile):
-    """``node.create_subscription`` with the standard QoS override parameters; ConfigurationError on a bad one."""
+def create_subscription(node, msg_type, topic: str, callback, qos: QoSProfile, raw: bool = False):
+    """``node.create_subscription`` with the standard QoS override parameters; ConfigurationError on a bad one.
+    ``raw``: the callback gets the serialized message (bytes)."""
     return _overridden(lambda profile: node.create_subscription(msg_type, topic, callback, profile,
-                                                                qos_overriding_options=overridable()),
+                                                                qos_overriding_options=overridable(), raw=raw),
                        'subscription', topic, qos)

@@ -29,6 +29,7 @@ from fc_impedance.core.errors import FcImpedanceError
 from fc_impedance.nodes import JOINT_STATES_TOPIC, REFERENCE_TOPIC, WRENCH_TOPIC, make_executor, spin_while
 from fc_impedance.nodes.messages import JointStateReader, read_reference, read_wrench
 from fc_impedance.nodes.qos import REFERENCE_QOS, STATUS_QOS, WRENCH_QOS
+from fc_sim.core.runner import run_scenario
 from fc_sim.core.scenario import load_scenario
 
 BIN = Path(sys.executable).parent
@@ -37,26 +38,36 @@ BIN = Path(sys.executable).parent
 class TrialListener(Node):
     """What the run carried, for the figures: states, references, wrenches, and both statuses (latest)."""
 
-    def __init__(self, joint_names, context):
+    def __init__(self, joint_names, context, listen_states: bool = True):
         super().__init__('process_trial_listener', context=context)
         self._reader = JointStateReader(joint_names)
         self.states, self.references, self.forces = {}, {}, {}
+        self.arrivals = []  # (monotonic s, stamp ns) of each state, for rates over a window
+        self.steps_seen = []  # (monotonic s, step) from the simulator's status
         self.simulator_status, self.controller_status = {}, {}
-        # A reader queue of 10 s of states: the listener must not lose one when it falls behind (DDS acknowledges
-        # what is queued, so the publishers' histories never overflow on its account).
+        # A reader queue of 10 s of states: what reached the listener is not dropped when it falls behind.
         deep = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10_000, reliability=ReliabilityPolicy.RELIABLE)
-        self.create_subscription(JointState, JOINT_STATES_TOPIC, self._on_state, deep)
-        self.create_subscription(MultiDOFJointTrajectory, REFERENCE_TOPIC, self._on_reference, REFERENCE_QOS)
-        self.create_subscription(WrenchStamped, WRENCH_TOPIC, self._on_wrench, WRENCH_QOS)
+        if listen_states:
+            self.create_subscription(JointState, JOINT_STATES_TOPIC, self._on_state, deep)
+            self.create_subscription(MultiDOFJointTrajectory, REFERENCE_TOPIC, self._on_reference, REFERENCE_QOS)
+            self.create_subscription(WrenchStamped, WRENCH_TOPIC, self._on_wrench, WRENCH_QOS)
+        # else a benchmark: no fourth consumer of the 1 kHz streams on two cores; the rate comes from the
+        # simulator's status (its step, twice a second)
         self.create_subscription(DiagnosticStatus, '/simulator/status', self._on_simulator, STATUS_QOS)
         self.create_subscription(DiagnosticStatus, '/impedance_controller/status', self._on_controller, STATUS_QOS)
+
+    def progress(self) -> int:
+        """Steps the run has made as far as this listener knows (its states, else the simulator's status)."""
+        return max(len(self.states), self.steps_seen[-1][1] if self.steps_seen else 0)
 
     def _on_state(self, msg):
         try:
             ns, q1, q2, _, _ = self._reader.read(msg)
         except FcImpedanceError:
             return
-        self.states[ns] = (q1, q2)
+        if ns not in self.states:  # the first for a stamp: the simulator's (a flood comes later)
+            self.states[ns] = (q1, q2)
+            self.arrivals.append((time.monotonic(), ns))
 
     def _on_reference(self, msg):
         ns, sample = read_reference(msg)
@@ -68,6 +79,9 @@ class TrialListener(Node):
 
     def _on_simulator(self, msg):
         self.simulator_status = {value.key: value.value for value in msg.values}
+        step = self.simulator_status.get('step', '')
+        if step.isdigit() and self.simulator_status.get('state') == 'running':
+            self.steps_seen.append((time.monotonic(), int(step)))
 
     def _on_controller(self, msg):
         self.controller_status = {value.key: value.value for value in msg.values}
@@ -76,10 +90,11 @@ class TrialListener(Node):
         self.controller_status['_message'] = msg.message
 
 
-def _start(name, args, log_dir, prefix=()):
+def _start(name, args, log_dir, prefix=(), script=True):
+    """Start console script ``name`` (or, ``script`` false, the command ``prefix`` alone) logging to log_dir."""
     log = open(Path(log_dir) / f'{name}.log', 'w')  # noqa: SIM115 (closed in _stop)
-    process = subprocess.Popen([*prefix, str(BIN / name), *args], stdout=log, stderr=subprocess.STDOUT, text=True,
-                               start_new_session=True)
+    command = [*prefix, str(BIN / name), *args] if script else [*prefix, *args]
+    process = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, text=True, start_new_session=True)
     process.log = log
     process.log_path = Path(log_dir) / f'{name}.log'
     return process
@@ -106,7 +121,8 @@ def run_trial(config, duration_s: float, log_dir, delay_steps: int = 0, delay_fr
     joint_names = scenario.simulator['joint_names']
     ros_args = ['--ros-args', '--params-file', str(config)]
     rt = ['-p', f'realtime.sched_priority:={priority}'] if priority else []
-    controller_args = [*ros_args, *rt]
+    # A real-time loop acts on what it reads: a second source of the joints is a fault (safe state), as on a real arm.
+    controller_args = [*ros_args, *rt, '-p', 'impedance_controller:joint_states.second_source:=fault']
     processes = []
     if delay_steps:  # the controller reads the injector's delayed copy of /joint_states
         controller_args += ['-r', f'{JOINT_STATES_TOPIC}:={JOINT_STATES_TOPIC}_faulty']
@@ -146,6 +162,94 @@ def run_trial(config, duration_s: float, log_dir, delay_steps: int = 0, delay_fr
         context.try_shutdown()
     return _figures(scenario, listener, controller_status, finished, simulator, time.monotonic() - started,
                     delay_steps, delay_from_s)
+
+
+#: The flood's rate is measured from this long (s) after it began (or, without one, after the same start).
+FLOOD_SETTLE_S = 0.3
+
+
+def run_flood_trial(config, duration_s: float, log_dir, flood: str | None = None, flood_rate: float = 8000.0,
+                    flood_from_s: float = 0.2, timeout_s: float = 180.0, listen_states: bool = True,
+                    controller_args=(), flood_topic: str = JOINT_STATES_TOPIC) -> dict:
+    """The three processes in lockstep for ``duration_s`` of sim time, with (``flood``: a state_flood stamp kind) or
+    without a flood of foreign joint states from a fourth process (started first, flooding from sim time
+    ``flood_from_s``). Figures: steps/s (the simulator's, over the whole run, and from this listener over the flood's
+    window), the controller's counts of what it refused, the flood's count, and the largest difference of the states
+    from the offline run's (``listen_states``; else no states are compared)."""
+    config = Path(config)
+    scenario = load_scenario(config)
+    joint_names = scenario.simulator['joint_names']
+    ros_args = ['--ros-args', '--params-file', str(config)]
+    context = rclpy.Context()
+    rclpy.init(args=[], context=context)
+    listener = TrialListener(joint_names, context, listen_states)
+    executor = make_executor('events', context)
+    executor.add_node(listener)
+    processes, flooder = [], None
+    try:
+        if flood:  # first: its imports and discovery take seconds; it waits for /clock to reach flood_from_s
+            subscribers = '2' if listen_states else '1'
+            if flood_topic != JOINT_STATES_TOPIC:  # nobody listens there: a subscriber of our own, to start
+                listener.create_subscription(JointState, flood_topic, lambda _msg: None, 10)
+                subscribers = '1'
+            flood_args = ['--rate', f'{flood_rate:g}', '--stamps', flood, '--subscribers', subscribers,
+                          '--topic', flood_topic, '--from-clock', f'{flood_from_s:g}']
+            flooder = _start('state_flood', flood_args, log_dir,
+                             prefix=(sys.executable, '-m', 'fc_impedance.tools.state_flood'), script=False)
+            processes.append(flooder)
+        processes.append(_start('impedance_controller', [*ros_args, *controller_args], log_dir))
+        processes.append(_start('trajectory', ros_args, log_dir))
+        if flooder is not None:  # the run starts once the flood can reach the controller
+            spin_while(executor, lambda: 'state_flood: ready' not in flooder.log_path.read_text()
+                       and flooder.poll() is None, context, timeout_s)
+        waits_for = 2 if listen_states else 1  # the controller (and this listener)
+        simulator = _start('simulator', [*ros_args, '-p', f'simulator:duration_s:={float(duration_s)}', '-p',
+                                         f'simulator:wait_for_subscribers:={waits_for}'], log_dir)
+        processes.append(simulator)
+        from_step = flood_from_s * scenario.simulator['control_rate_hz']
+        spin_while(executor, lambda: listener.progress() < from_step and simulator.poll() is None,
+                   context, timeout_s)
+        window_from = time.monotonic() + FLOOD_SETTLE_S  # without a flood: as long after the same step
+        finished = spin_while(executor, lambda: simulator.poll() is None, context, timeout_s)
+        spin_while(executor, lambda: listener.simulator_status.get('state') not in ('finished', 'failed'), context,
+                   10.0)
+        spin_while(executor, lambda: False, context, 0.5)
+        controller = dict(listener.controller_status)
+    finally:
+        _stop(processes)
+        executor.shutdown()
+        listener.destroy_node()
+        context.try_shutdown()
+    scenario.simulator['duration_s'] = float(duration_s)
+    offline = run_scenario(scenario)
+    rate = scenario.simulator['control_rate_hz']
+    differences = [abs(listener.states[round(k * 1e9 / rate)][j] - offline.q[k][j])
+                   for k in range(len(offline.q)) if listen_states and round(k * 1e9 / rate) in listener.states
+                   for j in range(2)]
+    text = flooder.log_path.read_text() if flooder else ''
+    sent = text.split('state_flood: sent ')[-1].split(' ')[0] if flooder else '0'
+    if 'flooding from monotonic ' in text:
+        window_from = float(text.split('flooding from monotonic ')[1].split(' ')[0]) + FLOOD_SETTLE_S
+    window = [(wall, step) for wall, step in listener.steps_seen if wall >= window_from]
+    rate_in_window = ((window[-1][1] - window[0][1]) / max(window[-1][0] - window[0][0], 1e-9)
+                      if len(window) > 2 else math.nan)
+    sim = listener.simulator_status
+    return {
+        'flood': flood or 'none', 'flood_rate_hz': flood_rate if flood else 0.0, 'finished': finished,
+        'simulator_state': sim.get('state'), 'simulator_exit': simulator.returncode,
+        'steps': int(sim.get('step', -1)), 'steps_per_s': float(sim.get('steps_per_s', 'nan')),
+        'steps_per_s_in_window': round(rate_in_window, 1), 'window_s': round(window[-1][0] - window[0][0], 2)
+        if len(window) > 2 else 0.0,
+        'flood_sent': int(sent) if sent.isdigit() else -1,
+        'controller_steps': int(controller.get('steps', -1)),
+        'second_source_states': int(controller.get('second_source_states', -1)),
+        'stamp_back': int(controller.get('rejected_stamp_back', -1)),
+        'foreign_states': int(controller.get('foreign_states', -1)),
+        'controller_level': controller.get('_level'), 'controller_fault': controller.get('fault', ''),
+        'safe_steps': int(controller.get('safe_steps', -1)), 'states_seen': len(listener.states),
+        'max_state_difference_rad': max(differences, default=math.nan),
+        'load_average': os.getloadavg()[0],
+    }
 
 
 def _figures(scenario, listener, controller, finished, simulator, wall_s, delay_steps, delay_from_s) -> dict:

@@ -26,8 +26,9 @@ Timing (parameter ``timing``):
 Real-time scheduling: ``realtime.sched_priority`` / ``realtime.cpu`` (fc_impedance.core.realtime), applied to every
 thread of the process once the node exists; a refusal by the OS is one WARN line.
 Commands from one controller: the controller tags each command with the stamp of the state it answers
-(fc_impedance.nodes.messages, Command). In lockstep (and warm-up) only the command tagged with the pending step is
-applied; one tagged with a step already applied (a re-sent answer) is ``stale_commands``; an untagged command once
+(fc_impedance.nodes.messages, Command). In lockstep (and warm-up) a step applies one answer newer than the last one
+applied (the pending step's own; an older state's under an injected delay) or the fault injector's hold for the
+pending step; an answer applied already (re-sent) is ``stale_commands``; an untagged command once
 paired, or one tagged for a step not yet published, is another publisher's: ``foreign_commands``, never applied,
 WARN naming the topic's publishers (a fault, ERROR, in real time). A controller that does not tag its commands
 (any third-party one) is applied as it comes, as before: nothing tells two such publishers apart.
@@ -64,6 +65,7 @@ from fc_impedance.nodes import (
     COMMAND_TOPIC,
     JOINT_STATES_TOPIC,
     WRENCH_TOPIC,
+    LineThrottle,
     run_node,
 )
 from fc_impedance.nodes.diagnostics import ERROR, OK, WARN, DiagnosticsPublisher, key_values
@@ -73,7 +75,7 @@ from fc_impedance.nodes.messages import (
     JointStateWriter,
     WrenchVectorWriter,
     WrenchWriter,
-    read_command_stamp,
+    read_command_tag,
     step_stamp_ns,
 )
 from fc_impedance.nodes.qos import (
@@ -246,8 +248,10 @@ class SimulatorNode(Node):
         self.rejected_commands = 0
         self.last_rejection = ''
         self._last_reject_wall = -math.inf
+        self._reject_log = LineThrottle()  # one line a second (rclpy's throttle is too dear for a flood)
         # Pairing (module docstring: Commands from one controller).
         self._paired = False             # a command tagged with the step it answers was applied
+        self._last_answer_ns = -1        # stamp the last applied answer was tagged with
         self.foreign_commands = 0        # untagged commands once paired, or tagged for a step not yet published
         self.stale_commands = 0          # tagged for a step already applied (a re-sent answer): ignored
         self.last_foreign = ''
@@ -372,8 +376,8 @@ class SimulatorNode(Node):
         self.last_rejection = reason
         self._last_reject_wall = time.monotonic()
         then = f'still waiting for the command of step {self.k}' if self._lockstep else 'holding the last one'
-        self.get_logger().warning(f'rejected command ({self.rejected_commands} in all): {reason}; {then}',
-                                  throttle_duration_sec=1.0)
+        if self._reject_log.ready():
+            self.get_logger().warning(f'rejected command ({self.rejected_commands} in all): {reason}; {then}')
 
     def _on_command(self, msg) -> None:
         data = msg.data
@@ -384,15 +388,21 @@ class SimulatorNode(Node):
         if not math.isfinite(sum(data)):
             self._reject_command(f'non-finite effort {list(data)} on {COMMAND_TOPIC}')
             return
-        stamp = read_command_stamp(msg)
-        if stamp is not None or self._paired:
+        tag = read_command_tag(msg)
+        if tag is not None or self._paired:
             expected = step_stamp_ns(self.k, self._rate)
-            if stamp is None or stamp > expected:
-                self._foreign_command(stamp, expected)
+            if tag is None or tag[1] > expected:
+                self._foreign_command(tag, expected)
                 return
-            if stamp < expected and (self._lockstep or self.k < self._warmup_steps):
-                self.stale_commands += 1  # the answer to a step already applied (re-sent): never applied twice
-                return
+            kind, stamp = tag
+            if self._lockstep or self.k < self._warmup_steps:
+                # An answer newer than the last one applied (older than the pending step under a delay d), or a
+                # hold for the pending step itself; anything else was applied already (a re-sent answer).
+                if (stamp <= self._last_answer_ns) if kind == 'answer' else (stamp != expected):
+                    self.stale_commands += 1
+                    return
+            if kind == 'answer':
+                self._last_answer_ns = stamp
             self._paired = True
         data = tuple(data)
         phase = self.phase
@@ -421,12 +431,12 @@ class SimulatorNode(Node):
             self._in_timeout = False
             self.get_logger().info('commands are back')
 
-    def _foreign_command(self, stamp, expected: int) -> None:
+    def _foreign_command(self, tag, expected: int) -> None:
         """A command from another publisher than the paired controller: counted, reported, never applied."""
         self.foreign_commands += 1
         now = time.monotonic()
-        what = ('a command without the step tag while paired with a controller that tags them' if stamp is None
-                else f'a command for t = {stamp / 1e9:.6g} s, a step not yet published (now '
+        what = ('a command without the step tag while paired with a controller that tags them' if tag is None
+                else f'a command for t = {tag[1] / 1e9:.6g} s, a step not yet published (now '
                      f'{expected / 1e9:.6g} s)')
         if now - self._last_foreign_wall >= 1.0:  # the graph query is throttled with the log line
             publishers = sorted(f"{info.node_namespace.rstrip('/')}/{info.node_name}"
