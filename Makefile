@@ -67,9 +67,9 @@ venv: $(STAMP)
 #     and again on MuJoCo
 #  2. fc-bringup --record: each scenario through the ROS graph (simulator,
 #     trajectory, impedance controller, recorder) in lockstep, into a rosbag2 bag
-#  3. the Panda scenarios on MuJoCo through the ROS graph (fc-bringup --engine mujoco)
+#  3. the Panda scenarios on MuJoCo through the ROS graph (fc-bringup --engine mujoco), recorded too
 #  4. fc-report: metrics, figures and report from the bags, beside the offline (and MuJoCo)
-#     values; prints the claims table and the report's path
+#     values (each bag against the offline run of its engine); prints the claims table and the report's path
 DEMO      ?= runs/demo
 SCENARIOS ?= case1_hogan case1_force_cancel case2_adaptive
 ARM_SCENARIOS ?= panda_wall_hogan panda_wall_force_cancel panda_wall_adaptive
@@ -82,10 +82,10 @@ demo: venv
 	  $(VENV)/bin/fc-bringup config/$$s.yaml --record $(DEMO)/bags/$$s --log-level warn || exit 1; \
 	done
 	@for s in $(ARM_SCENARIOS); do \
-	  echo "== $$s (7-joint Panda) on MuJoCo through the ROS graph"; \
-	  $(VENV)/bin/fc-bringup config/$$s.yaml --engine mujoco --log-level warn || exit 1; \
+	  echo "== $$s (7-joint Panda) on MuJoCo through the ROS graph, recorded to $(DEMO)/bags/$$s"; \
+	  $(VENV)/bin/fc-bringup config/$$s.yaml --engine mujoco --record $(DEMO)/bags/$$s --log-level warn || exit 1; \
 	done
-	$(VENV)/bin/fc-report $(addprefix $(DEMO)/bags/,$(SCENARIOS)) --offline $(DEMO)/offline \
+	$(VENV)/bin/fc-report $(addprefix $(DEMO)/bags/,$(SCENARIOS) $(ARM_SCENARIOS)) --offline $(DEMO)/offline \
 	  --mujoco $(DEMO)/offline_mujoco --out $(DEMO)/report
 
 test: venv

@@ -230,6 +230,8 @@ def write_report(metrics: dict[str, dict], out_path: Path, figures: list[Path], 
             parts += [f'### {title}', '']
         parts += [_metrics_table(source_metrics), '']
     arm_rows = _arm_table(metrics)
+    if arm_rows and extra.get('arm_title'):
+        arm_rows = f"{extra['arm_title']}:\n\n" + arm_rows
     for title, arm_metrics in (extra.get('arm_sources') or {}).items():
         rows = _arm_table(arm_metrics)
         if rows:

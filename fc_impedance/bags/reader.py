@@ -141,9 +141,9 @@ def _require_messages(data: dict, path) -> None:
 
 
 def _joint_arrays(states: TopicMessages, joint_names) -> tuple[np.ndarray, np.ndarray]:
-    """(q, dq), each (n, 2), read by joint name from every JointState."""
-    q = np.empty((len(states), 2))
-    dq = np.empty((len(states), 2))
+    """(q, dq), each (messages, joints), read by joint name from every JointState."""
+    q = np.empty((len(states), len(joint_names)))
+    dq = np.empty((len(states), len(joint_names)))
     index_of = {}
     for k, msg in enumerate(states.messages):
         names = tuple(msg.name)
@@ -153,22 +153,21 @@ def _joint_arrays(states: TopicMessages, joint_names) -> tuple[np.ndarray, np.nd
             except ValueError:
                 raise BagError(f'{JOINT_STATES} message {k} names joints {list(names)}, expected '
                                f'{list(joint_names)}') from None
-        i, j = index_of[names]
-        if len(msg.position) <= max(i, j) or len(msg.velocity) <= max(i, j):
+        index = index_of[names]
+        if len(msg.position) <= max(index) or len(msg.velocity) <= max(index):
             raise BagError(f'{JOINT_STATES} message {k} lacks positions or velocities for {list(joint_names)}')
-        q[k] = msg.position[i], msg.position[j]
-        dq[k] = msg.velocity[i], msg.velocity[j]
+        q[k] = [msg.position[i] for i in index]
+        dq[k] = [msg.velocity[i] for i in index]
     return q, dq
 
 
 def _joint_efforts(states: TopicMessages, joint_names) -> np.ndarray:
-    """(n, 2) effort of the two joints, read by name, from every JointState."""
-    efforts = np.empty((len(states), 2))
+    """(messages, joints) effort of the joints, read by name, from every JointState."""
+    efforts = np.empty((len(states), len(joint_names)))
     for k, msg in enumerate(states.messages):
         names = tuple(msg.name)
         try:
-            i, j = (names.index(n) for n in joint_names)
-            efforts[k] = msg.effort[i], msg.effort[j]
+            efforts[k] = [msg.effort[names.index(n)] for n in joint_names]
         except (ValueError, IndexError):
             raise BagError(f'{JOINT_STATES} message {k} has no effort for {list(joint_names)}') from None
     return efforts
@@ -227,7 +226,8 @@ def answering_commands(state_order: np.ndarray, command_order: np.ndarray) -> np
 
 def timeseries_from_bag(path, *, name: str | None = None, mode: str | None = None, arm: TwoLinkArm | None = None,
                         joint_names=JOINT_NAMES, wall_position_x: float = math.nan,
-                        torque_source: str = 'commands') -> TimeSeries:
+                        torque_source: str = 'commands', robot=None, task_dims: int = 2,
+                        wall_normal=(1.0, 0.0)) -> TimeSeries:
     """The run recorded in the bag at ``path`` as a TimeSeries: one row per /joint_states stamp.
 
     - t, q, dq: the joint state with header stamp t_k (s; duplicates of a stamp, e.g. start-up re-sends, count once:
@@ -239,6 +239,8 @@ def timeseries_from_bag(path, *, name: str | None = None, mode: str | None = Non
       timing mode or the recorder's reception order; the last state is dropped).
     - x_d (/reference transforms[0].translation) and wrench (/wall/wrench force x, y): the sample stamped t_k, or
       the latest before it (zero-order hold; rows before the first sample take the first).
+    - Any arm from its URDF: ``robot`` (a fc_impedance.core.robot.RobotModel) gives x as the tool position, and
+      x_d, x and the wrench keep ``task_dims`` coordinates (2: the arm's plane, 3: space); ``joint_names`` any n.
     - mode: ``mode`` if given, else the last 'mode' value of /impedance_controller/status, else 'unknown'.
       h_hat and weights are not recorded on the graph's topics and stay None.
     """
@@ -256,13 +258,15 @@ def timeseries_from_bag(path, *, name: str | None = None, mode: str | None = Non
     _, first = np.unique(stamps, return_index=True)  # sorted by stamp, first received of each stamp
     q, dq = _joint_arrays(states, joint_names)
     if torque_source == 'commands':
+        joints = len(joint_names)
         efforts = [tuple(m.data) for m in commands.messages]
-        if any(len(v) != 2 for v in efforts):
-            raise BagError(f'{COMMANDS} in bag {path} must carry 2 efforts per message (joint1, joint2)')
+        if any(len(v) != joints for v in efforts):
+            raise BagError(f'{COMMANDS} in bag {path} must carry {joints} efforts per message '
+                           f'({", ".join(joint_names)})')
         answer = answering_commands(states.order[first], commands.order)
         if answer[-1] < 0:
             first, answer = first[:-1], answer[:-1]
-        table = np.vstack([np.array(efforts, dtype=float).reshape(-1, 2), [math.nan, math.nan]])
+        table = np.vstack([np.array(efforts, dtype=float).reshape(-1, joints), [math.nan] * joints])
         torque = table[answer]  # -1 picks the NaN row
     elif torque_source == 'effort':
         torque = _joint_efforts(states, joint_names)[first[1:]]
@@ -285,10 +289,19 @@ def timeseries_from_bag(path, *, name: str | None = None, mode: str | None = Non
         if not msg.points or not msg.points[0].transforms:
             raise BagError(f'{REFERENCE} in bag {path} has a message without points[0].transforms[0]')
         translation = msg.points[0].transforms[0].translation
-        return translation.x, translation.y
+        return (translation.x, translation.y, translation.z)[:task_dims]
 
-    arm = TwoLinkArm() if arm is None else arm
     q_rows = q[rows]
+    if robot is not None:
+        return TimeSeries(
+            name=name or path.name,
+            mode=mode or _mode_from_status(data.get(STATUS)) or 'unknown',
+            t=t_ns / 1e9, q=q_rows, dq=dq[rows],
+            x=np.array([robot.tool_pose(qk)[0][:task_dims] for qk in q_rows]),
+            x_d=held(REFERENCE, reference_xy),
+            wrench=held(WRENCH, lambda m: (m.wrench.force.x, m.wrench.force.y, m.wrench.force.z)[:task_dims]),
+            torque=torque, wall_position_x=float(wall_position_x), wall_normal=tuple(wall_normal)[:task_dims])
+    arm = TwoLinkArm() if arm is None else arm
     return TimeSeries(
         name=name or path.name,
         mode=mode or _mode_from_status(data.get(STATUS)) or 'unknown',

@@ -34,6 +34,7 @@ from pathlib import Path
 
 import numpy as np
 import rclpy
+import yaml
 from diagnostic_msgs.msg import DiagnosticStatus
 from geometry_msgs.msg import WrenchStamped
 from rclpy.context import Context
@@ -398,11 +399,18 @@ class Graph:
         self.close()
 
 
-def save_scenario_beside_bag(config_path: Path, bag_dir: Path) -> Path:
-    """Copy the parameter file into the bag directory (fc-report reads the arm and the wall from it). rosbag2 reads
-    only the files metadata.yaml lists, so the bag stays a valid bag."""
+def save_scenario_beside_bag(config_path: Path, bag_dir: Path, engine: str | None = None) -> Path:
+    """Copy the parameter file into the bag directory (fc-report reads the arm, the wall and the engine from it),
+    with the engine the run used when --engine overrode the file's. rosbag2 reads only the files metadata.yaml
+    lists, so the bag stays a valid bag."""
     target = bag_dir / 'scenario.yaml'
-    shutil.copyfile(config_path, target)
+    if engine is None:
+        shutil.copyfile(config_path, target)
+        return target
+    document = yaml.safe_load(Path(config_path).read_text())
+    document.setdefault('simulator', {}).setdefault('ros__parameters', {})['engine'] = engine
+    target.write_text(f'# {config_path} with simulator engine {engine} (fc-bringup --engine)\n'
+                      + yaml.safe_dump(document, sort_keys=False))
     return target
 
 
@@ -483,7 +491,7 @@ def bringup(args, out=None) -> tuple:
         write_errors = [r.write_error for r in graph.recorders() if getattr(r, 'write_error', '')]
     if args.record is not None:
         try:
-            save_scenario_beside_bag(args.config, args.record)
+            save_scenario_beside_bag(args.config, args.record, getattr(args, 'engine', None))
         except OSError as error:  # the disk that stopped the recorder may have no room for the scenario either
             write_errors.append(f'the scenario was not saved beside the bag: {error}')
         print(f'bag: {args.record}', file=out)

@@ -7,6 +7,9 @@ scenario a bag ran is the parameter file the bring-up saved beside it (``BAG_DIR
 ``config/<bag name>.yaml``: it gives the arm model and the wall for the figures. ``--offline`` names a folder
 written by fc-reproduce (its metrics.json); the report then shows the paper, the offline runner and the ROS graph
 side by side, and the largest relative difference between the last two (exit 1 if it exceeds ``--tolerance``).
+``--mujoco`` names an fc-reproduce --engine mujoco folder: a "MuJoCo" column, and the reference of the bags recorded
+on MuJoCo (fc-bringup --engine mujoco; the engine is in the saved parameter file). Any arm: n joints by name, the
+tool position from the URDF model, the target impedance's predicted peak in the arm table.
 """
 
 import argparse
@@ -43,9 +46,24 @@ def series_from_bag(bag: Path):
     scenario = scenario_for_bag(bag)
     if scenario is None:
         return timeseries_from_bag(bag, name=bag.name)
-    series = timeseries_from_bag(bag, name=bag.name, mode=scenario.controller['mode'], arm=scenario.plant_arm(),
-                                 wall_position_x=scenario.simulator['wall.point'][0])
+    if scenario.uses_urdf:  # any arm: the tool position from the plant's model, as the offline runner logs it
+        import numpy as np
+        wall = scenario.plane_wall()
+        task_dims = 2 if scenario.controller['task'] == 'planar_xy' else 3
+        series = timeseries_from_bag(
+            bag, name=bag.name, mode=scenario.controller['mode'], joint_names=scenario.simulator['joint_names'],
+            robot=scenario.plant_robot(), task_dims=task_dims, wall_normal=tuple(wall.normal),
+            wall_position_x=wall.point[0] if np.allclose(wall.normal, (1.0, 0.0, 0.0)) else math.nan)
+    else:
+        series = timeseries_from_bag(bag, name=bag.name, mode=scenario.controller['mode'], arm=scenario.plant_arm(),
+                                     wall_position_x=scenario.simulator['wall.point'][0])
     return series.head(scenario.steps)
+
+
+def engine_of_bag(bag: Path) -> str:
+    """The plant engine a bag was recorded on (its saved parameter file; builtin when unknown)."""
+    scenario = scenario_for_bag(bag)
+    return scenario.simulator['engine'] if scenario is not None else 'builtin'
 
 
 def peak_weight_from_status(bag: Path):
@@ -104,6 +122,14 @@ def main(argv=None) -> int:
         runs[series.name] = series
         print(f'  read  {bag}: {len(series.t)} steps, mode {series.mode}')
     graph = {name: compute_metrics(series) for name, series in runs.items()}
+    engines = {bag.name: engine_of_bag(bag) for bag in args.bags}
+    for bag in args.bags:  # the arm table's columns: the engine, and the target impedance's own prediction
+        graph[bag.name]['engine'] = engines[bag.name]
+        scenario = scenario_for_bag(bag)
+        if scenario is not None and scenario.uses_urdf:
+            from fc_impedance.tools.reproduce import predicted_peak
+            if (predicted := predicted_peak(scenario)) is not None:
+                graph[bag.name]['predicted_peak_contact_force_n'] = predicted
     for bag in args.bags:
         if runs[bag.name].mode == 'adaptive' and (peak := peak_weight_from_status(bag)) is not None:
             graph[bag.name]['max_abs_weight'] = peak  # weights are not on the loop topics: the controller's status
@@ -113,18 +139,20 @@ def main(argv=None) -> int:
                                                                                   runs['case1_force_cancel'])}
     out = args.out
     out.mkdir(parents=True, exist_ok=True)
-    columns, extra, differences = None, dict(graph_extra), {}
+    columns, extra, differences = None, {**graph_extra, 'arm_title': 'ROS graph (bags)'}, {}
     if args.offline is not None:
         metrics_file = args.offline / 'metrics.json'
         if not metrics_file.is_file():
             raise UsageError(f'{metrics_file} does not exist; run fc-reproduce --out {args.offline} first')
         offline = json.loads(metrics_file.read_text())
         offline_extra = offline.pop('_comparisons', {})
-        offline = {name: offline[name] for name in graph if name in offline}
+        # Each bag beside the offline run on its own engine: builtin bags here, MuJoCo bags against --mujoco.
+        offline = {name: offline[name] for name in graph if name in offline and engines[name] == 'builtin'}
         columns = {'offline runner': offline, 'ROS graph (bags)': graph}
         agreement = {'offline runner': offline_extra.get('free_space_torque_agreement'),
                      'ROS graph (bags)': graph_extra.get('free_space_torque_agreement')}
-        extra = {'free_space_torque_agreement': {k: v for k, v in agreement.items() if v is not None}}
+        extra = {'free_space_torque_agreement': {k: v for k, v in agreement.items() if v is not None},
+                 'arm_title': 'ROS graph (bags)'}
         differences = relative_differences(offline, graph)
         extra['arm_sources'] = {'offline runner': _others(json.loads(metrics_file.read_text()))}
     if args.mujoco is not None:
@@ -134,6 +162,9 @@ def main(argv=None) -> int:
                              'first')
         mujoco_all = json.loads(mujoco_file.read_text())
         mujoco_extra = mujoco_all.pop('_comparisons', {})
+        differences.update(relative_differences(
+            {name: mujoco_all[name] for name in graph if name in mujoco_all and engines[name] == 'mujoco'},
+            {name: values for name, values in graph.items() if engines[name] == 'mujoco'}))
         columns = dict(columns or {'ROS graph (bags)': graph})
         columns['MuJoCo (offline)'] = {name: mujoco_all[name] for name in graph if name in mujoco_all}
         if isinstance(extra.get('free_space_torque_agreement'), dict) and \
@@ -160,7 +191,8 @@ def main(argv=None) -> int:
     print()
     for name, difference in differences.items():
         verdict = 'ok' if difference <= args.tolerance else 'TOO LARGE'
-        print(f'offline vs ROS graph, {name}: largest relative difference {difference:.2e} ({verdict})')
+        print(f'offline vs ROS graph ({engines[name]}), {name}: largest relative difference {difference:.2e} '
+              f'({verdict})')
     print(f'report: {report}')
     return 1 if any(d > args.tolerance for d in differences.values()) else 0
 
