@@ -96,6 +96,8 @@ from fc_sim.core.scenario import SIMULATOR_SPECS, plant_from_parameters
 RESEND_PERIOD_S = 0.1
 #: Lockstep, running: a step unanswered this long (wall s) is re-sent, as often, until lockstep_timeout_s.
 PENDING_RESEND_S = 0.25
+#: The run starts once every subscriber acknowledged step 0, or this long (wall s) after it was first published.
+START_ACK_TIMEOUT_S = 5.0
 #: Period of the supervisor timer: matching, re-sends, timeouts, status (wall s).
 SUPERVISOR_PERIOD_S = 0.02
 STATUS_PERIOD_S = 0.5
@@ -251,6 +253,9 @@ class SimulatorNode(Node):
         self._reject_log = LineThrottle()  # one line a second (rclpy's throttle is too dear for a flood)
         # Pairing (module docstring: Commands from one controller).
         self._paired = False             # a command tagged with the step it answers was applied
+        self._gated_command = None       # the first command, held until every subscriber has step 0
+        self._gate_warned = False
+        self.start_gate_waits = 0
         self._last_answer_ns = -1        # stamp the last applied answer was tagged with
         self.foreign_commands = 0        # untagged commands once paired, or tagged for a step not yet published
         self.stale_commands = 0          # tagged for a step already applied (a re-sent answer): ignored
@@ -388,6 +393,9 @@ class SimulatorNode(Node):
         if not math.isfinite(sum(data)):
             self._reject_command(f'non-finite effort {list(data)} on {COMMAND_TOPIC}')
             return
+        if self.phase == HANDSHAKE and not self._step_zero_delivered():
+            self._gated_command = msg  # a reader that has not matched us yet would lose the first steps
+            return
         tag = read_command_tag(msg)
         if tag is not None or self._paired:
             expected = step_stamp_ns(self.k, self._rate)
@@ -450,6 +458,27 @@ class SimulatorNode(Node):
                                         f'foreign command(s) ignored): {self.last_foreign}')
             self.publish_status()
         self._last_foreign_wall = now
+
+    def _step_zero_delivered(self) -> bool:
+        """Every matched subscriber acknowledged step 0 (or the start gate timed out, with a WARN).
+
+        The simulator sees a subscriber as soon as its own side of discovery matched it; the subscriber may match
+        the simulator later, and a reliable reader drops what comes before: once it matches, only what is still in
+        the publisher's history (100 messages) can be repaired. So the run starts when step 0 is acknowledged, at
+        most START_ACK_TIMEOUT_S after it was first published (a reader that never acknowledges, such as one of a
+        process killed moments ago, must not stop the run)."""
+        publishers = [self._state_pub, self._wrench_pub] + ([self._clock_pub] if self._clock_pub else [])
+        if all(publisher.wait_for_all_acked(Duration(seconds=0)) for publisher in publishers):
+            return True
+        if time.monotonic() - self._first_sent < START_ACK_TIMEOUT_S:
+            self.start_gate_waits += 1
+            return False
+        if not self._gate_warned:
+            self._gate_warned = True
+            self.get_logger().warning(f'step 0 not acknowledged by every subscriber of {JOINT_STATES_TOPIC} within '
+                                      f'{START_ACK_TIMEOUT_S:g} s: starting; a late subscriber may miss the first '
+                                      'steps')
+        return True
 
     def _start_running(self) -> None:
         self.phase = RUNNING
@@ -547,7 +576,10 @@ class SimulatorNode(Node):
                                f"{self._command_sub.get_publisher_count()} publisher(s)")
         elif phase == HANDSHAKE:
             limit = self._params['lockstep_timeout_s']
-            if now - self._first_sent > limit:
+            if self._gated_command is not None and self._step_zero_delivered():
+                command, self._gated_command = self._gated_command, None
+                self._on_command(command)  # every subscriber has step 0: start on the command that came in
+            elif now - self._first_sent > limit:
                 self._fail(f'no command on {COMMAND_TOPIC} for step 0 (t = 0 s) within {limit:g} s of publishing '
                            f'it ({self.resends} re-sends): is the controller running and getting {JOINT_STATES_TOPIC}'
                            ' and /reference?')
@@ -648,6 +680,7 @@ class SimulatorNode(Node):
             'rejected_commands': self.rejected_commands,
             'last_rejection': self.last_rejection,
             'resends': self.resends,
+            'start_gate_waits': self.start_gate_waits,
             'pending_resends': self.pending_resends,
             'waiting_episodes': self.waiting_episodes,
             'paired': self._paired,
