@@ -3,14 +3,16 @@
 with the default scheduler and with SCHED_FIFO side by side.
 
     .venv/bin/python bench/bench_ros.py [--scenario case1_force_cancel] [--duration 10] [--trials 3]
-                                        [--skip-multiprocess] [--skip-realtime] [--priority 50] [--cpu -1]
+                                        [--skip-multiprocess] [--skip-realtime] [--skip-engines]
+                                        [--priority 50] [--cpu -1]
                                         [--json OUT.json]
 
 The in-process lockstep figures are those of ``fc-bringup CONFIG`` and ``fc-bringup CONFIG --record BAG`` as users
 run them (the command's own function, series, metrics and summary included); the bare loop (no series) is shown
-for reference. A benchmark, not a test: numbers depend on the machine and its load (printed). Targets: fc-bringup
->= 4500 steps/s, with --record >= 3500 (issue 11); multi-process >= 1000 steps/s; real-time 1 kHz p99 latency
-< 500 us and < 0.1 % missed cycles (issue 3).
+for reference; the MuJoCo rows are ``fc-bringup CONFIG --engine mujoco`` for the paper's arm and the 7-joint Panda
+(target >= 3000 steps/s for the Panda, issue 10). A benchmark, not a test: numbers depend on the machine and its
+load (printed). Targets: fc-bringup >= 4500 steps/s, with --record >= 3500 (issue 11); multi-process >= 1000
+steps/s; real-time 1 kHz p99 latency < 500 us and < 0.1 % missed cycles (issue 3).
 DDS stays on loopback (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST); a random ROS_DOMAIN_ID is used unless one is set.
 """
 
@@ -40,12 +42,14 @@ from fc_impedance.nodes.qos import STATUS_QOS  # noqa: E402
 from fc_impedance.tools.bringup import Graph, bringup, parse_args  # noqa: E402
 
 
-def as_users_run_it(config, duration, trials, record=False):
-    """steps/s of ``fc-bringup CONFIG --duration D [--record BAG]`` through the command's own function."""
+def as_users_run_it(config, duration, trials, record=False, engine=None):
+    """steps/s of ``fc-bringup CONFIG --duration D [--record BAG] [--engine E]`` through the command's own
+    function."""
     rates = []
     for _ in range(trials):
         with tempfile.TemporaryDirectory(prefix='bench_ros_') as tmp:
             argv = [str(config), '--duration', str(duration)] + (['--record', f'{tmp}/bag'] if record else [])
+            argv += ['--engine', engine] if engine else []
             with open(os.devnull, 'w') as sink:
                 code, figures = bringup(parse_args(argv), out=sink)
             if code != 0:
@@ -151,6 +155,7 @@ def main(argv=None):
     parser.add_argument('--trials', type=int, default=3)
     parser.add_argument('--skip-multiprocess', action='store_true')
     parser.add_argument('--skip-realtime', action='store_true')
+    parser.add_argument('--skip-engines', action='store_true', help='skip the MuJoCo rows')
     parser.add_argument('--priority', type=int, default=50, help='SCHED_FIFO priority of the real-time comparison')
     parser.add_argument('--cpu', type=int, default=-1, help='also pin the SCHED_FIFO run to this CPU (-1: no)')
     parser.add_argument('--json', type=Path, default=None, help='also write the results here')
@@ -169,6 +174,15 @@ def main(argv=None):
         print(f'  fc-bringup {"--record " if record else "":9}as users run it: median '
               f'{statistics.median(rates):7.0f} steps/s (trials {", ".join(f"{r:.0f}" for r in rates)}; target >= '
               f'{3500 if record else 4500})')
+
+    if not args.skip_engines:  # issue 10: the plant on MuJoCo, the paper's arm and the 7-joint Panda
+        for scenario in (args.scenario, 'panda_wall_force_cancel'):
+            rates = as_users_run_it(ROOT / 'config' / f'{scenario}.yaml', args.duration, args.trials,
+                                    engine='mujoco')
+            report[f'fc_bringup_mujoco_{scenario}'] = {'steps_per_s': rates, 'median': statistics.median(rates)}
+            target = '; target >= 3000' if scenario.startswith('panda') else ''
+            print(f'  fc-bringup --engine mujoco, {scenario}: median {statistics.median(rates):7.0f} steps/s '
+                  f'(trials {", ".join(f"{r:.0f}" for r in rates)}{target})')
 
     for executor in ('events', 'single'):
         runs = in_process(config, args.duration, executor, args.trials)
