@@ -218,7 +218,9 @@ def test_a_second_command_publisher_is_reported_and_never_applied(launch, ros_no
     print(f"\n[issue 12] rogue commands sent {sent}; simulator: commands applied {status['commands']}, foreign "
           f"{status['foreign_commands']}, stale {status['stale_commands']}; last: {status['last_foreign_command']}")
     assert sent > 0 and int(status['foreign_commands']) > 0 and int(status['commands']) == 1000
-    assert 'foreign command(s)' in log and '/rogue_commander' in log and '/impedance_controller' in log
+    assert 'ignored' in log and 'foreign command(s)' in log and '/impedance_controller' in log
+    # The names come from discovery, which can name a new node a moment after its endpoint: the status has them.
+    assert '/rogue_commander' in status['last_foreign_command'], status['last_foreign_command']
     scenario = load_scenario(config)
     scenario.simulator['duration_s'] = 1.0
     expected = run_scenario(scenario)

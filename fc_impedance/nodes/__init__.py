@@ -43,6 +43,19 @@ DEFAULT_EXECUTOR = 'events'
 SPIN_PERIOD_S = 0.1
 
 
+def publisher_names(node, topic: str) -> tuple[list, bool]:
+    """(sorted fully qualified names of the publishers of ``topic``, whether discovery named them all). A new
+    publisher's endpoint is often known a moment before its node's name is."""
+    names, known = [], True
+    for info in node.get_publishers_info_by_topic(topic):
+        if info.node_name == '_NODE_NAME_UNKNOWN_':
+            names.append('(a node discovery has not named yet)')
+            known = False
+        else:
+            names.append(f"{info.node_namespace.rstrip('/')}/{info.node_name}")
+    return sorted(names), known
+
+
 class LineThrottle:
     """At most one log line per ``period_s`` (wall): rclpy's ``throttle_duration_sec`` inspects the caller's frame
     on every call, 180 us a call here, which a flood of refused messages turns into the node's whole budget."""

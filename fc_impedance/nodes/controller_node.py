@@ -102,6 +102,7 @@ from fc_impedance.nodes import (
     REFERENCE_TOPIC,
     WRENCH_TOPIC,
     LineThrottle,
+    publisher_names,
     run_node,
 )
 from fc_impedance.nodes.diagnostics import ERROR, OK, WARN, DiagnosticsPublisher, key_values
@@ -225,6 +226,10 @@ class ImpedanceControllerNode(Node):
         self._answered_state = None    # (ns, q1, q2, ...) the state last answered: a different one with its stamp
         self._fault_kind = ''          # 'latency' (recovers with young states) or 'second_source' (~/reset_fault)
         self._last_second_source_wall = -math.inf
+        self._second_source_query = -math.inf
+        self._second_source_named = False
+        self._second_source_publishers = ''
+        self._fault_detail = ''
         self._state_log, self._input_log = LineThrottle(), LineThrottle()  # refusals: one line a second
         self.skipped_steps = 0
         self.episodes = 1
@@ -533,23 +538,33 @@ class ImpedanceControllerNode(Node):
         self.rejections['second_source'] += 1
         self.rejected_states += 1
         now = self._last_reject_wall = time.monotonic()
+        # The graph query: once a second, ten times while discovery has not named every publisher yet.
+        if now - self._second_source_query >= (1.0 if self._second_source_named else 0.1):
+            self._second_source_query = now
+            publishers, self._second_source_named = publisher_names(self, self._state_topic)
+            self._second_source_publishers = (f'{len(publishers)} publisher(s): {", ".join(publishers)}')
+            if self._fault_kind == 'second_source':  # the latched reason, with the names as they become known
+                self.fault = self._second_source_text(self._fault_detail, fault=True)
+        self.last_rejection = self._second_source_text(reason)
         if now - self._last_second_source_wall < 1.0:  # a flood: count it, nothing more (the line went out)
             return
         self._last_second_source_wall = now
-        publishers = sorted(f"{info.node_namespace.rstrip('/')}/{info.node_name}"
-                            for info in self.get_publishers_info_by_topic(self._state_topic))
-        self.last_rejection = (f'second source of {", ".join(self._params["joint_names"])} on {self._state_topic} '
-                               f'({len(publishers)} publisher(s): {", ".join(publishers)}): {reason}')
         if self._params['joint_states.second_source'] == 'ignore':
             self.get_logger().warning(f'ignored joint state ({self.second_source_states} in all): '
                                       f'{self.last_rejection}')
             return
         if not self.fault:
-            self.fault = f'{self.last_rejection}: safe state ({self._params["safe_state"]}) until ~/reset_fault'
+            self._fault_detail = reason
+            self.fault = self._second_source_text(reason, fault=True)
             self._fault_kind = 'second_source'
             self.fault_since_ns = self._last_ns
             self.get_logger().error(self.fault)
             self.publish_status()
+
+    def _second_source_text(self, reason: str, fault: bool = False) -> str:
+        text = (f'second source of {", ".join(self._params["joint_names"])} on {self._state_topic} '
+                f'({self._second_source_publishers}): {reason}')
+        return f'{text}: safe state ({self._params["safe_state"]}) until ~/reset_fault' if fault else text
 
     def _reject_input(self, what: str, reason: str) -> None:
         self.rejected_inputs += 1

@@ -66,6 +66,7 @@ from fc_impedance.nodes import (
     JOINT_STATES_TOPIC,
     WRENCH_TOPIC,
     LineThrottle,
+    publisher_names,
     run_node,
 )
 from fc_impedance.nodes.diagnostics import ERROR, OK, WARN, DiagnosticsPublisher, key_values
@@ -260,7 +261,10 @@ class SimulatorNode(Node):
         self.foreign_commands = 0        # untagged commands once paired, or tagged for a step not yet published
         self.stale_commands = 0          # tagged for a step already applied (a re-sent answer): ignored
         self.last_foreign = ''
-        self._last_foreign_wall = -math.inf
+        self._last_foreign_wall = -math.inf   # the last log line about them
+        self._last_foreign_query = -math.inf  # the last graph query for their names
+        self._last_foreign_seen = -math.inf
+        self._foreign_named = False
         self.resends = 0
         self.missed_cycles = 0
         self.ticks = 0
@@ -446,18 +450,21 @@ class SimulatorNode(Node):
         what = ('a command without the step tag while paired with a controller that tags them' if tag is None
                 else f'a command for t = {tag[1] / 1e9:.6g} s, a step not yet published (now '
                      f'{expected / 1e9:.6g} s)')
-        if now - self._last_foreign_wall >= 1.0:  # the graph query is throttled with the log line
-            publishers = sorted(f"{info.node_namespace.rstrip('/')}/{info.node_name}"
-                                for info in self.get_publishers_info_by_topic(COMMAND_TOPIC))
+        # The graph query: once a second, ten times while discovery has not named every publisher yet.
+        if now - self._last_foreign_query >= (1.0 if self._foreign_named else 0.1):
+            self._last_foreign_query = now
+            publishers, self._foreign_named = publisher_names(self, COMMAND_TOPIC)
             self.last_foreign = (f"{what}; {COMMAND_TOPIC} has {len(publishers)} publisher(s): "
                                  f"{', '.join(publishers) or 'none known'}")
+        if now - self._last_foreign_wall >= 1.0:  # one line a second
+            self._last_foreign_wall = now
             if self._lockstep:
                 self.get_logger().warning(f'ignored {self.foreign_commands} foreign command(s): {self.last_foreign}')
             else:
                 self.get_logger().error(f'fault: a second publisher commands the arm ({self.foreign_commands} '
                                         f'foreign command(s) ignored): {self.last_foreign}')
             self.publish_status()
-        self._last_foreign_wall = now
+        self._last_foreign_seen = now
 
     def _step_zero_delivered(self) -> bool:
         """Every matched subscriber acknowledged step 0 (or the start gate timed out, with a WARN).
@@ -710,7 +717,7 @@ class SimulatorNode(Node):
         elif self.pending_resends and self.phase == RUNNING:
             level, message = WARN, (f'waiting for the command of step {self.k} (t = {self.k * self._period:.6g} s): '
                                     f're-sent {self.pending_resends} time(s)')
-        elif time.monotonic() - self._last_foreign_wall < 2.0:
+        elif time.monotonic() - self._last_foreign_seen < 2.0:
             level = WARN if self._lockstep else ERROR  # real time: another node is trying to command the arm
             message = f'{self.foreign_commands} foreign command(s) ignored; last: {self.last_foreign}'
         elif time.monotonic() - self._last_reject_wall < 2.0:
