@@ -189,3 +189,26 @@ def test_simulator_rejects_live_changes_of_its_timing_and_accepts_the_wall(ros_n
 def test_lockstep_without_clock_is_refused_at_start(ros_context):
     with pytest.raises(ConfigurationError, match='lockstep needs publish_clock'):
         SimulatorNode(context=ros_context, parameter_overrides=[Parameter('publish_clock', value=False)])
+
+
+def test_the_joints_parameter_of_ros2_control_names_the_joints(ros_nodes, tmp_path):
+    """Issue 9: ``joints`` (JointGroupEffortController's name) sets the joint list in a parameter file and on a
+    node; both set and different is refused with the reason."""
+    import yaml
+    document = yaml.safe_load((CONFIG / 'case1_force_cancel.yaml').read_text())
+    for section in ('simulator', 'impedance_controller'):
+        document[section]['ros__parameters']['joints'] = ['joint1', 'joint2']
+    aliased = tmp_path / 'aliased.yaml'
+    aliased.write_text(yaml.safe_dump(document))
+    scenario = load_scenario(aliased)
+    assert scenario.controller['joint_names'] == scenario.simulator['joint_names'] == ['joint1', 'joint2']
+    document['impedance_controller']['ros__parameters']['joint_names'] = ['a', 'b']
+    aliased.write_text(yaml.safe_dump(document))
+    with pytest.raises(ConfigurationError, match='joints .* and joint_names .* differ'):
+        load_scenario(aliased)
+    node = ros_nodes.add(ImpedanceControllerNode(context=ros_nodes.context, parameter_overrides=[
+        Parameter('joints', value=['joint2', 'joint1'])]))
+    assert node._params['joint_names'] == ['joint2', 'joint1']  # the effort command's order
+    with pytest.raises(ConfigurationError, match='distinct joints'):
+        ImpedanceControllerNode(context=ros_nodes.context, parameter_overrides=[
+            Parameter('joints', value=['joint1', 'joint1'])])

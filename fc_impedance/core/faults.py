@@ -30,7 +30,7 @@ from collections import deque
 from dataclasses import dataclass, field, replace
 
 from fc_impedance.core.errors import ConfigurationError
-from fc_impedance.core.parameters import JOINT_NAMES_SPEC, ParameterSpec
+from fc_impedance.core.parameters import JOINT_NAMES_SPEC, JOINTS_ALIAS_SPEC, ParameterSpec
 
 STATE_CORRUPTIONS = ('nan', 'inf', 'length', 'names', 'stamp_back', 'stamp_jump')
 WRENCH_CORRUPTIONS = ('nan', 'inf')
@@ -237,6 +237,7 @@ FAULT_INJECTOR_SPECS = [
     ParameterSpec('output_topic', '', "topic to publish the disturbed stream on ('' : the input topic + "
                   "'_faulty'); remap the consumer onto it", read_only=True),
     JOINT_NAMES_SPEC,
+    JOINTS_ALIAS_SPEC,
     ParameterSpec('drop_rate', 0.0, 'probability that a message is not forwarded', 0.0, 1.0, read_only=True),
     ParameterSpec('delay_steps', 0, 'messages are forwarded this many messages (control steps) later, with '
                   'their own stamps', 0, 100000, read_only=True),

@@ -114,6 +114,25 @@ def arm_parameter_specs(prefix: str, whose: str) -> list:
 JOINT_NAMES_SPEC = ParameterSpec('joint_names', ['joint1', 'joint2'],
                                  'joint names, in the order of the effort command (JointState is read by name)',
                                  read_only=True)
+#: ros2_control's name for the same list (JointGroupEffortController's ``joints``): a file written for a
+#: controller_manager setup works as it is. [''] (the default) leaves ``joint_names`` in charge.
+JOINTS_ALIAS_SPEC = ParameterSpec('joints', [''], "the joints by ros2_control's name (JointGroupEffortController's "
+                                  "joints): when set, the joint_names list; [''] (default): joint_names",
+                                  read_only=True)
+
+
+def apply_joints_alias(params: dict) -> dict:
+    """``joint_names`` from ``joints`` when that is set (both set and different: ConfigurationError). In place."""
+    joints = params.get('joints', [''])
+    if joints == ['']:
+        return params
+    if any(not name for name in joints) or len(set(joints)) != len(joints):
+        raise ConfigurationError(f'parameter joints must name distinct joints, got {joints!r}')
+    names = params.get('joint_names')
+    if names not in (None, JOINT_NAMES_SPEC.default, joints):
+        raise ConfigurationError(f'parameters joints {joints!r} and joint_names {names!r} differ: set one of them')
+    params['joint_names'] = list(joints)
+    return params
 def robot_parameter_specs(whose: str) -> list:
     """The arm as a URDF (issue 9): empty robot_description and robot_description_file select the paper's closed-form
     2-link arm (the ``model.*`` / ``arm.*`` parameters), the reference and fast path."""
@@ -149,6 +168,7 @@ CONTROLLER_SPECS = [
                   'adaptive (eq. 14/19); switchable at runtime', choices=MODES),
     CONTROL_RATE_SPEC,
     JOINT_NAMES_SPEC,
+    JOINTS_ALIAS_SPEC,
     ParameterSpec('impedance.inertia', [0.15, 0.15], 'target inertia M, diagonal (kg)'),
     ParameterSpec('impedance.damping', [100.0, 100.0], 'target damping B, diagonal (N s/m)'),
     ParameterSpec('impedance.stiffness', [3000.0, 3000.0], 'target stiffness K, diagonal (N/m)'),
@@ -350,7 +370,7 @@ def resolve_parameters(specs, values: dict, node_name: str, checked_names=None) 
     resolved = {}
     for spec in specs:
         resolved[spec.name] = spec.check(values[spec.name]) if spec.name in values else spec.default
-    return resolved
+    return apply_joints_alias(resolved)
 
 
 def arm_from_parameters(params: dict, prefix: str) -> TwoLinkArm:

@@ -13,6 +13,7 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy.parameter import Parameter
 
 from fc_impedance.core.errors import ConfigurationError
+from fc_impedance.core.parameters import apply_joints_alias
 
 _INT_MIN, _INT_MAX = -(2**63), 2**63 - 1
 
@@ -63,7 +64,8 @@ def _plain(value):
 
 def read_specs(node, specs) -> dict:
     """{name: value} of the declared specs, checked with ``ParameterSpec.check`` (raises ConfigurationError)."""
-    return {spec.name: spec.check(_plain(node.get_parameter(spec.name).value)) for spec in specs}
+    return apply_joints_alias({spec.name: spec.check(_plain(node.get_parameter(spec.name).value))
+                               for spec in specs})
 
 
 def candidate_values(current: dict, specs, parameters) -> dict:

@@ -10,6 +10,7 @@ from fc_impedance.core.parameters import (
     CONTROL_RATE_SPEC,
     CONTROLLER_SPECS,
     JOINT_NAMES_SPEC,
+    JOINTS_ALIAS_SPEC,
     REALTIME_SCHEDULING_SPECS,
     TRAJECTORY_SPECS,
     ParameterSpec,
@@ -34,6 +35,7 @@ from fc_sim.core.engine import ENGINES
 SIMULATOR_SPECS = [
     CONTROL_RATE_SPEC,
     JOINT_NAMES_SPEC,
+    JOINTS_ALIAS_SPEC,
     ParameterSpec('physics_substeps', 4, 'RK4 steps of the plant per control period (torque held)', 1, 10000,
                   read_only=True),
     ParameterSpec('duration_s', 10.0, 'scenario length (s); 0 runs until stopped', 0.0, 1e7),
