@@ -243,8 +243,9 @@ def test_a_flood_of_foreign_states_is_refused_and_the_lockstep_run_is_the_offlin
 
 def test_a_second_source_of_our_joints_is_a_fault_where_the_controller_acts_on_its_states(tmp_path):
     """joint_states.second_source: fault (the node's default, a real arm): the first off-grid state of our joints
-    puts the controller in its safe state with an ERROR naming the topic's publishers; the run goes on held."""
-    figures = run_flood_trial(CONFIG / 'case1_force_cancel.yaml', 1.0, tmp_path, 'offgrid',
+    puts the controller in its safe state with an ERROR naming the topic's publishers; the run goes on held. (3 s:
+    the flood's own discovery of /clock can take most of a second.)"""
+    figures = run_flood_trial(CONFIG / 'case1_force_cancel.yaml', 3.0, tmp_path, 'offgrid',
                               controller_args=['-p', 'impedance_controller:joint_states.second_source:=fault'])
     print('\n[issue 12] second source, fault: ' + json.dumps(figures))
     assert figures['simulator_exit'] == 0 and figures['safe_steps'] > 0 and figures['controller_level'] == 2

@@ -275,7 +275,7 @@ class ImpedanceControllerNode(Node):
         self._command_pub = create_publisher(self, Float64MultiArray, COMMAND_TOPIC, COMMAND_QOS)
         # Serialized: a flood of states that are not ours, or old, or off the grid, is refused from the bytes,
         # without rclpy's conversion to a message (JointStateScreen).
-        self._screen = JointStateScreen(self._params['joint_names'])
+        self._screen = JointStateScreen(self._params['joint_names'], self._params['joint_states.allow_extra_joints'])
         self._state_sub = create_subscription(self, JointState, JOINT_STATES_TOPIC, self._on_serialized_state,
                                               JOINT_STATE_QOS, raw=True)
         self._state_topic = self._state_sub.topic_name  # after remapping
@@ -477,6 +477,10 @@ class ImpedanceControllerNode(Node):
             if self._on_sim_time and ns != step_stamp_ns(round(ns * self._rate / 1e9), self._rate):
                 self._second_source(f'stamp {ns / 1e9:.9f} s is off the {self._rate:g} Hz grid of the state source')
                 return
+            state = screen.read(raw)  # the state source's layout: its doubles straight from the bytes (~2 us)
+            if state is not None:
+                self._use_state(state if self._generic else (state[0], *state[1], *state[2]))
+                return
         self._on_joint_state(deserialize_message(raw, JointState))
 
     def _reject_stamp_back(self, ns: int, last: int) -> None:
@@ -494,6 +498,10 @@ class ImpedanceControllerNode(Node):
                 return
             self._reject(error.kind, str(error))
             return
+        self._use_state(state)
+
+    def _use_state(self, state) -> None:
+        """A well-formed state of our joints: the stamp rules, the latency check, then the step."""
         ns = state[0]
         last = self._last_ns
         if last is not None:

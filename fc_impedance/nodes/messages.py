@@ -280,7 +280,10 @@ class JointStateScreen:
     another byte before it: it counts only with its own length word); a state it passes is read in full anyway.
     """
 
-    def __init__(self, joint_names):
+    def __init__(self, joint_names, allow_extra_joints: bool = True):
+        self._joint_names = tuple(joint_names)
+        self._allow_extra = allow_extra_joints
+        self._layout = None
         self.all_names = len(joint_names)
         self._little = [struct.pack('<I', len(name) + 1) + name.encode() + b'\0' for name in joint_names]
         self._big = [struct.pack('>I', len(name) + 1) + name.encode() + b'\0' for name in joint_names]
@@ -292,6 +295,86 @@ class JointStateScreen:
     def stamp_ns(self, raw: bytes) -> int:
         sec, nanosec = (self._stamp_le if raw[1] & 1 else self._stamp_be).unpack_from(raw, 4)
         return sec * NS_PER_S + nanosec
+
+    def read(self, raw: bytes):
+        """(stamp_ns, q, q') as tuples in ``joint_names`` order straight from the bytes, when the message has the
+        frame and names of the last one read this way (one slice compare; a state source keeps them); None when it
+        is another layout or holds a non-finite value of our joints: the caller then reads the message in full."""
+        layout = self._layout
+        if layout is None or raw[12:layout.names_end] != layout.prefix or not raw[1] & 1:
+            layout = self._layout = _joint_state_layout(raw, self._joint_names, self._allow_extra)
+            if layout is None:
+                return None
+        for offset, count in layout.counts:  # the same names, but a sequence of another length: read in full
+            if len(raw) < offset + 4 or _UINT32_LE.unpack_from(raw, offset)[0] != count:
+                return None
+        if len(raw) < layout.size:
+            return None
+        values = layout.unpack(raw)
+        q = tuple(values[i] for i in layout.position_index)
+        dq = tuple(values[i] for i in layout.velocity_index)
+        if not math.isfinite(sum(q) + sum(dq)):
+            return None
+        return self.stamp_ns(raw), q, dq
+
+
+_UINT32_LE = struct.Struct('<I')
+
+
+class _JointStateLayout:
+    """Where a little-endian JointState's doubles lie, for one frame_id and list of names (JointStateScreen.read)."""
+
+    def __init__(self, prefix, names_end, unpack, position_index, velocity_index, counts):
+        self.prefix, self.names_end, self.unpack = prefix, names_end, unpack
+        self.position_index, self.velocity_index = position_index, velocity_index
+        self.counts = counts  # [(offset of a sequence's length word, the length it must hold)]
+        self.size = 0  # bytes up to the end of the velocities (set by _joint_state_layout)
+
+
+def _joint_state_layout(raw: bytes, joint_names, allow_extra_joints: bool = True):
+    """The layout of ``raw`` (CDR, little endian) if it names every one of ``joint_names`` once with one position
+    and one velocity per name, else None. CDR aligns each field to its size, counted from the payload (offset 4)."""
+    if len(raw) < 16 or not raw[1] & 1:
+        return None
+
+    def align(offset, size):
+        return 4 + -(-(offset - 4) // size) * size
+    try:
+        (frame_length,) = struct.unpack_from('<I', raw, 12)
+        offset = align(16 + frame_length, 4)
+        (count,) = struct.unpack_from('<I', raw, offset)
+        offset += 4
+        names = []
+        for _ in range(count):
+            offset = align(offset, 4)
+            (length,) = struct.unpack_from('<I', raw, offset)
+            names.append(raw[offset + 4:offset + 3 + length].decode())
+            offset += 4 + length
+        names_end = offset
+        fields, counts = [], []
+        for _ in range(2):  # position, velocity
+            offset = align(offset, 4)
+            (values,) = struct.unpack_from('<I', raw, offset)
+            counts.append((offset, count))
+            offset = align(offset + 4, 8) if values else offset + 4
+            if values != count:
+                return None
+            fields.append(offset)
+            offset += 8 * values
+    except (struct.error, UnicodeDecodeError):
+        return None
+    if len(set(names)) != count or any(name not in names for name in joint_names):
+        return None
+    if not allow_extra_joints and count != len(joint_names):
+        return None
+    position, velocity = fields
+    index = tuple(names.index(name) for name in joint_names)
+    unpack = struct.Struct(f'<{count}d').unpack_from
+    layout = _JointStateLayout(bytes(raw[12:names_end]), names_end,
+                               lambda data: unpack(data, position) + unpack(data, velocity), index,
+                               tuple(count + i for i in index), tuple(counts))
+    layout.size = velocity + 8 * count
+    return layout
 
 
 class ReferenceWriter:
