@@ -8,7 +8,7 @@ about step 200 on: none (the baseline), ``offgrid`` (our joints, near-current st
 joints stamped 0), ``foreign`` (a gripper's joints) and ``elsewhere`` (the same flood on a topic the loop does not
 read, with a do-nothing subscriber in this process: what the flood costs the two cores apart from the
 controller). Prints per run the loop's steps/s over the flood's window
-(from /clock, measured in this process, which does not subscribe the flooded topic), its ratio to the baseline's,
+(from the simulator's status, read in this process, which subscribes no 1 kHz stream), its ratio to the baseline's,
 what the controller refused and the load average. Target (issue 12): >= 80 % of the baseline under 8 kHz.
 DDS on loopback; a random ROS_DOMAIN_ID unless set.
 """
