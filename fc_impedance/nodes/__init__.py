@@ -43,17 +43,28 @@ DEFAULT_EXECUTOR = 'events'
 SPIN_PERIOD_S = 0.1
 
 
-def publisher_names(node, topic: str) -> tuple[list, bool]:
-    """(sorted fully qualified names of the publishers of ``topic``, whether discovery named them all). A new
-    publisher's endpoint is often known a moment before its node's name is."""
-    names, known = [], True
-    for info in node.get_publishers_info_by_topic(topic):
-        if info.node_name == '_NODE_NAME_UNKNOWN_':
-            names.append('(a node discovery has not named yet)')
-            known = False
-        else:
-            names.append(f"{info.node_namespace.rstrip('/')}/{info.node_name}")
-    return sorted(names), known
+class PublisherNames:
+    """'N publisher(s): /a, /b' for a topic, from the graph, refreshed at most once a second, or ten times a second
+    while discovery has not named every publisher yet (a new node's endpoint is often known a moment before its
+    name). For the reports of a second publisher, which may come at the rate of a flood."""
+
+    def __init__(self, node, topic: str):
+        self._node, self._topic = node, topic
+        self._text, self._named, self._queried = '', False, -float('inf')
+
+    def describe(self) -> str:
+        now = time.monotonic()
+        if now - self._queried >= (1.0 if self._named else 0.1):
+            self._queried = now
+            names, self._named = [], True
+            for info in self._node.get_publishers_info_by_topic(self._topic):
+                if info.node_name == '_NODE_NAME_UNKNOWN_':
+                    names.append('(a node discovery has not named yet)')
+                    self._named = False
+                else:
+                    names.append(f"{info.node_namespace.rstrip('/')}/{info.node_name}")
+            self._text = f"{len(names)} publisher(s): {', '.join(sorted(names)) or 'none known'}"
+        return self._text
 
 
 class LineThrottle:
@@ -70,6 +81,10 @@ class LineThrottle:
             return False
         self._last = now
         return True
+
+    def reset(self) -> None:
+        """The next ``ready`` is True."""
+        self._last = -float('inf')
 
 
 def make_executor(kind: str = DEFAULT_EXECUTOR, context=None):

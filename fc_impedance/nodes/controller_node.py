@@ -102,7 +102,7 @@ from fc_impedance.nodes import (
     REFERENCE_TOPIC,
     WRENCH_TOPIC,
     LineThrottle,
-    publisher_names,
+    PublisherNames,
     run_node,
 )
 from fc_impedance.nodes.diagnostics import ERROR, OK, WARN, DiagnosticsPublisher, key_values
@@ -225,10 +225,7 @@ class ImpedanceControllerNode(Node):
         self.second_source_states = 0  # states of our joints from another publisher than the state source
         self._answered_state = None    # (ns, q1, q2, ...) the state last answered: a different one with its stamp
         self._fault_kind = ''          # 'latency' (recovers with young states) or 'second_source' (~/reset_fault)
-        self._last_second_source_wall = -math.inf
-        self._second_source_query = -math.inf
-        self._second_source_named = False
-        self._second_source_publishers = ''
+        self._second_source_log = LineThrottle()  # one text, graph query and line a second
         self._fault_detail = ''
         self._state_log, self._input_log = LineThrottle(), LineThrottle()  # refusals: one line a second
         self.skipped_steps = 0
@@ -279,6 +276,7 @@ class ImpedanceControllerNode(Node):
         self._state_sub = create_subscription(self, JointState, JOINT_STATES_TOPIC, self._on_serialized_state,
                                               JOINT_STATE_QOS, raw=True)
         self._state_topic = self._state_sub.topic_name  # after remapping
+        self._state_publishers = PublisherNames(self, self._state_topic)
         create_subscription(self, MultiDOFJointTrajectory, REFERENCE_TOPIC, self._on_reference, REFERENCE_QOS)
         self._wrench_sub = None
         self._update_wrench_subscription()
@@ -541,22 +539,17 @@ class ImpedanceControllerNode(Node):
             self.get_logger().warning(f'rejected joint state ({kind}, {self.rejected_states} in all): {reason}')
 
     def _second_source(self, reason: str) -> None:
-        """Our joints from another publisher than the state source: never used; a fault unless told to ignore."""
+        """Our joints from another publisher than the state source: never used; a fault unless told to ignore.
+        A flood of them is counted; the text, the graph query and the line come once a second."""
         self.second_source_states += 1
         self.rejections['second_source'] += 1
         self.rejected_states += 1
-        now = self._last_reject_wall = time.monotonic()
-        # The graph query: once a second, ten times while discovery has not named every publisher yet.
-        if now - self._second_source_query >= (1.0 if self._second_source_named else 0.1):
-            self._second_source_query = now
-            publishers, self._second_source_named = publisher_names(self, self._state_topic)
-            self._second_source_publishers = (f'{len(publishers)} publisher(s): {", ".join(publishers)}')
-            if self._fault_kind == 'second_source':  # the latched reason, with the names as they become known
-                self.fault = self._second_source_text(self._fault_detail, fault=True)
-        self.last_rejection = self._second_source_text(reason)
-        if now - self._last_second_source_wall < 1.0:  # a flood: count it, nothing more (the line went out)
+        self._last_reject_wall = time.monotonic()
+        if not self._second_source_log.ready():
             return
-        self._last_second_source_wall = now
+        self.last_rejection = self._second_source_text(reason)
+        if self._fault_kind == 'second_source':  # the latched reason, with the names as discovery gives them
+            self.fault = self._second_source_text(self._fault_detail, fault=True)
         if self._params['joint_states.second_source'] == 'ignore':
             self.get_logger().warning(f'ignored joint state ({self.second_source_states} in all): '
                                       f'{self.last_rejection}')
@@ -571,7 +564,7 @@ class ImpedanceControllerNode(Node):
 
     def _second_source_text(self, reason: str, fault: bool = False) -> str:
         text = (f'second source of {", ".join(self._params["joint_names"])} on {self._state_topic} '
-                f'({self._second_source_publishers}): {reason}')
+                f'({self._state_publishers.describe()}): {reason}')
         return f'{text}: safe state ({self._params["safe_state"]}) until ~/reset_fault' if fault else text
 
     def _reject_input(self, what: str, reason: str) -> None:
@@ -731,7 +724,7 @@ class ImpedanceControllerNode(Node):
         self.get_logger().info(f'leaving the safe state ({why}): control resumes from the next state')
         self.fault = ''
         self._fault_kind = ''
-        self._last_second_source_wall = -math.inf  # a second source still there faults again, at once
+        self._second_source_log.reset()  # a second source still there faults again, at once
         self.fault_since_ns = None
         self._young_streak = 0
         self._restart = True
@@ -876,9 +869,7 @@ class ImpedanceControllerNode(Node):
                 self._track_weights(law)
             tau1, tau2 = self._limiter.limit(*law.torque_scalars(t, q1, q2, dq1, dq2, reference, fx, fy), dt)
         except FcImpedanceError as error:  # a non-finite torque (or a strict singularity): the safe command instead
-            self._error = f'law failed at t = {ns / 1e9:.6f} s: {error}'
-            self.get_logger().error(f'{self._error}; sending the safe command', throttle_duration_sec=1.0)
-            self._answer_safe(state)
+            self._law_failed(ns, error, state)
             return
         law.advance(min(dt, MAX_ADVANCE_PERIODS * self._period))
         elapsed = (time.perf_counter_ns() - started) / 1000.0
@@ -892,6 +883,12 @@ class ImpedanceControllerNode(Node):
         if self._estimate_wanted and not law.needs_wrench:
             self._publish_estimate(law.mode, ns, t, q1, q2, dq1, dq2, reference)
         self._note_step(near, elapsed)
+
+    def _law_failed(self, ns: int, error, state) -> None:
+        """The law gave no usable torque for ``state`` (both paths): ERROR, and the safe command answers it."""
+        self._error = f'law failed at t = {ns / 1e9:.6f} s: {error}'
+        self.get_logger().error(f'{self._error}; sending the safe command', throttle_duration_sec=1.0)
+        self._answer_safe(state)
 
     def _note_step(self, near_singularity: bool, elapsed_us: float) -> None:
         """Statistics of an answered step (both paths): singular steps, compute time; a past law error is over."""
@@ -938,9 +935,7 @@ class ImpedanceControllerNode(Node):
                 self._track_weights(law)
             tau = self._limiter.limit_array(law.torque(t, np.array(q), np.array(dq), reference, wrench), dt)
         except FcImpedanceError as error:
-            self._error = f'law failed at t = {ns / 1e9:.6f} s: {error}'
-            self.get_logger().error(f'{self._error}; sending the safe command', throttle_duration_sec=1.0)
-            self._answer_safe(state)
+            self._law_failed(ns, error, state)
             return
         law.advance(min(dt, MAX_ADVANCE_PERIODS * self._period))
         elapsed = (time.perf_counter_ns() - started) / 1000.0

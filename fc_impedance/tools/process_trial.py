@@ -113,6 +113,31 @@ def _stop(processes):
         process.log.close()
 
 
+def _listen(joint_names, listen_states: bool = True):
+    """(context, TrialListener, executor) of this process, on a context of their own."""
+    context = rclpy.Context()
+    rclpy.init(args=[], context=context)
+    listener = TrialListener(joint_names, context, listen_states)
+    executor = make_executor('events', context)
+    executor.add_node(listener)
+    return context, listener, executor
+
+
+def _wait_for_the_end(executor, listener, simulator, context, limit: float):
+    """(the simulator ended within ``limit`` s, the controller's last status) once the latched statuses and the
+    last messages reached the listener."""
+    finished = spin_while(executor, lambda: simulator.poll() is None, context, limit)
+    spin_while(executor, lambda: listener.simulator_status.get('state') not in ('finished', 'failed'), context, 10.0)
+    spin_while(executor, lambda: False, context, 0.5)
+    return finished, dict(listener.controller_status)
+
+
+def _close(executor, listener, context) -> None:
+    executor.shutdown()
+    listener.destroy_node()
+    context.try_shutdown()
+
+
 def run_trial(config, duration_s: float, log_dir, delay_steps: int = 0, delay_from_s: float = 1.0,
               priority: int = 0, lookahead: int = 5, timeout_s: float | None = None) -> dict:
     """Run ``config`` for ``duration_s`` (wall = sim) in three processes in real time; the figures (see module)."""
@@ -126,11 +151,7 @@ def run_trial(config, duration_s: float, log_dir, delay_steps: int = 0, delay_fr
     processes = []
     if delay_steps:  # the controller reads the injector's delayed copy of /joint_states
         controller_args += ['-r', f'{JOINT_STATES_TOPIC}:={JOINT_STATES_TOPIC}_faulty']
-    context = rclpy.Context()
-    rclpy.init(args=[], context=context)
-    listener = TrialListener(joint_names, context)
-    executor = make_executor('events', context)
-    executor.add_node(listener)
+    context, listener, executor = _listen(joint_names)
     started = time.monotonic()
     try:
         processes.append(_start('impedance_controller', controller_args, log_dir))
@@ -149,17 +170,10 @@ def run_trial(config, duration_s: float, log_dir, delay_steps: int = 0, delay_fr
                                          f'simulator:wait_for_subscribers:={subscribers}', *rt], log_dir)
         processes.append(simulator)
         limit = timeout_s if timeout_s is not None else duration_s * 3 + 90
-        finished = spin_while(executor, lambda: simulator.poll() is None, context, limit)
-        # The latched statuses and the last messages reach the listener.
-        spin_while(executor, lambda: listener.simulator_status.get('state') not in ('finished', 'failed'), context,
-                   10.0)
-        spin_while(executor, lambda: False, context, 0.5)
-        controller_status = dict(listener.controller_status)
+        finished, controller_status = _wait_for_the_end(executor, listener, simulator, context, limit)
     finally:
         _stop(processes)
-        executor.shutdown()
-        listener.destroy_node()
-        context.try_shutdown()
+        _close(executor, listener, context)
     return _figures(scenario, listener, controller_status, finished, simulator, time.monotonic() - started,
                     delay_steps, delay_from_s)
 
@@ -180,11 +194,7 @@ def run_flood_trial(config, duration_s: float, log_dir, flood: str | None = None
     scenario = load_scenario(config)
     joint_names = scenario.simulator['joint_names']
     ros_args = ['--ros-args', '--params-file', str(config)]
-    context = rclpy.Context()
-    rclpy.init(args=[], context=context)
-    listener = TrialListener(joint_names, context, listen_states)
-    executor = make_executor('events', context)
-    executor.add_node(listener)
+    context, listener, executor = _listen(joint_names, listen_states)
     processes, flooder = [], None
     try:
         if flood:  # first: its imports and discovery take seconds; it waits for /clock to reach flood_from_s
@@ -210,16 +220,10 @@ def run_flood_trial(config, duration_s: float, log_dir, flood: str | None = None
         spin_while(executor, lambda: listener.progress() < from_step and simulator.poll() is None,
                    context, timeout_s)
         window_from = time.monotonic() + FLOOD_SETTLE_S  # without a flood: as long after the same step
-        finished = spin_while(executor, lambda: simulator.poll() is None, context, timeout_s)
-        spin_while(executor, lambda: listener.simulator_status.get('state') not in ('finished', 'failed'), context,
-                   10.0)
-        spin_while(executor, lambda: False, context, 0.5)
-        controller = dict(listener.controller_status)
+        finished, controller = _wait_for_the_end(executor, listener, simulator, context, timeout_s)
     finally:
         _stop(processes)
-        executor.shutdown()
-        listener.destroy_node()
-        context.try_shutdown()
+        _close(executor, listener, context)
     scenario.simulator['duration_s'] = float(duration_s)
     offline = run_scenario(scenario)
     rate = scenario.simulator['control_rate_hz']

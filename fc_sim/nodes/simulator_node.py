@@ -66,7 +66,7 @@ from fc_impedance.nodes import (
     JOINT_STATES_TOPIC,
     WRENCH_TOPIC,
     LineThrottle,
-    publisher_names,
+    PublisherNames,
     run_node,
 )
 from fc_impedance.nodes.diagnostics import ERROR, OK, WARN, DiagnosticsPublisher, key_values
@@ -260,11 +260,10 @@ class SimulatorNode(Node):
         self._last_answer_ns = -1        # stamp the last applied answer was tagged with
         self.foreign_commands = 0        # untagged commands once paired, or tagged for a step not yet published
         self.stale_commands = 0          # tagged for a step already applied (a re-sent answer): ignored
-        self.last_foreign = ''
-        self._last_foreign_wall = -math.inf   # the last log line about them
-        self._last_foreign_query = -math.inf  # the last graph query for their names
+        self._last_foreign = None          # (tag, pending stamp) of the last foreign command
+        self._foreign_log = LineThrottle()    # one line a second about them
+        self._command_publishers_text = PublisherNames(self, COMMAND_TOPIC)
         self._last_foreign_seen = -math.inf
-        self._foreign_named = False
         self.resends = 0
         self.missed_cycles = 0
         self.ticks = 0
@@ -446,25 +445,25 @@ class SimulatorNode(Node):
     def _foreign_command(self, tag, expected: int) -> None:
         """A command from another publisher than the paired controller: counted, reported, never applied."""
         self.foreign_commands += 1
-        now = time.monotonic()
-        what = ('a command without the step tag while paired with a controller that tags them' if tag is None
-                else f'a command for t = {tag[1] / 1e9:.6g} s, a step not yet published (now '
-                     f'{expected / 1e9:.6g} s)')
-        # The graph query: once a second, ten times while discovery has not named every publisher yet.
-        if now - self._last_foreign_query >= (1.0 if self._foreign_named else 0.1):
-            self._last_foreign_query = now
-            publishers, self._foreign_named = publisher_names(self, COMMAND_TOPIC)
-            self.last_foreign = (f"{what}; {COMMAND_TOPIC} has {len(publishers)} publisher(s): "
-                                 f"{', '.join(publishers) or 'none known'}")
-        if now - self._last_foreign_wall >= 1.0:  # one line a second
-            self._last_foreign_wall = now
+        self._last_foreign = (tag, expected)
+        self._last_foreign_seen = time.monotonic()
+        if self._foreign_log.ready():
             if self._lockstep:
                 self.get_logger().warning(f'ignored {self.foreign_commands} foreign command(s): {self.last_foreign}')
             else:
                 self.get_logger().error(f'fault: a second publisher commands the arm ({self.foreign_commands} '
                                         f'foreign command(s) ignored): {self.last_foreign}')
             self.publish_status()
-        self._last_foreign_seen = now
+
+    @property
+    def last_foreign(self) -> str:
+        """The last foreign command and the topic's publishers ('' before any), for the log and the status."""
+        if self._last_foreign is None:
+            return ''
+        tag, expected = self._last_foreign
+        what = ('a command without the step tag while paired with a controller that tags them' if tag is None
+                else f'a command for t = {tag[1] / 1e9:.6g} s, a step not yet published (now {expected / 1e9:.6g} s)')
+        return f'{what}; {COMMAND_TOPIC} has {self._command_publishers_text.describe()}'
 
     def _step_zero_delivered(self) -> bool:
         """Every matched subscriber acknowledged step 0 (or the start gate timed out, with a WARN).
