@@ -37,13 +37,13 @@ def scenario_for_bag(bag: Path):
     return None
 
 
-def series_from_bag(bag: Path):
+def series_from_bag(bag: Path, scenario=None):
     """TimeSeries of one bag, named after its directory, with the scenario's arm and wall when known.
 
     The simulator publishes the state at t = duration too (and the controller answers it); a run logs the samples
     t_0 … t_(N-1), so the series is cut to the scenario's N steps."""
     from fc_impedance.bags.reader import timeseries_from_bag
-    scenario = scenario_for_bag(bag)
+    scenario = scenario_for_bag(bag) if scenario is None else scenario
     if scenario is None:
         return timeseries_from_bag(bag, name=bag.name)
     if scenario.uses_urdf:  # any arm: the tool position from the plant's model, as the offline runner logs it
@@ -58,12 +58,6 @@ def series_from_bag(bag: Path):
         series = timeseries_from_bag(bag, name=bag.name, mode=scenario.controller['mode'], arm=scenario.plant_arm(),
                                      wall_position_x=scenario.simulator['wall.point'][0])
     return series.head(scenario.steps)
-
-
-def engine_of_bag(bag: Path) -> str:
-    """The plant engine a bag was recorded on (its saved parameter file; builtin when unknown)."""
-    scenario = scenario_for_bag(bag)
-    return scenario.simulator['engine'] if scenario is not None else 'builtin'
 
 
 def peak_weight_from_status(bag: Path):
@@ -115,17 +109,20 @@ def main(argv=None) -> int:
         if not (bag / 'metadata.yaml').is_file():
             raise UsageError(f'{bag} is not a bag directory (no metadata.yaml); record one with fc-bringup --record')
     runs = {}
+    scenarios = {bag.name: scenario_for_bag(bag) for bag in args.bags}  # read once per bag
     for bag in args.bags:
-        series = series_from_bag(bag)
+        series = series_from_bag(bag, scenarios[bag.name])
         if series.name in runs:
             raise UsageError(f'two bags are named {series.name}; bag directories must have distinct names')
         runs[series.name] = series
         print(f'  read  {bag}: {len(series.t)} steps, mode {series.mode}')
     graph = {name: compute_metrics(series) for name, series in runs.items()}
-    engines = {bag.name: engine_of_bag(bag) for bag in args.bags}
+    # The plant engine each bag was recorded on (its saved parameter file; builtin when unknown).
+    engines = {name: scenario.simulator['engine'] if scenario is not None else 'builtin'
+               for name, scenario in scenarios.items()}
     for bag in args.bags:  # the arm table's columns: the engine, and the target impedance's own prediction
         graph[bag.name]['engine'] = engines[bag.name]
-        scenario = scenario_for_bag(bag)
+        scenario = scenarios[bag.name]
         if scenario is not None and scenario.uses_urdf:
             from fc_impedance.tools.reproduce import predicted_peak
             if (predicted := predicted_peak(scenario)) is not None:
