@@ -105,9 +105,17 @@ class Commands:
 
     def wait_for_nodes(self, names, timeout=DEADLINE_S) -> set:
         """`ros2 node list` until every name is listed (discovery is uneven here); returns what was listed last."""
+        return self._wait_listed('node', names, timeout)
+
+    def wait_for_services(self, names, timeout=DEADLINE_S) -> set:
+        """`ros2 service list` until every name is listed: one CLI run's spin can end before a loaded machine's
+        discovery has brought every service (seen once in five fresh-clone runs); returns what was listed last."""
+        return self._wait_listed('service', names, timeout)
+
+    def _wait_listed(self, verb, names, timeout) -> set:
         deadline, listed = time.monotonic() + timeout, set()
         while time.monotonic() < deadline:
-            listed = set(self.run('node', 'list', *GRAPH).stdout.split())
+            listed = set(self.run(verb, 'list', *GRAPH).stdout.split())
             if set(names) <= listed:
                 break
         return listed
@@ -187,7 +195,7 @@ def test_ros2_run_param_topic_and_service_verbs_on_the_colcon_built_package(work
     refused = ros2.param_set(controller, 'impedance.stiffness', '[-1.0, 2000.0]')
     assert 'Setting parameter failed' in refused.stderr, refused
     assert ros2.param_get(controller, 'impedance.stiffness') == 'Double values are: [3000.0, 3000.0]'
-    assert '/simulator/reset' in ros2.run('service', 'list', *GRAPH).stdout.split()
+    assert '/simulator/reset' in ros2.wait_for_services(['/simulator/reset'])
 
     # topic echo / hz: the simulator's state is on /joint_states, by name.
     resume = ros2.run('service', 'call', '/simulator/pause', 'std_srvs/srv/SetBool', '{data: false}')
