@@ -69,7 +69,8 @@ class PublisherNames:
 
 class LineThrottle:
     """At most one log line per ``period_s`` (wall): rclpy's ``throttle_duration_sec`` inspects the caller's frame
-    on every call, 180 us a call here, which a flood of refused messages turns into the node's whole budget."""
+    on every call, 159 us a call here (bench/bench_state_screen.py), which a flood of refused messages turns into
+    the node's whole budget."""
 
     def __init__(self, period_s: float = 1.0):
         self.period_s = period_s
