@@ -56,12 +56,13 @@ def main():
 
     reproduce = Path(sys.executable).with_name('fc-reproduce')
     command = [str(reproduce)] if reproduce.exists() else [sys.executable, '-m', 'fc_impedance.tools.reproduce']
+    paper_scenarios = [argument for name in SCENARIOS for argument in ('--scenario', name)]  # not the Panda's
     for label, extra in (('without figures', ['--no-figures']), ('with figures', [])):
         times = []
         for _ in range(3):
             with tempfile.TemporaryDirectory() as out:
                 start = time.perf_counter()
-                subprocess.run([*command, '--out', out, *extra], check=True, stdout=subprocess.DEVNULL, cwd=ROOT)
+                subprocess.run([*command, *paper_scenarios, '--out', out, *extra], check=True, stdout=subprocess.DEVNULL, cwd=ROOT)
                 times.append(time.perf_counter() - start)
         print(f'fc-reproduce {label:<16} (3 scenarios, process start-up included): median '
               f'{statistics.median(times):.2f} s of 3 (min {min(times):.2f}, max {max(times):.2f})')

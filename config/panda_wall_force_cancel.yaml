@@ -16,7 +16,8 @@
 simulator:
   ros__parameters:
     duration_s: 5.0             # the contact is over by 3.6 s
-    physics_substeps: 4
+    physics_substeps: 1         # one RK4 step per period: the wall's mode has omega h = 0.23 (RK4's limit here: 1);
+                                # 16 substeps move the peak by 1.5e-8 (hogan, force-cancel) / 3.1e-6 (adaptive)
     # IK of the circle's start (0.5, 0, 0.4) m with the tool pointing down (rpy = [pi, 0, 0]).
     initial_positions: [0.0, -0.1872, 0.0, -2.0933, 0.0, 1.9061, 0.7854]
     initial_velocities: [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]

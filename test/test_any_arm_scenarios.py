@@ -62,6 +62,18 @@ def test_panda_adaptive_runs_without_a_model_and_stays_bounded():
     assert metrics['free_space_rms_error_m'] < 0.05
 
 
+@pytest.mark.parametrize('engine', ['builtin', 'mujoco'])
+def test_one_rk4_step_per_period_is_converged_for_the_panda(engine):
+    """The Panda scenarios integrate one RK4 step per period (their wall's mode: omega h = 0.23); four times finer
+    moves the adaptive run's peak (the most sensitive) by about 3e-6, far inside the 0.1 % the plant is held to."""
+    scenario = load_scenario(CONFIG / 'panda_wall_adaptive.yaml')
+    assert scenario.simulator['physics_substeps'] == 1
+    peak = compute_metrics(run_scenario(scenario, engine=engine))['peak_contact_force_n']
+    finer = compute_metrics(run_scenario(scenario, engine=engine, substeps=4))['peak_contact_force_n']
+    print(f'{engine}: peak {peak:.6f} N, 4 substeps {finer:.6f} N ({abs(peak / finer - 1):.2e})')
+    assert abs(peak / finer - 1) < 1e-4
+
+
 @pytest.mark.ros
 def test_the_panda_through_the_ros_graph_equals_the_offline_runner():
     """simulator, trajectory and impedance_controller for 7 joints (URDF model, pose task, 3-D reference and wrench
