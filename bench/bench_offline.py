@@ -62,7 +62,8 @@ def main():
         for _ in range(3):
             with tempfile.TemporaryDirectory() as out:
                 start = time.perf_counter()
-                subprocess.run([*command, *paper_scenarios, '--out', out, *extra], check=True, stdout=subprocess.DEVNULL, cwd=ROOT)
+                subprocess.run([*command, *paper_scenarios, '--out', out, *extra], check=True,
+                               stdout=subprocess.DEVNULL, cwd=ROOT)
                 times.append(time.perf_counter() - start)
         print(f'fc-reproduce {label:<16} (3 scenarios, process start-up included): median '
               f'{statistics.median(times):.2f} s of 3 (min {min(times):.2f}, max {max(times):.2f})')

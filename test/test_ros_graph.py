@@ -20,7 +20,7 @@ from geometry_msgs.msg import WrenchStamped
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
-from rclpy.serialization import deserialize_message
+from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
@@ -37,10 +37,14 @@ from fc_impedance.nodes.messages import (
     CommandWriter,
     JointStateReader,
     JointStateWriter,
+    PoseReferenceWriter,
+    ReferenceScreen,
     ReferenceWriter,
     WrenchWriter,
+    read_clock_ns,
     read_command,
     read_command_tag,
+    read_pose_reference,
     read_reference,
     read_wrench,
     stamp_ns,
@@ -104,6 +108,42 @@ def test_writers_serialize_what_the_readers_read_back():
     assert stamp_ns(deserialize_message(ClockWriter().fill(ns), Clock).clock) == ns
     with pytest.raises(ShapeError, match='lack joint'):
         JointStateReader(['joint1', 'joint2']).read(JointState(name=['joint1'], position=[0.0], velocity=[0.0]))
+
+
+def test_references_and_clock_ticks_read_from_their_bytes_equal_rclpys_reading():
+    """ReferenceScreen / read_clock_ns: the controller's and the trajectory node's readings without rclpy's
+    conversion give what rclpy reads, and a message of another layout is left to rclpy (None), never misread."""
+    ns = 3 * 1_000_000_000 + 7
+    screen = ReferenceScreen()
+    writer = PoseReferenceWriter('panda_link0')
+    first = writer.fill(ns, (0.5, 0.0, 0.4), (1.0, 0.0, 0.0, 0.0), (0.1, 0.0, 0.0), (0.0, 0.0, -0.2))
+    assert screen.read(first) is None  # nothing learnt yet
+    message = deserialize_message(first, MultiDOFJointTrajectory)
+    screen.learn(message, first)
+    assert read_pose_reference(message) == read_pose_reference(deserialize_message(first, MultiDOFJointTrajectory))
+    for k in range(1, 4):
+        raw = writer.fill(ns + k, (0.5 + k, -1e-300, 0.4), (0.0, 1.0, 0.0, 0.0), (k, 2.0, 3.0), (4.0, 5.0, -k))
+        assert screen.read(raw) == read_pose_reference(deserialize_message(raw, MultiDOFJointTrajectory))
+    assert screen.frame_id == 'panda_link0'
+    # Another frame, another joint name, two points, a non-zero angular part: not this layout.
+    other_frame = PoseReferenceWriter('world').fill(ns, (1.0, 2.0, 3.0), (0.0, 0.0, 0.0, 1.0), (0.0,) * 3, (0.0,) * 3)
+    assert screen.read(other_frame) is None
+    renamed = deserialize_message(first, MultiDOFJointTrajectory)
+    renamed.joint_names = ['tool']
+    assert screen.read(serialize_message(renamed)) is None
+    two_points = deserialize_message(first, MultiDOFJointTrajectory)
+    two_points.points.append(two_points.points[0])
+    assert screen.read(serialize_message(two_points)) is None
+    turning = deserialize_message(first, MultiDOFJointTrajectory)
+    turning.points[0].velocities[0].angular.z = 1.0
+    assert screen.read(serialize_message(turning)) == read_pose_reference(turning)  # angular parts are not read
+    with pytest.raises(ShapeError):
+        screen.learn(MultiDOFJointTrajectory(), serialize_message(MultiDOFJointTrajectory()))
+    assert screen.read(first) is not None  # a malformed message does not cost the trajectory node its layout
+    paper = ReferenceWriter().fill(ns, (0.8, 1.0, -0.1, 0.2, -1.5, 2.5))
+    screen.learn(deserialize_message(paper, MultiDOFJointTrajectory), paper)
+    assert screen.read(paper) == (ns, (0.8, 1.0, 0.0), (0.0, 0.0, 0.0, 1.0), (-0.1, 0.2, 0.0), (-1.5, 2.5, 0.0))
+    assert read_clock_ns(ClockWriter().fill(ns)) == ns and read_clock_ns(b'\x00\x01\x00\x00') is None
 
 
 def test_stamps_of_steps_and_their_times_are_the_offline_runners():

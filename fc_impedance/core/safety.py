@@ -55,6 +55,7 @@ class JointEffortLimiter:
         if limits.ndim != 1 or limits.size == 0 or not np.all(np.isfinite(limits)) or (limits <= 0.0).any():
             raise NonFiniteError(f'effort limits must be finite and > 0 N m, one per joint, got {limits.tolist()}')
         self.limits = limits
+        self._negative_limits = -limits
         self.max_rate = non_negative_float(max_rate, 'max effort rate')
         self.previous = None
         self.saturated = False
@@ -64,17 +65,22 @@ class JointEffortLimiter:
         self.previous = None
 
     def limit_array(self, tau, dt: float) -> np.ndarray:
-        """The command to send for the law's tau; raises NonFiniteError if the law produced NaN/inf."""
+        """The command to send for the law's tau; raises NonFiniteError if the law produced NaN/inf.
+
+        Runs every period: np.minimum/np.maximum into one array, not np.clip (whose Python wrapper costs more than
+        the whole limit for seven joints)."""
         tau = np.asarray(tau, dtype=float)
         if tau.shape != self.limits.shape:
             raise NonFiniteError(f'the law produced {tau.size} torques for {self.limits.size} joints')
-        if not np.all(np.isfinite(tau)):
+        if not np.isfinite(tau).all():
             raise NonFiniteError(f'the control law produced a non-finite torque {tau.tolist()}; not sent')
-        out = np.clip(tau, -self.limits, self.limits)
+        out = np.minimum(tau, self.limits)
+        np.maximum(out, self._negative_limits, out=out)
         if self.max_rate > 0.0 and self.previous is not None:
             step = self.max_rate * dt
-            out = np.clip(out, self.previous - step, self.previous + step)
-        self.saturated = bool(np.any(out != tau))
+            np.minimum(out, self.previous + step, out=out)
+            np.maximum(out, self.previous - step, out=out)
+        self.saturated = bool((out != tau).any())
         self.saturation_count += self.saturated
         self.previous = out
         return out

@@ -111,9 +111,9 @@ from fc_impedance.nodes.messages import (
     InvalidMessageError,
     JointStateReader,
     JointStateScreen,
+    ReferenceScreen,
     WrenchWriter,
     read_pose_reference,
-    read_reference,
     read_wrench,
     read_wrench_vector,
     stamp_time,
@@ -277,7 +277,12 @@ class ImpedanceControllerNode(Node):
                                               JOINT_STATE_QOS, raw=True)
         self._state_topic = self._state_sub.topic_name  # after remapping
         self._state_publishers = PublisherNames(self, self._state_topic)
-        create_subscription(self, MultiDOFJointTrajectory, REFERENCE_TOPIC, self._on_reference, REFERENCE_QOS)
+        # Serialized too: rclpy's conversion of a reference costs more than a 7-joint law step (ReferenceScreen).
+        self._reference_screen = ReferenceScreen()
+        create_subscription(self, MultiDOFJointTrajectory, REFERENCE_TOPIC, self._on_serialized_reference,
+                            REFERENCE_QOS, raw=True)
+        self._held_rotation = (None, np.eye(3))  # (quaternion, its matrix): the orientation is held, so mostly one
+        self._pose_sample_class = None  # fc_impedance.core.task_space.PoseSample, imported (with Pinocchio) when used
         self._wrench_sub = None
         self._update_wrench_subscription()
         self._estimate_pub = create_publisher(self, WrenchStamped, '~/wrench_estimate', ESTIMATE_QOS)
@@ -573,12 +578,37 @@ class ImpedanceControllerNode(Node):
         if self._input_log.ready():
             self.get_logger().warning(f'rejected {what} ({self.rejected_inputs} inputs in all): {reason}')
 
+    def _on_serialized_reference(self, raw: bytes) -> None:
+        """The trajectory node's references from their bytes; any other layout through rclpy's conversion."""
+        values = self._reference_screen.read(raw)
+        if values is not None:
+            self._take_reference(self._reference_screen.frame_id, *values)
+            return
+        try:
+            msg = deserialize_message(raw, MultiDOFJointTrajectory)
+        except Exception as error:  # noqa: BLE001 - rclpy raises several types for bytes it cannot read
+            self._reject_input('reference', f'cannot read the message: {error}')
+            return
+        try:
+            self._reference_screen.learn(msg, raw)
+        except FcImpedanceError:
+            pass  # not a one-point reference: refused below with the reason
+        self._on_reference(msg)
+
     def _on_reference(self, msg) -> None:
         try:
+            values = read_pose_reference(msg)
+        except FcImpedanceError as error:
+            self._reject_input('reference', str(error))
+            return
+        self._take_reference(msg.header.frame_id, *values)
+
+    def _take_reference(self, frame: str, ns: int, position, quaternion, velocity, acceleration) -> None:
+        try:
             if self._generic:
-                ns, sample = self._read_pose_reference(msg)
-            else:
-                ns, sample = read_reference(msg)
+                sample = self._pose_sample(frame, position, quaternion, velocity, acceleration)
+            else:  # the paper's plane: x-y of the position, velocity and acceleration
+                sample = (position[0], position[1], velocity[0], velocity[1], acceleration[0], acceleration[1])
         except FcImpedanceError as error:
             self._reject_input('reference', str(error))
             return
@@ -594,23 +624,26 @@ class ImpedanceControllerNode(Node):
         if self._state is not None:
             self._try_step()
 
-    def _read_pose_reference(self, msg):
-        """(ns, PoseSample) of a 3-D reference in the base frame; (ns, None) if it is not finite."""
-        import pinocchio as pin
-
-        from fc_impedance.core.task_space import PoseSample
-        ns, position, quaternion, velocity, acceleration = read_pose_reference(msg)
-        frame = msg.header.frame_id
+    def _pose_sample(self, frame, position, quaternion, velocity, acceleration):
+        """A 3-D reference in the base frame as a PoseSample; None if it is not finite."""
         if frame not in ('', self._robot.base_frame):
             raise FcImpedanceError(f"reference in frame {frame!r}; this controller's base_frame is "
                                    f'{self._robot.base_frame!r}')
-        values = (*position, *quaternion, *velocity, *acceleration)
-        if not math.isfinite(sum(values)):
-            return ns, None
-        x, y, z, w = quaternion
-        norm = math.sqrt(x * x + y * y + z * z + w * w)
-        rotation = np.eye(3) if norm < 1e-9 else pin.Quaternion(w / norm, x / norm, y / norm, z / norm).matrix()
-        return ns, PoseSample(np.array(position), np.array(velocity), np.array(acceleration), rotation)
+        if not math.isfinite(sum(position) + sum(quaternion) + sum(velocity) + sum(acceleration)):
+            return None
+        sample_class = self._pose_sample_class
+        if sample_class is None:
+            from fc_impedance.core.task_space import PoseSample
+            sample_class = self._pose_sample_class = PoseSample
+        held, rotation = self._held_rotation
+        if quaternion != held:
+            import pinocchio as pin
+            x, y, z, w = quaternion
+            norm = math.sqrt(x * x + y * y + z * z + w * w)
+            rotation = np.eye(3) if norm < 1e-9 else pin.Quaternion(w / norm, x / norm, y / norm, z / norm).matrix()
+            rotation.flags.writeable = False  # shared by the samples of one orientation
+            self._held_rotation = (quaternion, rotation)
+        return sample_class(np.array(position), np.array(velocity), np.array(acceleration), rotation)
 
     def _on_wrench(self, msg) -> None:
         if self._generic:

@@ -133,6 +133,18 @@ class ClockWriter:
         return self._template.fill(divmod(ns, NS_PER_S))
 
 
+_CLOCK_LE, _CLOCK_BE = struct.Struct('<iI'), struct.Struct('>iI')
+
+
+def read_clock_ns(raw: bytes):
+    """The stamp (ns) of a serialized rosgraph_msgs/Clock (CDR: the time right after the 4-byte encapsulation), or
+    None if the bytes are too short to hold one."""
+    if len(raw) < 12:
+        return None
+    sec, nanosec = (_CLOCK_LE if raw[1] & 1 else _CLOCK_BE).unpack_from(raw, 4)
+    return sec * NS_PER_S + nanosec
+
+
 class JointStateWriter:
     """Two joints: position, velocity and effort (the torque being applied)."""
 
@@ -538,6 +550,90 @@ def read_pose_reference(msg):
         raise ShapeError('reference must hold one point with a transform, a velocity and an acceleration') from None
     p, r = transform.translation, transform.rotation
     return (stamp_ns(msg.header.stamp), (p.x, p.y, p.z), (r.x, r.y, r.z, r.w), (v.x, v.y, v.z), (a.x, a.y, a.z))
+
+
+class ReferenceScreen:
+    """A one-point MultiDOFJointTrajectory's numbers straight from its bytes, without rclpy's conversion.
+
+    rclpy turns that message into nested Python objects at about 29 us here (bench/bench_state_screen.py), more than
+    a whole 7-joint control step. A trajectory node keeps its frame, joint name and sequence lengths, so every byte
+    but the numbers repeats: ``learn`` notes where the numbers of a message read in full lie, and ``read`` takes a
+    message whose other bytes equal that one's (a few slice compares) with one struct call. Anything else (another
+    sender's frame or shape, big endian) gives None: the caller reads it in full and may ``learn`` it.
+    """
+
+    #: Numeric groups of the point, in message order, and whether ``read`` returns them.
+    _GROUPS = (('stamp', 'iI', True), ('translation', '3d', True), ('rotation', '4d', True),
+               ('velocity', '3d', True), ('angular_velocity', '3d', False), ('acceleration', '3d', True),
+               ('angular_acceleration', '3d', False), ('time_from_start', 'iI', False))
+
+    def __init__(self):
+        self._layout = None  # (length, [(start, end, bytes)] that must repeat, struct of the returned groups)
+        self.frame_id = ''
+
+    def read(self, raw: bytes):
+        """(stamp_ns, position, quaternion (x, y, z, w), velocity, acceleration) as tuples, or None."""
+        layout = self._layout
+        if layout is None or len(raw) != layout[0]:
+            return None
+        for start, end, expected in layout[1]:
+            if raw[start:end] != expected:
+                return None
+        sec, nanosec, *values = layout[2](raw, layout[3])
+        return (sec * NS_PER_S + nanosec, tuple(values[0:3]), tuple(values[3:7]), tuple(values[7:10]),
+                tuple(values[10:13]))
+
+    def learn(self, msg, raw: bytes) -> None:
+        """Note the layout of ``raw``, whose rclpy reading is ``msg`` (one point with one transform, velocity and
+        acceleration; ShapeError otherwise, and the layout known so far is kept). ``msg`` is left as it was."""
+        read_pose_reference(msg)  # the shape, or ShapeError
+        self._layout = None
+        if len(raw) < 4 or not raw[1] & 1:
+            return
+        point = msg.points[0]
+        transform, velocity, acceleration = point.transforms[0], point.velocities[0], point.accelerations[0]
+        fields = {'stamp': (msg.header.stamp, ('sec', 'nanosec')), 'translation': (transform.translation, 'xyz'),
+                  'rotation': (transform.rotation, 'xyzw'), 'velocity': (velocity.linear, 'xyz'),
+                  'angular_velocity': (velocity.angular, 'xyz'), 'acceleration': (acceleration.linear, 'xyz'),
+                  'angular_acceleration': (acceleration.angular, 'xyz'),
+                  'time_from_start': (point.time_from_start, ('sec', 'nanosec'))}
+        saved = {name: [getattr(obj, attr) for attr in attrs] for name, (obj, attrs) in fields.items()}
+        marked = []
+        for index, (name, fmt, _) in enumerate(self._GROUPS):
+            obj, attrs = fields[name]
+            values = tuple(_sentinel(code, index, position) for position, code in enumerate(_codes(fmt)))
+            for attr, value in zip(attrs, values, strict=True):
+                setattr(obj, attr, value)
+            marked.append((fmt, values))
+        try:
+            template = serialize_message(msg)
+        finally:
+            for name, (obj, attrs) in fields.items():
+                for attr, value in zip(attrs, saved[name], strict=True):
+                    setattr(obj, attr, value)
+        if len(template) != len(raw):
+            return  # another serializer's padding: no fast path for this sender
+        spans = []
+        for fmt, values in marked:
+            pattern = struct.pack('<' + fmt, *values)
+            offset = template.find(pattern)
+            if offset < 0 or template.find(pattern, offset + 1) >= 0:
+                return
+            spans.append((offset, offset + len(pattern)))
+        constant, start = [], 0
+        for begin, end in spans:
+            if begin > start:
+                constant.append((start, begin, bytes(raw[start:begin])))
+            start = end
+        if start < len(raw):
+            constant.append((start, len(raw), bytes(raw[start:])))
+        returned = [(span, fmt) for span, (_, fmt, wanted) in zip(spans, self._GROUPS, strict=True) if wanted]
+        first, cursor, fmt = returned[0][0][0], returned[0][0][0], '<'
+        for (begin, end), group in returned:
+            fmt += (f'{begin - cursor}x' if begin > cursor else '') + group
+            cursor = end
+        self._layout = (len(raw), constant, struct.Struct(fmt).unpack_from, first)
+        self.frame_id = msg.header.frame_id
 
 
 class WrenchVectorWriter:

@@ -31,7 +31,13 @@ from fc_impedance.core.parameters import TRAJECTORY_SPECS, pose_reference_from_p
 from fc_impedance.core.realtime import apply_realtime_scheduling
 from fc_impedance.nodes import CLOCK_TOPIC, REFERENCE_TOPIC, run_node
 from fc_impedance.nodes.diagnostics import OK, WARN, DiagnosticsPublisher
-from fc_impedance.nodes.messages import PoseReferenceWriter, ReferenceWriter, stamp_ns, step_index, step_stamp_ns
+from fc_impedance.nodes.messages import (
+    PoseReferenceWriter,
+    ReferenceWriter,
+    read_clock_ns,
+    step_index,
+    step_stamp_ns,
+)
 from fc_impedance.nodes.qos import CLOCK_TRIGGER_QOS, REFERENCE_QOS
 from fc_impedance.nodes.ros_parameters import candidate_values, declare_specs, read_specs
 
@@ -65,7 +71,8 @@ class TrajectoryNode(Node):
         self._last_tick = None        # step index of the latest /clock tick
         self._last_tick_wall = None   # monotonic time of it
         if self._on_sim_time:
-            self.create_subscription(ClockMsg, CLOCK_TOPIC, self._on_clock, CLOCK_TRIGGER_QOS)
+            # Serialized: the tick's stamp is read from its bytes (rclpy's conversion of a Clock costs ~7 us).
+            self.create_subscription(ClockMsg, CLOCK_TOPIC, self._on_serialized_clock, CLOCK_TRIGGER_QOS, raw=True)
         else:
             self._wall = Clock(clock_type=ClockType.SYSTEM_TIME)
             self._start_ns = None
@@ -140,9 +147,13 @@ class TrajectoryNode(Node):
             self._quaternion_of = reference
         return self._quaternion_value
 
-    def _on_clock(self, msg) -> None:
+    def _on_serialized_clock(self, raw: bytes) -> None:
+        ns = read_clock_ns(raw)
+        if ns is not None:
+            self._on_clock(ns)
+
+    def _on_clock(self, ns: int) -> None:
         """Publish the samples up to t_k + lookahead periods that no earlier tick covered (one in steady state)."""
-        ns = stamp_ns(msg.clock)
         rate = self._rate
         k = step_index(ns, rate)
         last = self._published_up_to
