@@ -190,3 +190,17 @@ def test_an_impedance_that_overflows_is_refused_naming_the_values(gain):
     from fc_impedance.core.errors import ImpedanceError
     with pytest.raises(ImpedanceError, match=r'overflows the float range.*1e\+308'):
         TargetImpedance(values['inertia'], values['damping'], values['stiffness'])
+
+
+def test_pose_references_as_tuples_are_the_arrays_bit_for_bit():
+    """The trajectory node publishes sample_pose_tuples; the offline runner uses sample_pose: the same bits."""
+    from fc_impedance.core.reference import CirclePath3D, FixedPath3D, PoseReference
+
+    for path in (CirclePath3D((0.5, 0.0, 0.5), (0.0, -1.0, 0.0), 0.1, 10.0, 0.3),
+                 CirclePath3D((0.1, -0.2, 0.3), (0.3, 0.4, 0.5), 0.25, 3.0), FixedPath3D((0.4, 0.1, -0.2))):
+        reference = PoseReference(path)
+        for t in (0.0, 0.001, 0.123, 2.5, 7.77, 1e4 / 3):
+            sample = reference.sample_pose(t)
+            assert reference.sample_pose_tuples(t) == (tuple(sample.position.tolist()),
+                                                       tuple(sample.velocity.tolist()),
+                                                       tuple(sample.acceleration.tolist()))

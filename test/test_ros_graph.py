@@ -46,6 +46,7 @@ from fc_impedance.nodes.messages import (
     read_command_tag,
     read_pose_reference,
     read_reference,
+    read_serialized_command,
     read_wrench,
     stamp_ns,
     stamp_time,
@@ -144,6 +145,29 @@ def test_references_and_clock_ticks_read_from_their_bytes_equal_rclpys_reading()
     screen.learn(deserialize_message(paper, MultiDOFJointTrajectory), paper)
     assert screen.read(paper) == (ns, (0.8, 1.0, 0.0), (0.0, 0.0, 0.0, 1.0), (-0.1, 0.2, 0.0), (-1.5, 2.5, 0.0))
     assert read_clock_ns(ClockWriter().fill(ns)) == ns and read_clock_ns(b'\x00\x01\x00\x00') is None
+
+
+def test_commands_read_from_their_bytes_equal_rclpys_reading():
+    """read_serialized_command (the simulator's reading): rclpy's data and read_command_tag, for tagged, untagged,
+    empty and many-dimension commands; a truncated message is a ShapeError, not a misreading."""
+    from std_msgs.msg import MultiArrayDimension
+
+    tagged = CommandWriter(7).fill(5 * 10**9 + 3, tuple(float(i) for i in range(7)))
+    messages = [deserialize_message(tagged, Float64MultiArray), Float64MultiArray(), Float64MultiArray(data=[1.5]),
+                deserialize_message(CommandWriter(2, 'hold@stamp_ns:').fill(42, (1.0, -2.0)), Float64MultiArray)]
+    several = Float64MultiArray(data=[3.0, 4.0])
+    several.layout.dim = [MultiArrayDimension(label='effort@stamp_ns:0000000000000000007', size=2, stride=2),
+                          MultiArrayDimension(label='odd', size=1, stride=1)]
+    several.layout.data_offset = 5
+    lookalike = Float64MultiArray(data=[1.0])
+    lookalike.layout.dim = [MultiArrayDimension(label='effort@stamp_ns:12x', size=1, stride=1)]
+    for message in (*messages, several, lookalike):
+        raw = serialize_message(message)
+        assert read_serialized_command(raw) == (tuple(message.data), read_command_tag(message))
+    assert read_serialized_command(tagged)[1] == ('answer', 5 * 10**9 + 3)
+    for cut in (3, 8, 30, len(tagged) - 1):
+        with pytest.raises(ShapeError):
+            read_serialized_command(tagged[:cut])
 
 
 def test_stamps_of_steps_and_their_times_are_the_offline_runners():

@@ -95,6 +95,11 @@ class PoseReference:
         position, velocity, acceleration = self.path(float(t))
         return _pose_sample(position, velocity, acceleration, self.rotation)
 
+    def sample_pose_tuples(self, t: float):
+        """(position, velocity, acceleration) at time t as tuples of floats, equal to ``sample_pose``'s arrays bit for
+        bit: the trajectory node's per-tick path, without an array or a PoseSample per sample."""
+        return self.path.tuples(float(t))
+
 
 class CirclePath3D:
     """p = c + r (sin th u - cos th w), th = w t + phase: the paper's circle (c, r, phase) in the plane normal to n.
@@ -118,11 +123,22 @@ class CirclePath3D:
         self.radius, self.period, self.start_phase, self.omega = (planar.radius, planar.period, planar.start_phase,
                                                                   planar.omega)
         self._planar = planar
+        self._scalars = None  # (centre, u, w) as float tuples, for tuples()
 
     def __call__(self, t):
         a, b, va, vb, aa, ab = self._planar.sample_scalars(t)
         u, w = self.u, self.w
         return self.center + a * u + b * w, va * u + vb * w, aa * u + ab * w
+
+    def tuples(self, t):
+        """``self(t)`` as tuples: the same float operations in the same order, so the same bits."""
+        a, b, va, vb, aa, ab = self._planar.sample_scalars(t)
+        if self._scalars is None:
+            self._scalars = (tuple(self.center.tolist()), tuple(self.u.tolist()), tuple(self.w.tolist()))
+        (c0, c1, c2), (u0, u1, u2), (w0, w1, w2) = self._scalars
+        return ((c0 + a * u0 + b * w0, c1 + a * u1 + b * w1, c2 + a * u2 + b * w2),
+                (va * u0 + vb * w0, va * u1 + vb * w1, va * u2 + vb * w2),
+                (aa * u0 + ab * w0, aa * u1 + ab * w1, aa * u2 + ab * w2))
 
 
 class FixedPath3D:
@@ -131,3 +147,6 @@ class FixedPath3D:
 
     def __call__(self, t):
         return self.position, np.zeros(3), np.zeros(3)
+
+    def tuples(self, t):
+        return tuple(self.position.tolist()), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)

@@ -472,13 +472,52 @@ class CommandWriter:
 def read_command_tag(msg):
     """('answer' or 'hold', stamp ns) of a tagged command, or None for one without the tag (any other publisher)."""
     dims = msg.layout.dim
-    if dims:
-        label = dims[0].label
-        prefix, _, digits = label.partition('@stamp_ns:')
-        kind = _TAG_KINDS.get(prefix + '@stamp_ns:')
-        if kind is not None and len(digits) == _STAMP_DIGITS and digits.isdigit():
-            return kind, int(digits)
+    return _command_tag(dims[0].label) if dims else None
+
+
+def _command_tag(label: str):
+    prefix, _, digits = label.partition('@stamp_ns:')
+    kind = _TAG_KINDS.get(prefix + '@stamp_ns:')
+    if kind is not None and len(digits) == _STAMP_DIGITS and digits.isdigit():
+        return kind, int(digits)
     return None
+
+
+def read_serialized_command(raw: bytes):
+    """(data, tag) of a serialized Float64MultiArray, as ``tuple(msg.data)`` and ``read_command_tag(msg)`` would give
+    them, without rclpy's conversion (about 8 us for a 7-joint command here, once per step on the simulator's path).
+    ShapeError if the bytes do not hold a whole message."""
+    if len(raw) < 4:
+        raise ShapeError(f'{len(raw)} bytes cannot hold a Float64MultiArray')
+    order = '<' if raw[1] & 1 else '>'
+    word = struct.Struct(order + 'I')
+
+    def align(offset, size):
+        return 4 + -(-(offset - 4) // size) * size
+    try:
+        offset = 4
+        (dims,) = word.unpack_from(raw, offset)
+        offset += 4
+        label = None
+        for index in range(dims):
+            offset = align(offset, 4)
+            (length,) = word.unpack_from(raw, offset)
+            if offset + 4 + length > len(raw):
+                raise struct.error('label past the end')
+            if index == 0:
+                label = raw[offset + 4:offset + 3 + length].decode('utf-8', errors='replace')
+            offset = align(offset + 4 + length, 4) + 8  # size, stride
+        offset = align(offset, 4) + 4  # data_offset
+        (count,) = word.unpack_from(raw, offset)
+        offset += 4
+        if count:
+            offset = align(offset, 8)
+        if offset + 8 * count > len(raw):
+            raise struct.error('data past the end')
+        data = struct.unpack_from(f'{order}{count}d', raw, offset)
+    except struct.error as error:
+        raise ShapeError(f'not a whole Float64MultiArray ({len(raw)} bytes): {error}') from None
+    return data, (None if label is None else _command_tag(label))
 
 
 def read_command(msg):

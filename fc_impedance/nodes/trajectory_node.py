@@ -125,12 +125,11 @@ class TrajectoryNode(Node):
     def publish_sample(self, ns: int, t: float) -> None:
         """Publish the reference at time ``t`` (s) stamped ``ns``."""
         if self._pose:
-            pose = self._reference.sample_pose(t)
-            self._publisher.publish(self._writer.fill(ns, pose.position, self._quaternion(), pose.velocity,
-                                                      pose.acceleration))
+            position, velocity, acceleration = self._reference.sample_pose_tuples(t)
+            self._publisher.publish(self._writer.fill(ns, position, self._quaternion(), velocity, acceleration))
             self.samples += 1
             if self.sample_log is not None:
-                self.sample_log[ns] = tuple(pose.position)
+                self.sample_log[ns] = position
             return
         sample = self._reference.sample_scalars(t)
         self._publisher.publish(self._writer.fill(ns, sample))

@@ -76,7 +76,7 @@ from fc_impedance.nodes.messages import (
     JointStateWriter,
     WrenchVectorWriter,
     WrenchWriter,
-    read_command_tag,
+    read_serialized_command,
     step_stamp_ns,
 )
 from fc_impedance.nodes.qos import (
@@ -146,8 +146,9 @@ class SimulatorNode(Node):
         self._state_pub = create_publisher(self, JointState, JOINT_STATES_TOPIC, JOINT_STATE_QOS)
         self._wrench_pub = create_publisher(self, WrenchStamped, WRENCH_TOPIC, WRENCH_QOS)
         self._status_pub = self.create_publisher(DiagnosticStatus, '~/status', STATUS_QOS)
-        self._command_sub = create_subscription(self, Float64MultiArray, COMMAND_TOPIC, self._on_command,
-                                                COMMAND_QOS)
+        # Serialized: the efforts and the step tag read from the bytes (rclpy's conversion costs ~8 us a command).
+        self._command_sub = create_subscription(self, Float64MultiArray, COMMAND_TOPIC, self._on_serialized_command,
+                                                COMMAND_QOS, raw=True)
         self.scheduling = apply_realtime_scheduling(params['realtime.sched_priority'], params['realtime.cpu'])
         for warning in self.scheduling.warnings:
             self.get_logger().warning(warning)
@@ -387,8 +388,15 @@ class SimulatorNode(Node):
         if self._reject_log.ready():
             self.get_logger().warning(f'rejected command ({self.rejected_commands} in all): {reason}; {then}')
 
-    def _on_command(self, msg) -> None:
-        data = msg.data
+    def _on_serialized_command(self, raw: bytes) -> None:
+        try:
+            data, tag = read_serialized_command(raw)
+        except FcImpedanceError as error:
+            self._reject_command(f'unreadable message on {COMMAND_TOPIC}: {error}')
+            return
+        self._on_command_values(data, tag)
+
+    def _on_command_values(self, data: tuple, tag) -> None:
         if len(data) != self._joints:
             self._reject_command(f'{len(data)} values on {COMMAND_TOPIC} (need {self._joints}, joint order of '
                                  'joint_names)')
@@ -397,9 +405,8 @@ class SimulatorNode(Node):
             self._reject_command(f'non-finite effort {list(data)} on {COMMAND_TOPIC}')
             return
         if self.phase == HANDSHAKE and not self._step_zero_delivered():
-            self._gated_command = msg  # a reader that has not matched us yet would lose the first steps
+            self._gated_command = (data, tag)  # a reader that has not matched us yet would lose the first steps
             return
-        tag = read_command_tag(msg)
         if tag is not None or self._paired:
             expected = step_stamp_ns(self.k, self._rate)
             if tag is None or tag[1] > expected:
@@ -415,7 +422,6 @@ class SimulatorNode(Node):
             if kind == 'answer':
                 self._last_answer_ns = stamp
             self._paired = True
-        data = tuple(data)
         phase = self.phase
         if phase == RUNNING:
             pass
@@ -584,7 +590,7 @@ class SimulatorNode(Node):
             limit = self._params['lockstep_timeout_s']
             if self._gated_command is not None and self._step_zero_delivered():
                 command, self._gated_command = self._gated_command, None
-                self._on_command(command)  # every subscriber has step 0: start on the command that came in
+                self._on_command_values(*command)  # every subscriber has step 0: start on the command that came in
             elif now - self._first_sent > limit:
                 self._fail(f'no command on {COMMAND_TOPIC} for step 0 (t = 0 s) within {limit:g} s of publishing '
                            f'it ({self.resends} re-sends): is the controller running and getting {JOINT_STATES_TOPIC}'
