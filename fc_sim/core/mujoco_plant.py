@@ -44,8 +44,8 @@ MAX_CONTACT_FREQUENCY_STEP = {'rk4': 1.0, 'euler': 0.25, 'implicitfast': 0.25}
 INTEGRATORS = {'rk4': mujoco.mjtIntegrator.mjINT_RK4, 'implicitfast': mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
                'euler': mujoco.mjtIntegrator.mjINT_EULER}
 _CONTACT_GEOM, _WALL_GEOM, _CONTACT_SITE = 'fc_contact_sphere', 'fc_wall_plane', 'fc_contact_point'
-_INSTABILITY_WARNINGS = np.array([int(mujoco.mjtWarning.mjWARN_BADQPOS), int(mujoco.mjtWarning.mjWARN_BADQVEL),
-                                  int(mujoco.mjtWarning.mjWARN_BADQACC)])
+_INSTABILITY_WARNINGS = (int(mujoco.mjtWarning.mjWARN_BADQPOS), int(mujoco.mjtWarning.mjWARN_BADQVEL),
+                         int(mujoco.mjtWarning.mjWARN_BADQACC))
 
 
 def _per_joint(values, joint_names, what) -> np.ndarray:
@@ -284,13 +284,13 @@ class MujocoPlant:
             self._torque[self._dof_index] = torque
         except (TypeError, ValueError):
             raise ConfigurationError(f'torque must be {len(self.joint_names)} numbers, got {torque!r}') from None
-        if not math.isfinite(math.fsum(self._torque)):
+        if not np.isfinite(self._torque).all():
             self._torque[:] = 0.0
             raise ConfigurationError(f'torque must be finite, got {list(torque)}')
         model, data = self.model, self.data
         self._saved_qpos[:] = self._qpos
         self._saved_qvel[:] = self._qvel
-        warnings_before = int(self._warnings[_INSTABILITY_WARNINGS].sum())
+        warnings_before = self._instability_warnings()
         self._qfrc_applied[:] = self._torque
         # The position and velocity stages of the current state are up to date (every state change ends in
         # mj_forward), so the first substep only recomputes the acceleration stage for the new torque; this equals
@@ -301,8 +301,8 @@ class MujocoPlant:
             mujoco.mj_step(model, data)
         mujoco.mj_forward(model, data)  # contacts and forces of the state reached (contact_force, contact_point)
         # MuJoCo itself resets the data (with a warning) on a NaN, infinite or huge qpos, qvel or qacc.
-        reset_by_mujoco = int(self._warnings[_INSTABILITY_WARNINGS].sum()) != warnings_before
-        fastest = float(np.max(np.abs(self._qvel)))  # NaN fails the comparison below
+        reset_by_mujoco = self._instability_warnings() != warnings_before
+        fastest = float(np.abs(self._qvel).max())  # NaN fails the comparison below
         if reset_by_mujoco or not (fastest <= self.max_joint_speed and math.isfinite(math.fsum(self._qpos))):
             reached = ('a non-finite or huge state, which MuJoCo reset' if reset_by_mujoco
                        else f"q' = {np.round(self._qvel[self._dof_index], 4).tolist()} rad/s, limit "
@@ -316,6 +316,13 @@ class MujocoPlant:
                                   'is left at its last finite value: check the control rate, the gains, the '
                                   'contact stiffness and substeps')
         self.time += dt
+
+    def _instability_warnings(self) -> int:
+        """How often MuJoCo has reset the data for a bad qpos, qvel or qacc (three counters read as ints: a
+        fancy-indexed sum costs more than a whole substep's bookkeeping)."""
+        counts = self._warnings
+        bad_qpos, bad_qvel, bad_qacc = _INSTABILITY_WARNINGS
+        return int(counts[bad_qpos]) + int(counts[bad_qvel]) + int(counts[bad_qacc])
 
     # --- checks -------------------------------------------------------------------------------------------------
     def normal_inverse_mass(self) -> float:

@@ -332,7 +332,8 @@ class SimulatorNode(Node):
         plant = self.plant
         log = self.series_log
         if self._generic:
-            q, dq, force = plant.position, plant.velocity, plant.contact_force()
+            # As floats once: the log and the three writers then take no numpy scalars.
+            q, dq, force = plant.position.tolist(), plant.velocity.tolist(), plant.contact_force().tolist()
             if log is not None:
                 log[ns] = (*q, *dq, *self._applied, *force)
             self._state_pub.publish(self._state_writer.fill(ns, q, dq, self._applied))
