@@ -204,3 +204,31 @@ def test_pose_references_as_tuples_are_the_arrays_bit_for_bit():
             assert reference.sample_pose_tuples(t) == (tuple(sample.position.tolist()),
                                                        tuple(sample.velocity.tolist()),
                                                        tuple(sample.acceleration.tolist()))
+
+
+def test_singular_and_near_singular_configurations_are_refused_with_the_numbers(panda, tmp_path):
+    """Issue 9, bad input: a null-space posture or a scenario start where Λ = (J D^-1 J^T)^-1 does not exist, or
+    where the manipulability is below the singularity threshold, is refused at load with the reason."""
+    import yaml
+    from conftest import CONFIG
+
+    from fc_impedance.core.errors import SingularConfigurationError
+    from fc_sim.core.scenario import load_scenario
+
+    impedance = TargetImpedance(*(np.ones(6),) * 3)
+    stretched = (0.0,) * 7  # the arm straight up: the wrist's axes line up
+    with pytest.raises(SingularConfigurationError, match=r"task 'pose' is singular at the null-space posture"):
+        TaskForceCancelLaw(panda, TaskSpace('pose'), impedance, posture=PostureImpedance(posture=stretched))
+    near = (0.0, 0.0, 0.0, -0.1, 0.0, 1.0, 0.0)  # manipulability 0.0027, threshold 0.02
+    with pytest.raises(SingularConfigurationError, match=r'near-singular .* manipulability .* = 0.00269, below '
+                                                         r'singularity.threshold 0.02'):
+        TaskHoganLaw(panda, TaskSpace('pose'), impedance, posture=PostureImpedance(posture=near))
+    TaskForceCancelLaw(panda, TaskSpace('pose'), impedance, posture=PostureImpedance(posture=tuple(PANDA_Q0)))
+    TaskForceCancelLaw(panda, TaskSpace('position'), TargetImpedance(*(np.ones(3),) * 3),
+                       posture=PostureImpedance(posture=near))  # the position task alone is regular there
+    document = yaml.safe_load((CONFIG / 'panda_wall_force_cancel.yaml').read_text())
+    document['simulator']['ros__parameters']['initial_positions'] = list(stretched)
+    path = tmp_path / 'stretched.yaml'
+    path.write_text(yaml.safe_dump(document))
+    with pytest.raises(SingularConfigurationError, match=r'stretched.yaml: .* singular at the initial posture'):
+        load_scenario(path)

@@ -212,3 +212,31 @@ def test_the_joints_parameter_of_ros2_control_names_the_joints(ros_nodes, tmp_pa
     with pytest.raises(ConfigurationError, match='distinct joints'):
         ImpedanceControllerNode(context=ros_nodes.context, parameter_overrides=[
             Parameter('joints', value=['joint1', 'joint1'])])
+
+
+def _section_overrides(path, section):
+    """Parameters of ``section`` (and /**) of a parameter file as overrides: nested keys joined with dots."""
+    import yaml
+    document = yaml.safe_load(path.read_text())
+
+    def flatten(values, prefix=''):
+        for key, value in values.items():
+            if isinstance(value, dict):
+                yield from flatten(value, f'{prefix}{key}.')
+            else:
+                yield Parameter(f'{prefix}{key}', value=value)
+    merged = {**document['/**']['ros__parameters'], **document[section]['ros__parameters']}
+    return list(flatten(merged))
+
+
+def test_a_singular_null_space_posture_is_refused_when_the_controller_starts(ros_nodes):
+    """Issue 9, bad input: ``nullspace.posture`` (read-only: set when the node starts) at a configuration where the
+    Panda's pose task is singular: the node refuses to start with the reason; a regular one is taken."""
+    overrides = _section_overrides(CONFIG / 'panda_wall_force_cancel.yaml', 'impedance_controller')
+    with pytest.raises(ConfigurationError, match=r"task 'pose' is singular at the null-space posture .*manipulab"):
+        ImpedanceControllerNode(context=ros_nodes.context,
+                                parameter_overrides=[*overrides, Parameter('nullspace.posture', value=[0.0] * 7)])
+    start = [0.0, -0.1872, 0.0, -2.0933, 0.0, 1.9061, 0.7854]
+    node = ros_nodes.add(ImpedanceControllerNode(
+        context=ros_nodes.context, parameter_overrides=[*overrides, Parameter('nullspace.posture', value=start)]))
+    assert node._params['nullspace.posture'] == start

@@ -77,6 +77,29 @@ class TaskSpaceLaw:
         self._all_rows = task.dimension == 6
         self._identity = np.eye(task.dimension)
         self.set_impedance(impedance)
+        if self.redundant and self._posture_q is not None:
+            self.require_regular(self._posture_q, 'the null-space posture (nullspace.posture)')
+
+    def require_regular(self, q, what: str) -> None:
+        """Refuse a configuration ``what`` (the configured posture, a scenario's start) at which the task-space
+        inertia Λ = (J D^-1 J^T)^-1 does not exist or the arm is near a singularity (manipulability sqrt(det J J^T)
+        below the singularity threshold, where the laws would run on the damped inverse from the first step):
+        SingularConfigurationError with the numbers. At run time the damped inverse handles singularities."""
+        q = self._posture_vector(q)
+        state = self.robot.state(q, np.zeros_like(q))
+        jacobian = state.jacobian[self.task.rows]
+        factor, info = lapack.dpotrf(jacobian @ jacobian.T)
+        manipulability = math.prod(factor.diagonal().tolist()) if info == 0 else 0.0
+        _, inertia_info = lapack.dpotrf(jacobian @ np.linalg.solve(state.mass_matrix, jacobian.T))
+        threshold = (self.singularity or SingularityDamping()).threshold
+        if inertia_info == 0 and manipulability >= threshold:
+            return
+        kind = 'singular' if inertia_info != 0 or manipulability == 0.0 else 'near-singular'
+        raise SingularConfigurationError(
+            f'task {self.task.name!r} is {kind} at {what}, q = {np.round(q, 4).tolist()}: manipulability '
+            f'sqrt(det J J^T) = {manipulability:.3g}, below singularity.threshold {threshold:g}'
+            + ('; the task-space inertia (J D^-1 J^T)^-1 does not exist there' if inertia_info != 0 else '')
+            + ': choose a configuration away from it')
 
     def _posture_vector(self, values):
         array = np.asarray(values, dtype=float)

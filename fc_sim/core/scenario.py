@@ -223,13 +223,10 @@ class Scenario:
         robot = self.controller_robot()
         law = self.task_law(robot)
         q0, _ = self.initial_state()
+        law.require_regular(q0, 'the initial posture (simulator initial_positions)')
         state = robot.state(q0, np.zeros_like(q0))
         jacobian = state.jacobian[law.task.rows]
         mobility = jacobian @ np.linalg.solve(state.mass_matrix, jacobian.T)  # Λ^-1
-        if np.linalg.matrix_rank(jacobian, tol=1e-9) < law.task.dimension:
-            raise ConfigurationError(f"task {law.task.name!r} needs {law.task.dimension} independent coordinates but "
-                                     f'the tool Jacobian of {robot.source} has rank '
-                                     f'{np.linalg.matrix_rank(jacobian, tol=1e-9)} at the initial posture')
         normal = np.zeros(law.task.dimension)
         plane_normal = np.asarray(self.plane_wall().normal)
         normal[:min(3, law.task.dimension)] = plane_normal[:min(3, law.task.dimension)]
