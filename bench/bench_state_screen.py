@@ -1,5 +1,7 @@
 """What the controller spends on one joint state it receives (issue 12): refused from the bytes, read from the
 bytes, or converted by rclpy; and one rclpy log call with throttle_duration_sec, which the refusal paths avoid.
+Also the loop's other messages read from their bytes against rclpy's conversion (issues 10, 11): the reference (the
+controller), the tagged command (the simulator) and the /clock tick (the trajectory node).
 
     .venv/bin/python bench/bench_state_screen.py [--calls 20000]
 
@@ -24,10 +26,23 @@ import rclpy  # noqa: E402
 import yaml  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.serialization import deserialize_message  # noqa: E402
+from rosgraph_msgs.msg import Clock  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
+from std_msgs.msg import Float64MultiArray  # noqa: E402
+from trajectory_msgs.msg import MultiDOFJointTrajectory  # noqa: E402
 
 from fc_impedance.nodes.controller_node import ImpedanceControllerNode  # noqa: E402
-from fc_impedance.nodes.messages import JointStateScreen, JointStateVectorWriter, JointStateWriter  # noqa: E402
+from fc_impedance.nodes.messages import (  # noqa: E402
+    ClockWriter,
+    CommandWriter,
+    JointStateScreen,
+    JointStateVectorWriter,
+    JointStateWriter,
+    PoseReferenceWriter,
+    ReferenceScreen,
+    read_clock_ns,
+    read_serialized_command,
+)
 
 
 def _flat(section, prefix=''):
@@ -81,6 +96,19 @@ def main(argv=None) -> int:
             screen = JointStateScreen(names)
             fast = _median_us(lambda raw=raw, screen=screen: screen.read(raw), args.calls)
             full = _median_us(lambda raw=raw: deserialize_message(raw, JointState), args.calls)
+            print(f'  read {label:21}: from the bytes {fast:6.2f}, rclpy deserialize_message {full:6.2f}')
+        reference = PoseReferenceWriter('panda_link0').fill(1, (0.5, 0.0, 0.4), (1.0, 0.0, 0.0, 0.0), (0.1,) * 3,
+                                                            (0.2,) * 3)
+        screen = ReferenceScreen()
+        screen.learn(deserialize_message(reference, MultiDOFJointTrajectory), reference)
+        command = CommandWriter(7).fill(1, [0.5] * 7)
+        tick = ClockWriter().fill(1)
+        for label, fast_read, raw, msg_type in (
+                ('the 3-D reference', screen.read, reference, MultiDOFJointTrajectory),
+                ('a 7-joint command', read_serialized_command, command, Float64MultiArray),
+                ('a /clock tick', read_clock_ns, tick, Clock)):
+            fast = _median_us(lambda raw=raw, fast_read=fast_read: fast_read(raw), args.calls)
+            full = _median_us(lambda raw=raw, msg_type=msg_type: deserialize_message(raw, msg_type), args.calls)
             print(f'  read {label:21}: from the bytes {fast:6.2f}, rclpy deserialize_message {full:6.2f}')
     finally:
         rclpy.try_shutdown()
