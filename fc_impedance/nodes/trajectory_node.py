@@ -71,7 +71,8 @@ class TrajectoryNode(Node):
         self._last_tick = None        # step index of the latest /clock tick
         self._last_tick_wall = None   # monotonic time of it
         if self._on_sim_time:
-            # Serialized: the tick's stamp is read from its bytes (rclpy's conversion of a Clock costs ~5 us, bench_state_screen).
+            # Serialized: the tick's stamp is read from its bytes (rclpy's conversion of a Clock: ~5 us,
+            # bench/bench_state_screen.py).
             self.create_subscription(ClockMsg, CLOCK_TOPIC, self._on_serialized_clock, CLOCK_TRIGGER_QOS, raw=True)
         else:
             self._wall = Clock(clock_type=ClockType.SYSTEM_TIME)
