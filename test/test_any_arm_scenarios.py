@@ -93,3 +93,46 @@ def test_the_panda_through_the_ros_graph_equals_the_offline_runner():
     np.testing.assert_allclose(through_graph.q, offline.q, rtol=0, atol=1e-12)
     np.testing.assert_allclose(through_graph.torque, offline.torque, rtol=1e-9, atol=1e-9)
     np.testing.assert_allclose(through_graph.x, offline.x, rtol=0, atol=1e-12)
+
+
+@pytest.mark.ros
+def test_the_pandas_sensorless_estimate_through_the_graph_is_the_offline_one():
+    """~/wrench_estimate for a URDF arm (force-cancel, no sensor): a WrenchStamped in base_frame whose force equals
+    the offline TaskWrenchEstimator's on the same run, and the wall force at its peak within 1 %."""
+    from geometry_msgs.msg import WrenchStamped
+    from rclpy.node import Node
+
+    from fc_impedance.core.wrench_estimate import TaskWrenchEstimator
+    from fc_impedance.nodes.controller_node import ESTIMATE_QOS
+    from fc_impedance.nodes.messages import read_wrench_vector
+    from fc_impedance.tools.bringup import Graph
+
+    duration = 2.6  # past the peak (t = 2.5 s)
+    estimates = {}
+
+    def on_estimate(msg):
+        ns, frame, values = read_wrench_vector(msg)
+        estimates[ns] = (frame, values)
+    with Graph(CONFIG / 'panda_wall_force_cancel.yaml', duration=duration) as graph:
+        node = Node('test_estimate', context=graph.context)
+        subscription = node.create_subscription(WrenchStamped, '/impedance_controller/wrench_estimate',
+                                                on_estimate, ESTIMATE_QOS)
+        graph.add_node(node)
+        assert graph.spin_until(lambda: subscription.get_publisher_count() >= 1, 30.0)
+        graph.run(timeout_sec=300)
+        series = graph.time_series()
+    scenario = load_scenario(CONFIG / 'panda_wall_force_cancel.yaml')
+    law, reference = scenario.task_law(), scenario.pose_reference()
+    estimator = TaskWrenchEstimator(scenario.controller_robot(), law.task, law.impedance, scenario.control_period)
+    offline = {round(t * 1e9): estimator.update(t, series.q[k], series.dq[k], reference.sample_pose(t))
+               for k, t in enumerate(series.t)}
+    assert {frame for frame, _ in estimates.values()} == {'panda_link0'}
+    settled = [ns for ns in sorted(estimates) if ns >= min(estimates) + 200_000_000]  # the filter's start is over
+    assert len(settled) > 0.8 * len(series.t)
+    worst = max(np.abs(np.array(estimates[ns][1]) - offline[ns]).max() for ns in settled)
+    peak = int(np.argmax(series.wrench[:, 0]))
+    at_peak = estimates[round(series.t[peak] * 1e9)][1][0]
+    print(f'panda estimate through the graph: {len(estimates)} messages, largest difference to offline '
+          f'{worst:.2e} N; at the peak {at_peak:.3f} N against {series.wrench[peak, 0]:.3f} N')
+    assert worst < 1e-6
+    assert at_peak == pytest.approx(series.wrench[peak, 0], rel=0.01)

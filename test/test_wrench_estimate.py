@@ -139,3 +139,43 @@ def test_bad_settings_are_refused():
         ContactWrenchEstimator(TargetImpedance.paper(), TwoLinkArm(), 1e-3, mode='sensor')
     with pytest.raises(ValueError, match='period'):
         ContactWrenchEstimator(TargetImpedance.paper(), TwoLinkArm(), 0.0)
+
+
+# ---- any arm from its URDF (issue 9): eq. (13) with Λ, eq. (9) with M ----------------------------------------------
+
+def _task_estimate(scenario):
+    from fc_impedance.core.wrench_estimate import TaskWrenchEstimator
+
+    series = run_scenario(scenario)
+    law, reference = scenario.task_law(), scenario.pose_reference()
+    estimator = TaskWrenchEstimator(scenario.controller_robot(), law.task, law.impedance, scenario.control_period,
+                                    50.0, mode=scenario.controller['mode'])
+    return series, np.array([estimator.update(t, series.q[k], series.dq[k], reference.sample_pose(t))
+                             for k, t in enumerate(series.t)])
+
+
+@pytest.mark.parametrize('mode', ['force_cancel', 'hogan'])
+def test_the_task_space_estimate_matches_the_pandas_wall_force(mode):
+    """The 7-joint Panda (pose task, null-space posture): the estimate's x row against the wall force in steady
+    contact; the other rows, which no force drives, stay near zero."""
+    series, estimate = _task_estimate(load_scenario(CONFIG / f'panda_wall_{mode}.yaml'))
+    assert estimate.shape == (len(series.t), 6)
+    force = series.wrench[:, 0]
+    steady = _steady_contact(series)
+    relative = np.abs(estimate[steady, 0] - force[steady]) / force[steady]
+    print(f'{mode}: steady contact max {relative.max():.2%}, median {np.median(relative):.2%}; peak '
+          f'{estimate[:, 0].max():.3f} N against {force.max():.3f} N')
+    # Measured: max 3.4 % / 5.1 %, median 0.38 % (force-cancel / Hogan); the lag times dF/dt is most of it.
+    assert relative.max() < 0.10 and np.median(relative) < 0.01
+    assert estimate[:, 0].max() == pytest.approx(force.max(), rel=0.01)
+    assert np.abs(estimate[steady, 1:3]).max() < 0.01 * force.max()  # smooth wall: no tangential force
+    assert np.abs(estimate[force == 0.0, :3]).max() < 0.02 * force.max()
+
+
+def test_the_task_space_estimate_on_the_papers_urdf_is_the_closed_form_one():
+    """planar_xy through urdf/two_link_arm.urdf: the generic estimator equals ContactWrenchEstimator."""
+    scenario = load_scenario(CONFIG / 'case1_force_cancel.yaml')
+    _, closed_form, _ = _estimate('case1_force_cancel')
+    scenario.controller['robot_description_file'] = 'urdf/two_link_arm.urdf'
+    _, generic = _task_estimate(scenario)
+    np.testing.assert_allclose(generic, closed_form, rtol=1e-6, atol=1e-6)

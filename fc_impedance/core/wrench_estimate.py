@@ -44,9 +44,10 @@ the last estimate ((0, 0) after a reset) and ``ready`` is False until the next o
 import math
 
 import numpy as np
+from scipy.linalg import lapack
 
 from fc_impedance.core.arm import TwoLinkArm, check_not_singular
-from fc_impedance.core.errors import ConfigurationError
+from fc_impedance.core.errors import ConfigurationError, SingularConfigurationError
 from fc_impedance.core.impedance import TargetImpedance
 from fc_impedance.core.laws import check_mode
 from fc_impedance.core.reference import ReferenceSample
@@ -61,17 +62,10 @@ MAX_GAP_PERIODS = 5.0
 EQ13_MODES = ('force_cancel', 'adaptive')
 
 
-class ContactWrenchEstimator:
-    """F_ext = [Fx, Fy] (N, the force of the arm on the environment) from (q, q') and the reference, no sensor.
+class _FilteredEstimate:
+    """What both estimators share: the period, the first-order filter, the mode's closed loop."""
 
-    ``impedance``: the controller's TargetImpedance; ``arm``: the controller's TwoLinkArm model (its D_x is the one
-    in eq. 13); ``period``: control period T (s); ``cutoff_hz``: filter cutoff, None for no filter (lag T/2);
-    ``mode``: the law the controller runs (see the module docstring).
-    """
-
-    def __init__(self, impedance: TargetImpedance, arm: TwoLinkArm, period: float,
-                 cutoff_hz: float | None = DEFAULT_CUTOFF_HZ, mode: str = 'force_cancel'):
-        self.arm = arm
+    def __init__(self, period: float, cutoff_hz: float | None, mode: str):
         self.period = positive_float(period, 'estimator period')
         if cutoff_hz is not None:
             cutoff_hz = positive_float(cutoff_hz, 'estimator cutoff_hz')
@@ -81,30 +75,13 @@ class ContactWrenchEstimator:
         self.cutoff_hz = cutoff_hz
         self._tau = 1.0 / (2.0 * math.pi * cutoff_hz) if cutoff_hz is not None else 0.0
         self._alpha_nominal = self._alpha(self.period)
-        self.set_impedance(impedance)
         self.set_mode(mode)
-        self.reset()
-
-    # ---- configuration ------------------------------------------------------------------------------------------
-    def set_impedance(self, impedance: TargetImpedance) -> None:
-        """Use new gains from the next sample on (as ``ControlLaw.set_impedance``)."""
-        self.impedance = impedance
-        (self._mib11, self._mib12), (self._mib21, self._mib22) = impedance.inertia_inv_damping.tolist()
-        (self._mik11, self._mik12), (self._mik21, self._mik22) = impedance.inertia_inv_stiffness.tolist()
-        (self._m11, self._m12), (self._m21, self._m22) = impedance.inertia.tolist()
 
     def set_mode(self, mode: str) -> None:
         """Switch between eq. (13) ('force_cancel', 'adaptive') and eq. (9) ('hogan') from the next sample on."""
         self.mode = check_mode(mode)
         self._eq13 = self.mode in EQ13_MODES
 
-    def reset(self) -> None:
-        """Forget the previous sample and the filter state; the estimate is (0, 0) until two samples are in."""
-        self._previous = None  # (t, vx, vy, ax, ay, w11, w12, w21, w22) of the last sample
-        self._fx = self._fy = 0.0
-        self._filtered = False
-
-    # ---- properties ---------------------------------------------------------------------------------------------
     @property
     def ready(self) -> bool:
         """True once the estimate rests on a difference quotient (from the second sample on)."""
@@ -116,11 +93,6 @@ class ContactWrenchEstimator:
         return self.mode != 'adaptive'
 
     @property
-    def estimate(self) -> np.ndarray:
-        """The last estimate [Fx, Fy] (N)."""
-        return np.array([self._fx, self._fy])
-
-    @property
     def lag_s(self) -> float:
         """Delay (s) of the estimate behind a slowly varying force at the nominal period: T/2 + filter delay."""
         alpha = self._alpha_nominal
@@ -128,6 +100,41 @@ class ContactWrenchEstimator:
 
     def _alpha(self, dt: float) -> float:
         return 1.0 if self._tau == 0.0 else -math.expm1(-dt / self._tau)
+
+
+class ContactWrenchEstimator(_FilteredEstimate):
+    """F_ext = [Fx, Fy] (N, the force of the arm on the environment) from (q, q') and the reference, no sensor.
+
+    ``impedance``: the controller's TargetImpedance; ``arm``: the controller's TwoLinkArm model (its D_x is the one
+    in eq. 13); ``period``: control period T (s); ``cutoff_hz``: filter cutoff, None for no filter (lag T/2);
+    ``mode``: the law the controller runs (see the module docstring).
+    """
+
+    def __init__(self, impedance: TargetImpedance, arm: TwoLinkArm, period: float,
+                 cutoff_hz: float | None = DEFAULT_CUTOFF_HZ, mode: str = 'force_cancel'):
+        self.arm = arm
+        super().__init__(period, cutoff_hz, mode)
+        self.set_impedance(impedance)
+        self.reset()
+
+    # ---- configuration ------------------------------------------------------------------------------------------
+    def set_impedance(self, impedance: TargetImpedance) -> None:
+        """Use new gains from the next sample on (as ``ControlLaw.set_impedance``)."""
+        self.impedance = impedance
+        (self._mib11, self._mib12), (self._mib21, self._mib22) = impedance.inertia_inv_damping.tolist()
+        (self._mik11, self._mik12), (self._mik21, self._mik22) = impedance.inertia_inv_stiffness.tolist()
+        (self._m11, self._m12), (self._m21, self._m22) = impedance.inertia.tolist()
+
+    def reset(self) -> None:
+        """Forget the previous sample and the filter state; the estimate is (0, 0) until two samples are in."""
+        self._previous = None  # (t, vx, vy, ax, ay, w11, w12, w21, w22) of the last sample
+        self._fx = self._fy = 0.0
+        self._filtered = False
+
+    @property
+    def estimate(self) -> np.ndarray:
+        """The last estimate [Fx, Fy] (N)."""
+        return np.array([self._fx, self._fy])
 
     # ---- update ---------------------------------------------------------------------------------------------------
     def update(self, t: float, q, dq, reference: ReferenceSample) -> np.ndarray:
@@ -191,3 +198,74 @@ class ContactWrenchEstimator:
         w12 = (j22 * p12 - j21 * p22) * inv
         w22 = (j11 * p22 - j12 * p12) * inv
         return w11, w12, w12, w22
+
+
+class TaskWrenchEstimator(_FilteredEstimate):
+    """The same estimate for any arm and task space (docs/task_space.md): eq. (13) with the task-space inertia
+    Λ = (J D^-1 J^T)^-1 of the controller's RobotModel (for a redundant arm the dynamically consistent null-space
+    projection leaves the task loop as eq. 13 says), eq. (9) with M for 'hogan'. The result is the task's rows of the
+    wrench the arm exerts, base frame: [Fx, Fy] (planar_xy), [Fx, Fy, Fz] (position), [Fx, Fy, Fz, Tx, Ty, Tz]
+    (pose; the moment about the tool origin). Sampling, pairing and filter as ContactWrenchEstimator (module
+    docstring); x'' is the difference quotient of the task velocity J q' (the angular velocity for the orientation
+    rows, whose error rate the laws take it to be)."""
+
+    def __init__(self, robot, task, impedance: TargetImpedance, period: float,
+                 cutoff_hz: float | None = DEFAULT_CUTOFF_HZ, mode: str = 'force_cancel'):
+        if impedance.dimension != task.dimension:
+            raise ConfigurationError(f'the estimator needs a target impedance of {task.dimension} coordinates for '
+                                     f'task {task.name!r}, got {impedance.dimension}')
+        self.robot, self.task = robot, task
+        super().__init__(period, cutoff_hz, mode)
+        self.set_impedance(impedance)
+        self.reset()
+
+    def set_impedance(self, impedance: TargetImpedance) -> None:
+        self.impedance = impedance
+
+    def reset(self) -> None:
+        self._previous = None  # (t, task velocity, commanded acceleration, weight, is it Λ^-1's factor)
+        self._estimate = np.zeros(self.task.dimension)
+        self._filtered = False
+
+    @property
+    def estimate(self) -> np.ndarray:
+        return self._estimate.copy()
+
+    def update(self, t: float, q, dq, reference) -> np.ndarray:
+        """The task's wrench rows (N, N m) at sample time t from q, q' and the reference (a PoseSample); raises
+        SingularConfigurationError where Λ does not exist (the caller resets and starts over after it)."""
+        q = np.asarray(q, dtype=float)
+        dq = np.asarray(dq, dtype=float)
+        position, rotation, jacobian, _, mass_inverse, _ = self.robot.control_terms(q, dq)
+        jacobian = jacobian[self.task.rows]
+        velocity = jacobian @ dq
+        error, rate, acceleration_desired = self.task.targets(position, rotation, velocity, reference)
+        impedance = self.impedance
+        commanded = acceleration_desired - impedance.inertia_inv_damping @ rate \
+            - impedance.inertia_inv_stiffness @ error
+        if self._eq13:  # the weight is Λ, kept as the Cholesky factor of Λ^-1 = J D^-1 J^T (applied by a solve)
+            weight, info = lapack.dpotrf(jacobian @ mass_inverse @ jacobian.T)
+            if info != 0:
+                raise SingularConfigurationError(f'the task-space inertia is singular at q = {q.tolist()}')
+        else:
+            weight = impedance.inertia
+        previous = self._previous
+        if previous is not None and t == previous[0]:
+            return self.estimate  # the same sample again: nothing new
+        self._previous = (t, velocity, commanded, weight, self._eq13)
+        if previous is None:
+            return self.estimate
+        t0, velocity0, commanded0, weight0, factored = previous
+        dt = t - t0
+        if not 0.0 < dt <= MAX_GAP_PERIODS * self.period:
+            self._filtered = False
+            return self.estimate
+        deficit = commanded0 - (velocity - velocity0) / dt  # mean force over [t0, t], as the 2-link one
+        raw = lapack.dpotrs(weight0, deficit)[0] if factored else weight0 @ deficit
+        if not self._filtered:
+            self._estimate = raw
+            self._filtered = True
+        else:
+            alpha = self._alpha_nominal if abs(dt - self.period) <= 1e-9 * self.period else self._alpha(dt)
+            self._estimate = self._estimate + alpha * (raw - self._estimate)
+        return self.estimate

@@ -2,7 +2,8 @@
 
 Subscribes /joint_states (read by joint name), /reference and, in hogan mode only, /wall/wrench; publishes
 /effort_controller/commands, in the sensorless modes the wrench estimate on ~/wrench_estimate (WrenchStamped, frame
-world; fc_impedance.core.wrench_estimate, computed only while someone subscribes), a DiagnosticStatus on ~/status
+world for the paper's arm, base_frame for a URDF arm; fc_impedance.core.wrench_estimate, computed only while someone
+subscribes), a DiagnosticStatus on ~/status
 (5 Hz wall, latched) and its health on /diagnostics (1 Hz wall). Service ~/reset_fault (std_srvs/Trigger) leaves
 the latency safe state and the wrench fallback.
 
@@ -112,6 +113,7 @@ from fc_impedance.nodes.messages import (
     JointStateReader,
     JointStateScreen,
     ReferenceScreen,
+    WrenchVectorWriter,
     WrenchWriter,
     read_pose_reference,
     read_wrench,
@@ -199,7 +201,8 @@ class ImpedanceControllerNode(Node):
         self._joint_reader = JointStateReader(self._params['joint_names'],
                                               self._params['joint_states.allow_extra_joints'])
         self._command = CommandWriter(len(self._params['joint_names']))  # tagged with the stamp it answers
-        self._estimate_writer = WrenchWriter()
+        # The sensorless estimate: [Fx, Fy] in 'world' (the paper's arm), force and moment in base_frame (a URDF arm).
+        self._estimate_writer = WrenchVectorWriter(self._robot.base_frame) if self._generic else WrenchWriter()
         # Latest inputs: stamps in integer ns.
         self._state = None          # (ns, q1, q2, dq1, dq2), not yet answered
         self._state_wall = 0.0      # monotonic time it arrived
@@ -357,8 +360,9 @@ class ImpedanceControllerNode(Node):
         return laws, limiter, estimator
 
     def _build_generic(self, params):
-        """The task-space laws of every mode for the URDF model (no wrench estimator: that is the 2-link path's)."""
+        """The task-space laws of every mode for the URDF model, the limiter and the task-space wrench estimator."""
         from fc_impedance.core.safety import JointEffortLimiter
+        from fc_impedance.core.wrench_estimate import TaskWrenchEstimator
         laws = {mode: task_law_from_parameters(params, self._robot, mode) for mode in MODES}
         limits = params['effort_limits']
         joints = self._robot.dof
@@ -370,7 +374,11 @@ class ImpedanceControllerNode(Node):
         period = 1.0 / params['control_rate_hz']
         require_sampled_stability(laws['force_cancel'].impedance, period,
                                   **self._stability_kwargs(params, params['mode']))
-        return laws, limiter, None
+        model_law = laws['force_cancel']
+        estimator = TaskWrenchEstimator(self._robot, model_law.task, model_law.impedance, period,
+                                        params['wrench_estimate.cutoff_hz'],
+                                        mode='force_cancel' if params['mode'] == 'hogan' else params['mode'])
+        return laws, limiter, estimator
 
     def _impedance(self, params):
         if self._generic:
@@ -975,6 +983,8 @@ class ImpedanceControllerNode(Node):
         self._publish_answer(ns, t, *tau.tolist())
         if law is not self._law:
             self.wrench_fallback_steps += 1
+        if self._estimate_wanted and not law.needs_wrench:
+            self._publish_task_estimate(law.mode, ns, t, q, dq, reference)
         self._note_step(law.near_singularity, elapsed)
 
     def _step_dt(self, t: float) -> float:
@@ -1046,6 +1056,21 @@ class ImpedanceControllerNode(Node):
             estimator.reset()
             return
         self._estimate_pub.publish(self._estimate_writer.fill(ns, fx, fy))
+
+    def _publish_task_estimate(self, mode, ns, t, q, dq, reference) -> None:
+        """The task's rows of the estimated wrench (URDF arms) as a WrenchStamped in base_frame."""
+        estimator = self._estimator
+        if estimator.mode != mode:
+            estimator.set_mode(mode)
+            estimator.reset()
+        try:
+            rows = estimator.update(t, q, dq, reference).tolist()
+        except FcImpedanceError:  # at a singularity the task-space inertia is undefined: start over after it
+            estimator.reset()
+            return
+        force = (*rows[:3], 0.0)[:3] if len(rows) < 3 else rows[:3]
+        self._estimate_pub.publish(self._estimate_writer.fill(ns, force, rows[3:6] if len(rows) == 6 else
+                                                              (0.0, 0.0, 0.0)))
 
     def _fell_behind(self, skipped: int, t: float) -> None:
         """States went unanswered (real time: the loop was slower than the control period; or states lost)."""
