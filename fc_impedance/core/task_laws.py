@@ -279,8 +279,8 @@ class TaskAdaptiveLaw(TaskSpaceLaw):
         dq = np.asarray(dq, dtype=float)
         state = self.robot.state(q, dq, dynamics=False)
         jacobian = state.jacobian[self.task.rows]
-        error, error_rate = self.task.errors(state.position, state.rotation, jacobian @ dq, reference)
-        _, acceleration_desired = self.task.desired(reference)
+        error, error_rate, acceleration_desired = self.task.targets(state.position, state.rotation, jacobian @ dq,
+                                                                     reference)
         impedance = self.impedance
         z = self.basis.evaluate(t)
         force = self._weights.T @ z + impedance.inertia @ acceleration_desired - impedance.damping @ error_rate \
