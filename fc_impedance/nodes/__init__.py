@@ -88,6 +88,14 @@ class LineThrottle:
         self._last = -float('inf')
 
 
+def clock_now_ns(clock) -> int:
+    """``clock.now().nanoseconds`` without the Time object rclpy builds around it (2.2 against 0.5 us here): for
+    the paths that run per message. Same reading, the same guard on the clock's handle."""
+    handle = clock.handle
+    with handle:
+        return handle.get_now().nanoseconds
+
+
 def make_executor(kind: str = DEFAULT_EXECUTOR, context=None):
     """'events': the EventsExecutor (fast; use spin_once only); 'single': rclpy's SingleThreadedExecutor."""
     if kind == 'events':

@@ -104,6 +104,7 @@ from fc_impedance.nodes import (
     WRENCH_TOPIC,
     LineThrottle,
     PublisherNames,
+    clock_now_ns,
     run_node,
 )
 from fc_impedance.nodes.diagnostics import ERROR, OK, WARN, DiagnosticsPublisher, key_values
@@ -528,7 +529,7 @@ class ImpedanceControllerNode(Node):
         if self._on_sim_time and ns != step_stamp_ns(round(ns * self._rate / 1e9), self._rate):
             self._second_source(f'stamp {ns / 1e9:.9f} s is off the {self._rate:g} Hz grid of the state source')
             return
-        now = self._clock.now().nanoseconds
+        now = clock_now_ns(self._clock)
         if now > 0 and ns - now > self._max_lead_ns:  # now == 0: no /clock yet, nothing to compare with
             self._reject('stamp_jump', f'JointState stamp {ns / 1e9:.6f} s is {(ns - now) / 1e9:.6g} s ahead of the '
                                        f'clock ({now / 1e9:.6f} s; at most {self._max_lead_ns / 1e9:g} s)')

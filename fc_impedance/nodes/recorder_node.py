@@ -64,7 +64,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from fc_impedance.bags import BagWriteError
 from fc_impedance.bags.writer import COMPRESSIONS, STORAGES, BagWriter, message_definition, qos_from_profile
 from fc_impedance.core.errors import ConfigurationError, FcImpedanceError
-from fc_impedance.nodes import run_node
+from fc_impedance.nodes import clock_now_ns, run_node
 from fc_impedance.nodes.diagnostics import ERROR, OK, WARN, DiagnosticsPublisher
 
 #: Types of the graph's topics (design.md § 3), subscribed at start-up without waiting for discovery.
@@ -236,7 +236,7 @@ class Recorder(Node):
 
     def _record(self, topic: str, data: bytes) -> None:
         """The hot path: stamp and append the serialized message. Nothing is decoded."""
-        stamp = self._node_clock.now().nanoseconds
+        stamp = clock_now_ns(self._node_clock)
         with self._lock:
             if self.finished:
                 return
