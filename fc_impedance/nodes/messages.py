@@ -2,7 +2,9 @@
 
 Writers return the serialized message, ready for ``Publisher.publish``: a template serialised once by rclpy with its
 numbers overwritten in place (``SerializedTemplate``), which costs a fraction of rclpy's conversion of a message
-object; subscribers receive ordinary messages. Readers return tuples of floats. Stamps travel as integer
+object. The loop's own subscribers read the bytes too (``JointStateScreen``, ``ReferenceScreen``,
+``read_serialized_command``, ``read_clock_ns``; any other layout goes through rclpy's conversion), anyone else gets
+ordinary messages. Readers return tuples of floats. Stamps travel as integer
 nanoseconds so that equal sim times compare exactly (``stamp_ns``); ``stamp_time`` turns them into the loop's
 seconds.
 
