@@ -170,6 +170,25 @@ def test_commands_read_from_their_bytes_equal_rclpys_reading():
             read_serialized_command(tagged[:cut])
 
 
+def test_the_state_screen_counts_our_joints_before_and_after_it_knows_the_sources_layout():
+    """JointStateScreen.names_present: the scan of the names, and once ``read`` has learnt the state source's layout,
+    one comparison of its frame and names, with the same answers."""
+    from fc_impedance.nodes.messages import JointStateScreen, JointStateVectorWriter
+
+    ours = ['a1', 'a2', 'a3']
+    screen = JointStateScreen(ours)
+    source = JointStateVectorWriter(ours).fill(1, [0.1] * 3, [0.2] * 3, [0.0] * 3)
+    others = {'foreign': (JointStateVectorWriter(['g1', 'g2']).fill(1, [0.0] * 2, [0.0] * 2, [0.0] * 2), 0),
+              'partial': (JointStateVectorWriter(['a1', 'a3']).fill(1, [0.0] * 2, [0.0] * 2, [0.0] * 2), 2),
+              'reordered': (JointStateVectorWriter(['a3', 'a1', 'a2']).fill(1, [0.0] * 3, [0.0] * 3, [0.0] * 3), 3),
+              'with extra': (JointStateVectorWriter([*ours, 'g1']).fill(1, [0.0] * 4, [0.0] * 4, [0.0] * 4), 3)}
+    for learnt in (False, True):
+        assert screen.names_present(source) == 3
+        for name, (raw, count) in others.items():
+            assert screen.names_present(raw) == count, (name, learnt)
+        assert screen.read(source) == (1, (0.1,) * 3, (0.2,) * 3)
+
+
 def test_stamps_of_steps_and_their_times_are_the_offline_runners():
     for rate in (1000.0, 300.0, 500.0):
         for k in (0, 1, 7, 999, 123_456):

@@ -304,6 +304,10 @@ class JointStateScreen:
         self._stamp_le, self._stamp_be = struct.Struct('<iI'), struct.Struct('>iI')
 
     def names_present(self, raw: bytes) -> int:
+        """How many of our joints the message names (all of them, at once, for the layout ``read`` knows)."""
+        layout = self._layout
+        if layout is not None and raw[1:2] == b'\x01' and raw[12:layout.names_end] == layout.prefix:
+            return self.all_names  # the state source's frame and names, byte for byte
         return sum(name in raw for name in (self._little if raw[1] & 1 else self._big))
 
     def stamp_ns(self, raw: bytes) -> int:
