@@ -1069,9 +1069,8 @@ class ImpedanceControllerNode(Node):
         except FcImpedanceError:  # at a singularity the task-space inertia is undefined: start over after it
             estimator.reset()
             return
-        force = (*rows[:3], 0.0)[:3] if len(rows) < 3 else rows[:3]
-        self._estimate_pub.publish(self._estimate_writer.fill(ns, force, rows[3:6] if len(rows) == 6 else
-                                                              (0.0, 0.0, 0.0)))
+        wrench = rows + [0.0] * (6 - len(rows))  # planar_xy: Fx, Fy; position: the force; pose: force and moment
+        self._estimate_pub.publish(self._estimate_writer.fill(ns, wrench[:3], wrench[3:]))
 
     def _fell_behind(self, skipped: int, t: float) -> None:
         """States went unanswered (real time: the loop was slower than the control period; or states lost)."""

@@ -28,7 +28,7 @@ import math
 import struct
 
 from geometry_msgs.msg import Transform, Twist, WrenchStamped
-from rclpy.serialization import serialize_message
+from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
@@ -65,6 +65,20 @@ def stamp_time(ns: int, rate_hz: float) -> float:
     return k * (1.0 / rate_hz) if round(k * (1e9 / rate_hz)) == ns else ns / 1e9
 
 
+#: The header stamp (or a Clock's time) of a serialized message: right after the 4-byte encapsulation.
+_STAMP_LE, _STAMP_BE = struct.Struct('<iI'), struct.Struct('>iI')
+
+
+def _serialized_stamp_ns(raw: bytes) -> int:
+    sec, nanosec = (_STAMP_LE if raw[1] & 1 else _STAMP_BE).unpack_from(raw, 4)
+    return sec * NS_PER_S + nanosec
+
+
+def _cdr_align(offset: int, size: int) -> int:
+    """``offset`` rounded up to a multiple of ``size``, counted from the payload (CDR aligns each field so)."""
+    return 4 + -(-(offset - 4) // size) * size
+
+
 class SerializedTemplate:
     """A message as rclpy serialises it, with its numeric fields then written in place.
 
@@ -86,6 +100,7 @@ class SerializedTemplate:
         byte_order = '<' if raw[1] & 1 else '>'  # CDR encapsulation: 0x0001 little endian, 0x0000 big endian
         self._raw = bytearray(raw)
         self._packers = []
+        self.spans = []  # (start, end) of each group in the serialization, in the order of construction
         for fmt, values in sentinels:
             packer = struct.Struct(byte_order + fmt)
             pattern = packer.pack(*values)
@@ -93,6 +108,10 @@ class SerializedTemplate:
             if offset < 0 or raw.find(pattern, offset + 1) >= 0:
                 raise ShapeError(f'cannot locate the fields {fmt} of {type(msg).__name__} in its serialization')
             self._packers.append((packer.pack_into, offset))
+            self.spans.append((offset, offset + packer.size))
+
+    def __len__(self) -> int:
+        return len(self._raw)
 
     def fill(self, *groups) -> bytes:
         """The serialized message with each group's values (tuples, in the order of construction)."""
@@ -126,6 +145,14 @@ def _stamp_setter(stamp):
     return set_stamp_values
 
 
+def _setter(obj, attributes: str):
+    """A SerializedTemplate setter writing one value to each of ``obj``'s ``attributes`` (e.g. 'xyz')."""
+    def set_values(values):
+        for attribute, value in zip(attributes, values, strict=True):
+            setattr(obj, attribute, value)
+    return set_values
+
+
 class ClockWriter:
     def __init__(self):
         self.msg = Clock()
@@ -135,16 +162,10 @@ class ClockWriter:
         return self._template.fill(divmod(ns, NS_PER_S))
 
 
-_CLOCK_LE, _CLOCK_BE = struct.Struct('<iI'), struct.Struct('>iI')
-
-
 def read_clock_ns(raw: bytes):
     """The stamp (ns) of a serialized rosgraph_msgs/Clock (CDR: the time right after the 4-byte encapsulation), or
     None if the bytes are too short to hold one."""
-    if len(raw) < 12:
-        return None
-    sec, nanosec = (_CLOCK_LE if raw[1] & 1 else _CLOCK_BE).unpack_from(raw, 4)
-    return sec * NS_PER_S + nanosec
+    return _serialized_stamp_ns(raw) if len(raw) >= 12 else None
 
 
 class JointStateWriter:
@@ -301,7 +322,6 @@ class JointStateScreen:
         self.all_names = len(joint_names)
         self._little = [struct.pack('<I', len(name) + 1) + name.encode() + b'\0' for name in joint_names]
         self._big = [struct.pack('>I', len(name) + 1) + name.encode() + b'\0' for name in joint_names]
-        self._stamp_le, self._stamp_be = struct.Struct('<iI'), struct.Struct('>iI')
 
     def names_present(self, raw: bytes) -> int:
         """How many of our joints the message names (all of them, at once, for the layout ``read`` knows)."""
@@ -310,9 +330,7 @@ class JointStateScreen:
             return self.all_names  # the state source's frame and names, byte for byte
         return sum(name in raw for name in (self._little if raw[1] & 1 else self._big))
 
-    def stamp_ns(self, raw: bytes) -> int:
-        sec, nanosec = (self._stamp_le if raw[1] & 1 else self._stamp_be).unpack_from(raw, 4)
-        return sec * NS_PER_S + nanosec
+    stamp_ns = staticmethod(_serialized_stamp_ns)
 
     def read(self, raw: bytes):
         """(stamp_ns, q, q') as tuples in ``joint_names`` order straight from the bytes, when the message has the
@@ -354,9 +372,7 @@ def _joint_state_layout(raw: bytes, joint_names, allow_extra_joints: bool = True
     and one velocity per name, else None. CDR aligns each field to its size, counted from the payload (offset 4)."""
     if len(raw) < 16 or not raw[1] & 1:
         return None
-
-    def align(offset, size):
-        return 4 + -(-(offset - 4) // size) * size
+    align = _cdr_align
     try:
         (frame_length,) = struct.unpack_from('<I', raw, 12)
         offset = align(16 + frame_length, 4)
@@ -402,13 +418,8 @@ class ReferenceWriter:
         self.msg.header.frame_id = WORLD_FRAME
         point = self.msg.points[0]
         vectors = (point.transforms[0].translation, point.velocities[0].linear, point.accelerations[0].linear)
-
-        def setter(vector):
-            def set_values(values):
-                vector.x, vector.y = values
-            return set_values
         self._template = SerializedTemplate(self.msg, [('iI', _stamp_setter(self.msg.header.stamp))]
-                                            + [('2d', setter(vector)) for vector in vectors])
+                                            + [('2d', _setter(vector, 'xy')) for vector in vectors])
 
     def fill(self, ns, sample) -> bytes:
         """``sample`` is the 6-tuple (x_d, y_d, x_d', y_d', x_d'', y_d'') of ``Reference.sample_scalars``."""
@@ -429,12 +440,8 @@ class WrenchWriter:
     def __init__(self):
         self.msg = WrenchStamped()
         self.msg.header.frame_id = WORLD_FRAME
-        force = self.msg.wrench.force
-
-        def set_force(values):
-            force.x, force.y = values
         self._template = SerializedTemplate(self.msg, [('iI', _stamp_setter(self.msg.header.stamp)),
-                                                       ('2d', set_force)])
+                                                       ('2d', _setter(self.msg.wrench.force, 'xy'))])
 
     def fill(self, ns, fx, fy) -> bytes:
         return self._template.fill(divmod(ns, NS_PER_S), (fx, fy))
@@ -497,9 +504,7 @@ def read_serialized_command(raw: bytes):
         raise ShapeError(f'{len(raw)} bytes cannot hold a Float64MultiArray')
     order = '<' if raw[1] & 1 else '>'
     word = struct.Struct(order + 'I')
-
-    def align(offset, size):
-        return 4 + -(-(offset - 4) // size) * size
+    align = _cdr_align
     try:
         offset = 4
         (dims,) = word.unpack_from(raw, offset)
@@ -566,19 +571,10 @@ class PoseReferenceWriter:
         self.msg.header.frame_id = frame_id
         point = self.msg.points[0]
         transform = point.transforms[0]
-
-        def vector_setter(vector):
-            def set_values(values):
-                vector.x, vector.y, vector.z = values
-            return set_values
-
-        def set_rotation(values):
-            rotation = transform.rotation
-            rotation.x, rotation.y, rotation.z, rotation.w = values
         self._template = SerializedTemplate(self.msg, [
-            ('iI', _stamp_setter(self.msg.header.stamp)), ('3d', vector_setter(transform.translation)),
-            ('4d', set_rotation), ('3d', vector_setter(point.velocities[0].linear)),
-            ('3d', vector_setter(point.accelerations[0].linear))])
+            ('iI', _stamp_setter(self.msg.header.stamp)), ('3d', _setter(transform.translation, 'xyz')),
+            ('4d', _setter(transform.rotation, 'xyzw')), ('3d', _setter(point.velocities[0].linear, 'xyz')),
+            ('3d', _setter(point.accelerations[0].linear, 'xyz'))])
 
     def fill(self, ns, position, quaternion, velocity, acceleration) -> bytes:
         return self._template.fill(divmod(ns, NS_PER_S), tuple(position), tuple(quaternion), tuple(velocity),
@@ -630,41 +626,28 @@ class ReferenceScreen:
 
     def learn(self, msg, raw: bytes) -> None:
         """Note the layout of ``raw``, whose rclpy reading is ``msg`` (one point with one transform, velocity and
-        acceleration; ShapeError otherwise, and the layout known so far is kept). ``msg`` is left as it was."""
+        acceleration; ShapeError otherwise, and the layout known so far is kept). ``msg`` is left as it was: the
+        numbers are located (SerializedTemplate) in a copy read again from ``raw``."""
         read_pose_reference(msg)  # the shape, or ShapeError
         self._layout = None
         if len(raw) < 4 or not raw[1] & 1:
             return
-        point = msg.points[0]
+        copy = deserialize_message(raw, MultiDOFJointTrajectory)
+        point = copy.points[0]
         transform, velocity, acceleration = point.transforms[0], point.velocities[0], point.accelerations[0]
-        fields = {'stamp': (msg.header.stamp, ('sec', 'nanosec')), 'translation': (transform.translation, 'xyz'),
-                  'rotation': (transform.rotation, 'xyzw'), 'velocity': (velocity.linear, 'xyz'),
-                  'angular_velocity': (velocity.angular, 'xyz'), 'acceleration': (acceleration.linear, 'xyz'),
-                  'angular_acceleration': (acceleration.angular, 'xyz'),
-                  'time_from_start': (point.time_from_start, ('sec', 'nanosec'))}
-        saved = {name: [getattr(obj, attr) for attr in attrs] for name, (obj, attrs) in fields.items()}
-        marked = []
-        for index, (name, fmt, _) in enumerate(self._GROUPS):
-            obj, attrs = fields[name]
-            values = tuple(_sentinel(code, index, position) for position, code in enumerate(_codes(fmt)))
-            for attr, value in zip(attrs, values, strict=True):
-                setattr(obj, attr, value)
-            marked.append((fmt, values))
+        fields = {'stamp': _stamp_setter(copy.header.stamp), 'translation': _setter(transform.translation, 'xyz'),
+                  'rotation': _setter(transform.rotation, 'xyzw'), 'velocity': _setter(velocity.linear, 'xyz'),
+                  'angular_velocity': _setter(velocity.angular, 'xyz'),
+                  'acceleration': _setter(acceleration.linear, 'xyz'),
+                  'angular_acceleration': _setter(acceleration.angular, 'xyz'),
+                  'time_from_start': _stamp_setter(point.time_from_start)}
         try:
-            template = serialize_message(msg)
-        finally:
-            for name, (obj, attrs) in fields.items():
-                for attr, value in zip(attrs, saved[name], strict=True):
-                    setattr(obj, attr, value)
+            template = SerializedTemplate(copy, [(fmt, fields[name]) for name, fmt, _ in self._GROUPS])
+        except ShapeError:
+            return
         if len(template) != len(raw):
             return  # another serializer's padding: no fast path for this sender
-        spans = []
-        for fmt, values in marked:
-            pattern = struct.pack('<' + fmt, *values)
-            offset = template.find(pattern)
-            if offset < 0 or template.find(pattern, offset + 1) >= 0:
-                return
-            spans.append((offset, offset + len(pattern)))
+        spans = template.spans
         constant, start = [], 0
         for begin, end in spans:
             if begin > start:
@@ -688,13 +671,9 @@ class WrenchVectorWriter:
         self.msg = WrenchStamped()
         self.msg.header.frame_id = frame_id
         wrench = self.msg.wrench
-
-        def setter(vector):
-            def set_values(values):
-                vector.x, vector.y, vector.z = values
-            return set_values
         self._template = SerializedTemplate(self.msg, [('iI', _stamp_setter(self.msg.header.stamp)),
-                                                       ('3d', setter(wrench.force)), ('3d', setter(wrench.torque))])
+                                                       ('3d', _setter(wrench.force, 'xyz')),
+                                                       ('3d', _setter(wrench.torque, 'xyz'))])
 
     def fill(self, ns, force, torque=(0.0, 0.0, 0.0)) -> bytes:
         return self._template.fill(divmod(ns, NS_PER_S), tuple(force), tuple(torque))
