@@ -9,7 +9,7 @@ import pytest
 from fc_impedance.analysis.figures import write_figures
 from fc_impedance.analysis.metrics import compute_metrics
 from fc_impedance.analysis.report import CLAIMS, evaluate_claims, format_claims_table, write_report
-from fc_impedance.analysis.timeseries import TimeSeries
+from fc_impedance.core.timeseries import TimeSeries
 
 PNG_SIGNATURE = b'\x89PNG\r\n\x1a\n'
 CASE1_FIGURES = {'fig02_case1_cartesian.png', 'fig03_case1_joints.png', 'fig04_case1_torques.png',

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fc_impedance.analysis.timeseries import TimeSeries
+from fc_impedance.core.timeseries import TimeSeries
 from fc_impedance.core.arm import TwoLinkArm
 from fc_impedance.tools import reproduce
 

@@ -22,7 +22,7 @@ from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.patches import Rectangle  # noqa: E402
 from matplotlib.ticker import FuncFormatter, LogLocator, NullLocator  # noqa: E402
 
-from fc_impedance.analysis.timeseries import TimeSeries  # noqa: E402
+from fc_impedance.core.timeseries import TimeSeries  # noqa: E402
 
 HOGAN = 'case1_hogan'
 FORCE_CANCEL = 'case1_force_cancel'

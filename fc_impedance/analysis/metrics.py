@@ -7,7 +7,7 @@ max_abs_torque_nm (per joint) and, for adaptive runs, max_abs_weight.
 
 import numpy as np
 
-from fc_impedance.analysis.timeseries import TimeSeries
+from fc_impedance.core.timeseries import TimeSeries
 
 #: Free-space RMS error is taken after this time, past the start-up transient (design.md § 3).
 FREE_SPACE_AFTER_S = 0.2

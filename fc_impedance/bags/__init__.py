@@ -3,7 +3,7 @@
 - ``fc_impedance.bags.writer``: :class:`~fc_impedance.bags.writer.BagWriter`, a thin wrapper around rosbags' rosbag2
   writer that stores each topic's type, Jazzy-style message definition, type hash and offered QoS.
 - ``fc_impedance.bags.reader``: reads a bag back with rosbags' reader (the independent code path) into per-topic
-  arrays, and builds the :class:`~fc_impedance.analysis.timeseries.TimeSeries` of a run of the graph.
+  arrays, and builds the :class:`~fc_impedance.core.timeseries.TimeSeries` of a run of the graph.
 - ``fc_impedance.bags.recover``: ``python -m fc_impedance.bags.recover BAG_DIR`` rebuilds a complete bag from one
   whose recorder was killed (no MCAP summary, no metadata.yaml).
 

@@ -20,7 +20,7 @@ import numpy as np
 from rosbags.highlevel import AnyReader, AnyReaderError
 from rosbags.rosbag2 import ReaderError
 
-from fc_impedance.analysis.timeseries import TimeSeries
+from fc_impedance.core.timeseries import TimeSeries
 from fc_impedance.bags import BagError
 from fc_impedance.core.arm import TwoLinkArm
 

@@ -6,8 +6,11 @@ Cartesian space, eq. (8):  D_x x'' + C_x x' + g_x = J^-T tau - F_ext,
 
 The arm moves in the vertical plane with gravity along -y. Angles: q1 from the +x axis, q2 relative to link 1.
 
-Two interfaces: numpy methods (``mass_matrix``, ``jacobian``, …) for analysis and tests, and ``*_scalars`` methods
-that take and return plain floats for the 1 kHz loop, where 2×2 numpy arrays cost about 20× more (design.md § 4).
+``TwoLinkArm`` is a robot model like the URDF one (``fc_impedance.core.robot.RobotModel``): the same
+``control_terms``, ``state``, ``gravity_torque`` and ``tool_pose`` over arrays, the tool moving in the x-y plane of
+``base_frame`` (z = 0, turned about z by q1 + q2), so that every law, estimator and loop takes either. It also has
+``*_scalars`` methods over plain floats, the fast path its closed-form laws (``fc_impedance.core.laws``) run on: a
+2×2 numpy array costs about 20× the float arithmetic it holds, which is most of a control period's budget in Python.
 """
 
 import math
@@ -16,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from fc_impedance.core.errors import ConfigurationError, SingularConfigurationError
+from fc_impedance.core.model import RobotState
 from fc_impedance.core.validation import as_vector
 
 #: Below this |det J| (m²) the Cartesian model is treated as singular (q2 within about 1e-6 rad of 0 or π for the
@@ -51,8 +55,21 @@ class ArmParameters:
 class TwoLinkArm:
     """Model of the arm. Simulator and controller each hold their own instance; they may differ."""
 
-    def __init__(self, parameters: ArmParameters = ArmParameters()):
+    #: What the URDF of the paper's arm calls its frames (``urdf/two_link_arm.urdf``).
+    base_frame = 'base_link'
+    tool_frame = 'tool0'
+    dof = 2
+    #: No joint of the planar arm is held by the model (the URDF model's locked, uncommanded joints).
+    locked_positions = {}
+
+    def __init__(self, parameters: ArmParameters = ArmParameters(), joint_names=('joint1', 'joint2')):
         self.parameters = parameters
+        joint_names = tuple(str(name) for name in joint_names)
+        if len(joint_names) != 2 or len(set(joint_names)) != 2 or not all(joint_names):
+            raise ConfigurationError(f'the two-link arm needs two distinct joint names, got {list(joint_names)}')
+        self.joint_names = joint_names
+        #: No limits of its own (the URDF model reads them from the URDF).
+        self.effort_limits = np.full(2, math.inf)
         m1, m2 = parameters.link_masses
         l1, l2 = parameters.link_lengths
         lc1, lc2 = parameters.com_distances
@@ -199,6 +216,63 @@ class TwoLinkArm:
         q2 = math.acos(cos_q2) * (1.0 if elbow_up else -1.0)
         q1 = math.atan2(y, x) - math.atan2(l2 * math.sin(q2), l1 + l2 * math.cos(q2))
         return np.array([q1, q2])
+
+
+    # ---- the robot-model interface (as fc_impedance.core.robot.RobotModel) -------------------------------------
+    def control_terms(self, q, dq):
+        """(position (3), rotation (3×3), J (6 × 2), J' q' (6), D^-1, C q' + g) at (q, q'): what the task-space laws
+        and the wrench estimator take from any model. The tool moves in the base frame's x-y plane."""
+        q1, q2 = float(q[0]), float(q[1])
+        dq1, dq2 = float(dq[0]), float(dq[1])
+        x, y, j11, j12, j21, j22, jdq_x, jdq_y = self.kinematics_scalars(q1, q2, dq1, dq2)
+        d11, d12, d22, cdq1, cdq2, g1, g2 = self.dynamics_scalars(q1, q2, dq1, dq2)
+        det = d11 * d22 - d12 * d12
+        mass_inverse = np.array([[d22 / det, -d12 / det], [-d12 / det, d11 / det]])
+        return (np.array([x, y, 0.0]), _rotation_z(q1 + q2),
+                np.array([[j11, j12], [j21, j22], [0.0, 0.0], [0.0, 0.0], [0.0, 0.0], [1.0, 1.0]]),
+                np.array([jdq_x, jdq_y, 0.0, 0.0, 0.0, 0.0]), mass_inverse, np.array([cdq1 + g1, cdq2 + g2]))
+
+    def state(self, q, dq, dynamics: bool = True):
+        """The tool frame's kinematics (and with ``dynamics`` D and C q' + g) as a RobotState."""
+        q_arr, dq_arr = as_vector(q, 2, 'q'), as_vector(dq, 2, 'dq')
+        position, rotation, jacobian, jdq, _, nonlinear = self.control_terms(q_arr, dq_arr)
+        if not dynamics:
+            return RobotState(position, rotation, jacobian, jdq)
+        return RobotState(position, rotation, jacobian, jdq, self.mass_matrix(q_arr), nonlinear)
+
+    def gravity_torque(self, q) -> np.ndarray:
+        """g(q) (N m): the torque that holds the arm still against gravity."""
+        return self.gravity_vector(q)
+
+    def tool_pose(self, q):
+        """(position (3), rotation) of the tool in the base frame."""
+        q1, q2 = as_vector(q, 2, 'q')
+        x, y = self.kinematics_scalars(q1, q2, 0.0, 0.0)[:2]
+        return np.array([x, y, 0.0]), _rotation_z(q1 + q2)
+
+    def tool_positions(self, q_rows) -> np.ndarray:
+        """The tool origin (N × 3, base frame) at each row of joint positions (plain-float kinematics, the same
+        numbers as in the loop)."""
+        kinematics = self.kinematics_scalars
+        return np.array([(*kinematics(float(q1), float(q2), 0.0, 0.0)[:2], 0.0) for q1, q2 in q_rows])
+
+    def contact_mass_bound(self, samples: int = 36) -> float:
+        """Smallest apparent mass along x over the workspace (q2 away from the singularities): the controller knows
+        neither the wall nor the reference, so its sampled-stability check assumes the stiffest contact it can meet.
+        1 / (n^T J D^-1 J^T n) on a samples × samples grid, evaluated over arrays at once."""
+        q1, q2 = np.meshgrid(np.linspace(-math.pi, math.pi, samples, endpoint=False),
+                             np.linspace(0.05, math.pi - 0.05, samples), indexing='ij')
+        s1, s12, c2 = np.sin(q1), np.sin(q1 + q2), np.cos(q2)
+        jx1, jx2 = -self.l1 * s1 - self.l2 * s12, -self.l2 * s12   # first row of J
+        d11, d12, d22 = self._d11_const + self._d11_cos * c2, self._d12_const + self._coupling * c2, self._d22
+        det = d11 * d22 - d12 * d12
+        mobility = (d22 * jx1 * jx1 - 2.0 * d12 * jx1 * jx2 + d11 * jx2 * jx2) / det  # n^T J D^-1 J^T n
+        return float(1.0 / mobility.max())
+
+
+def _rotation_z(angle: float) -> np.ndarray:
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
 def check_not_singular(det_jacobian: float, q) -> None:

@@ -11,9 +11,15 @@ Jacobian solve instead of forming D_x and C_x (J^T D_x = D J^-1, J^T C_x x' = C 
 
 test/test_laws.py checks this form against the literal eqs. (10)/(12) built from ``TwoLinkArm.cartesian_dynamics``.
 
-Interface: ``torque(...)`` evaluates the law at one sample (numpy in, numpy out); ``torque_scalars(...)`` is the
-same on plain floats for the 1 kHz loop; ``advance(dt)`` integrates the law's own state (the adaptive weights) over
-one control period from the sample last evaluated. Stateless laws do nothing in ``advance``.
+These are the paper's arm's own implementation of the task-space laws of ``fc_impedance.core.task_laws`` (task
+``planar_xy``, where J is square and the task-space inertia is the paper's D_x): the same interface, so the
+controller and every loop take either, and ``build_law`` picks this one for a ``TwoLinkArm``. They compute on plain
+floats, which for a 2×2 model is about 20× cheaper than numpy and keeps the paper's numbers exactly.
+
+Interface (as the task-space laws): ``torque(t, q, dq, reference, wrench)`` evaluates the law at one sample (q, q' and
+the reference's vectors as sequences of floats; the first two components of the reference and of the wrench are the
+plane's); ``advance(dt)`` integrates the law's own state (the adaptive weights) over one control period from the
+sample last evaluated; ``reset()`` starts an episode over. ``torque_scalars(...)`` is the same on plain floats.
 """
 
 import math
@@ -25,8 +31,7 @@ from scipy.linalg import solve_continuous_lyapunov
 from fc_impedance.core.arm import TwoLinkArm, check_not_singular
 from fc_impedance.core.errors import ConfigurationError, ShapeError, UnknownModeError
 from fc_impedance.core.impedance import TargetImpedance
-from fc_impedance.core.reference import ReferenceSample
-from fc_impedance.core.validation import as_matrix, as_vector, positive_float
+from fc_impedance.core.validation import as_matrix, positive_float
 
 MODES = ('hogan', 'force_cancel', 'adaptive')
 
@@ -53,15 +58,44 @@ class ControlLaw:
 
     mode = ''
     needs_wrench = False
+    uses_dynamics = True
+    #: J is square: no null space, no posture.
+    redundant = False
 
     def __init__(self, arm: TwoLinkArm, impedance: TargetImpedance,
-                 singularity: SingularityDamping | None = SingularityDamping()):
-        self.arm = arm
+                 singularity: SingularityDamping | None = SingularityDamping(), task=None):
+        from fc_impedance.core.task_space import TaskSpace
+        task = TaskSpace('planar_xy') if task is None else task
+        if task.name != 'planar_xy':
+            raise ConfigurationError(f"the paper's two-link arm moves in its plane: task planar_xy, got {task.name!r}")
+        if impedance.dimension != 2:
+            raise ConfigurationError(f'the target impedance of the planar task has 2 coordinates, got '
+                                     f'{impedance.dimension}: give M, B and K 2 values')
+        self.arm = self.robot = arm
+        self.task = task
         self.impedance = impedance
         self.singularity = singularity
         #: True when the last evaluation used the damped inverse (reported in the controller's status).
         self.near_singularity = False
         self._set_impedance_scalars(impedance)
+
+    def require_regular(self, q, what: str) -> None:
+        """Refuse a configuration ``what`` (a scenario's start) at or near a singularity of the arm: |det J| below
+        the singularity threshold (SingularConfigurationError with the numbers)."""
+        from fc_impedance.core.errors import SingularConfigurationError
+        q1, q2 = (float(v) for v in q)
+        _, _, j11, j12, j21, j22, _, _ = self.arm.kinematics_scalars(q1, q2, 0.0, 0.0)
+        det = abs(j11 * j22 - j12 * j21)
+        threshold = (self.singularity or SingularityDamping()).threshold
+        if det >= threshold:
+            return
+        kind = 'singular' if det < 1e-12 else 'near-singular'
+        raise SingularConfigurationError(f'task planar_xy is {kind} at {what}, q = {[round(q1, 4), round(q2, 4)]}: '
+                                         f'|det J| = {det:.3g}, below singularity.threshold {threshold:g}: choose a '
+                                         'configuration away from it')
+
+    def reset(self) -> None:
+        """A new episode (stateless laws: nothing to forget)."""
 
     def _solve_jacobian(self, j11, j12, j21, j22, det, rx, ry, q):
         """J^-1 [rx, ry], or the damped least-squares solution near a singularity (strict: raise there)."""
@@ -91,20 +125,28 @@ class ControlLaw:
         self.impedance = impedance
         self._set_impedance_scalars(impedance)
 
-    def torque(self, t: float, q, dq, reference: ReferenceSample, wrench=None) -> np.ndarray:
-        """Joint torques (N m) at time t for state (q, q'), reference sample and measured wrench [Fx, Fy] (N)."""
-        q1, q2 = as_vector(q, 2, 'q')
-        dq1, dq2 = as_vector(dq, 2, 'dq')
-        ref = (*as_vector(reference.position, 2, 'reference position'),
-               *as_vector(reference.velocity, 2, 'reference velocity'),
-               *as_vector(reference.acceleration, 2, 'reference acceleration'))
+    def torque(self, t: float, q, dq, reference, wrench=None) -> np.ndarray:
+        """Joint torques (N m) at time t for state (q, q'), a reference sample (``PoseSample`` or anything with
+        ``position``, ``velocity``, ``acceleration`` of at least the plane's two components) and the measured wrench
+        (force of the arm on the environment, base frame; its first two components are the plane's)."""
+        try:
+            q1, q2 = q
+            dq1, dq2 = dq
+        except (TypeError, ValueError):
+            raise ShapeError(f'q and dq need 2 values each, got {q!r} and {dq!r}') from None
+        vectors = getattr(reference, 'vectors', None)
+        position, velocity, acceleration = vectors if vectors is not None else (
+            reference.position, reference.velocity, reference.acceleration)
+        ref = (position[0], position[1], velocity[0], velocity[1], acceleration[0], acceleration[1])
         if wrench is None:
             if self.needs_wrench:
                 raise ShapeError(f'the {self.mode} law needs the measured contact wrench [Fx, Fy]; got None')
             fx = fy = 0.0
         else:
-            fx, fy = as_vector(wrench, 2, 'wrench')
-        return np.array(self.torque_scalars(float(t), q1, q2, dq1, dq2, ref, fx, fy))
+            if len(wrench) < 2:
+                raise ShapeError(f'the wrench needs at least the plane\'s [Fx, Fy], got {list(wrench)}')
+            fx, fy = wrench[0], wrench[1]
+        return np.array(self.torque_scalars(t, q1, q2, dq1, dq2, ref, fx, fy))
 
     def torque_scalars(self, t, q1, q2, dq1, dq2, ref, fx, fy):
         """(tau1, tau2) from floats; ``ref`` is the 6-tuple of ``Reference.sample_scalars``."""
@@ -234,9 +276,11 @@ class AdaptiveLaw(ControlLaw):
 
     mode = 'adaptive'
     needs_wrench = False
+    uses_dynamics = False
 
     def __init__(self, arm: TwoLinkArm, impedance: TargetImpedance, basis: FourierBasis, gamma: float,
-                 lyapunov_q, initial_weights, robustness: AdaptiveRobustness = AdaptiveRobustness()):
+                 lyapunov_q, initial_weights, robustness: AdaptiveRobustness = AdaptiveRobustness(),
+                 singularity: SingularityDamping | None = SingularityDamping(), task=None):
         self.basis = basis
         self.robustness = robustness
         self.gamma = positive_float(gamma, 'adaptive gamma')
@@ -245,7 +289,8 @@ class AdaptiveLaw(ControlLaw):
             raise ConfigurationError(f'adaptive Q must be symmetric positive definite, got {q_matrix.tolist()}')
         self.lyapunov_q = q_matrix
         self.initial_weights = as_matrix(initial_weights, basis.terms, 2, 'adaptive initial weights')
-        super().__init__(arm, impedance)
+        super().__init__(arm, impedance, singularity, task)
+        self._threshold = (singularity or SingularityDamping()).threshold
         self.reset()
 
     def _set_impedance_scalars(self, impedance):
@@ -284,6 +329,7 @@ class AdaptiveLaw(ControlLaw):
     def torque_scalars(self, t, q1, q2, dq1, dq2, ref, fx, fy):
         xd, yd, vxd, vyd, axd, ayd = ref
         x, y, j11, j12, j21, j22, _, _ = self.arm.kinematics_scalars(q1, q2, dq1, dq2)
+        self.near_singularity = abs(j11 * j22 - j12 * j21) < self._threshold  # J^T only: reported, no spike
         ex, ey = x - xd, y - yd
         evx, evy = j11 * dq1 + j12 * dq2 - vxd, j21 * dq1 + j22 * dq2 - vyd
         z = self.basis.evaluate_list(t)

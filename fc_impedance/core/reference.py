@@ -79,8 +79,43 @@ def make_reference(kind: str, **parameters) -> Reference:
 
 
 # ---- 3-D references for any arm (task spaces of fc_impedance.core.task_space) -----------------------------------
+#: The orientation most references hold (the paper's arm's tool turns freely in its plane: planar_xy ignores it).
+IDENTITY_ROTATION = np.eye(3)
+IDENTITY_ROTATION.setflags(write=False)
+
+
+class PoseSample:
+    """Desired tool position (3), velocity (3), acceleration (3) in the base frame, and the orientation (3×3) held.
+
+    Built from the floats a message or a path gives (``vectors``), the arrays made only when a law asks for them:
+    the paper's closed-form laws read the floats, and three small arrays per step would cost them a few per cent."""
+
+    __slots__ = ('vectors', 'rotation', '_arrays')
+
+    def __init__(self, position, velocity, acceleration, rotation=None):
+        self.vectors = (position, velocity, acceleration)
+        self.rotation = IDENTITY_ROTATION if rotation is None else rotation
+        self._arrays = None
+
+    def _array(self, index: int) -> np.ndarray:
+        if self._arrays is None:
+            self._arrays = tuple(np.asarray(vector, dtype=float) for vector in self.vectors)
+        return self._arrays[index]
+
+    @property
+    def position(self) -> np.ndarray:
+        return self._array(0)
+
+    @property
+    def velocity(self) -> np.ndarray:
+        return self._array(1)
+
+    @property
+    def acceleration(self) -> np.ndarray:
+        return self._array(2)
+
+
 def _pose_sample(position, velocity, acceleration, rotation):
-    from fc_impedance.core.task_space import PoseSample  # task_space imports Pinocchio; the 2-D path needs none
     return PoseSample(position, velocity, acceleration, rotation)
 
 
@@ -99,6 +134,23 @@ class PoseReference:
         """(position, velocity, acceleration) at time t as tuples of floats, equal to ``sample_pose``'s arrays bit for
         bit: the trajectory node's per-tick path, without an array or a PoseSample per sample."""
         return self.path.tuples(float(t))
+
+    @property
+    def quaternion(self) -> tuple:
+        """The held orientation as a unit quaternion (x, y, z, w), as a reference message carries it."""
+        if getattr(self, '_quaternion', None) is None:
+            if np.array_equal(self.rotation, IDENTITY_ROTATION):
+                self._quaternion = (0.0, 0.0, 0.0, 1.0)
+            else:
+                import pinocchio as pin
+                self._quaternion = tuple(pin.Quaternion(self.rotation).coeffs().tolist())
+        return self._quaternion
+
+    def sample_message(self, t: float):
+        """(position, quaternion, velocity, acceleration) at time t as tuples of floats: what the trajectory node
+        publishes and the offline runner hands the controller, so that both take the same path."""
+        position, velocity, acceleration = self.path.tuples(float(t))
+        return position, self.quaternion, velocity, acceleration
 
 
 class CirclePath3D:

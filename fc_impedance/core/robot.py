@@ -13,36 +13,21 @@ Movable joints the controller does not command (the Panda's fingers) are locked 
 (no moving joint above it): task coordinates are expressed in it, and gravity (along the root's -z, as in ROS) is
 rotated into it — the paper's ``two_link_arm.urdf`` turns base_link so that gravity is along its -y.
 
-The paper's closed-form 2-link arm (``fc_impedance.core.arm.TwoLinkArm``) stays as the reference and fast path;
-test/test_robot.py checks that this model equals it to 1e-10 on ``urdf/two_link_arm.urdf``.
+It implements the model interface of ``fc_impedance.core.model``, as the paper's closed-form arm
+(``fc_impedance.core.arm.TwoLinkArm``) does; test/test_robot.py checks that this model equals that one to 1e-10 on
+``urdf/two_link_arm.urdf``.
 """
 
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 
 from fc_impedance.core.errors import ConfigurationError, ShapeError
+from fc_impedance.core.model import RobotState
 
 #: Joint types that Pinocchio reads as one degree of freedom (revolute, prismatic; continuous becomes RUBZ etc.).
 _ONE_DOF = 1
-
-
-@dataclass(frozen=True, eq=False)
-class RobotState:
-    """Everything the laws need at one sample; arrays are owned by the state (no aliasing with the model)."""
-
-    #: Tool frame origin (m) and orientation (3×3) in the base frame.
-    position: np.ndarray
-    rotation: np.ndarray
-    #: 6 × n: rows 0–2 linear velocity of the tool origin, rows 3–5 angular velocity, base-frame axes.
-    jacobian: np.ndarray
-    #: J'(q, q') q' (6): classical acceleration of the tool origin at q'' = 0 (linear), angular part.
-    jacobian_dot_velocity: np.ndarray
-    #: D(q) (n × n), C(q, q') q' + g(q) (n); None when only kinematics were asked for.
-    mass_matrix: np.ndarray | None = None
-    nonlinear_effects: np.ndarray | None = None
 
 
 class RobotModel:
@@ -233,6 +218,15 @@ class RobotModel:
         pin.framesForwardKinematics(self.model, self.data, self._tree(self._check(q, 'q')))
         tool = self.data.oMf[self._tool_id]
         return self._world_to_base @ (tool.translation - self._base_origin), self._world_to_base @ tool.rotation
+
+    def contact_mass_bound(self):
+        """None: no bound on the apparent mass over the workspace is known for a general arm (the controller's
+        sampled-stability check then takes the target inertia)."""
+        return None
+
+    def tool_positions(self, q_rows) -> np.ndarray:
+        """The tool origin (N × 3, base frame) at each row of joint positions."""
+        return np.array([self.tool_pose(q)[0] for q in np.asarray(q_rows, dtype=float)])
 
     def base_to_world(self):
         """(R, p) of the base frame in the URDF's root frame (constant)."""

@@ -10,28 +10,16 @@ A reference sample (``PoseSample``) always carries a 3-D position, velocity and 
 held still (R_d; zero angular velocity and acceleration); a task takes the rows it uses.
 """
 
-from dataclasses import dataclass, field
-
 import numpy as np
-import pinocchio as pin
 
 from fc_impedance.core.errors import ConfigurationError
+from fc_impedance.core.reference import PoseSample  # noqa: F401 (the task's reference sample, defined with the paths)
 
 #: Rows of the 6-row Jacobian (linear, then angular) each task uses.
 TASK_ROWS = {'planar_xy': (0, 1), 'position': (0, 1, 2), 'pose': (0, 1, 2, 3, 4, 5)}
 TASKS = tuple(TASK_ROWS)
 #: Names of the task coordinates (also the names of the adaptive weight columns).
 AXIS_NAMES = ('x', 'y', 'z', 'rx', 'ry', 'rz')
-
-
-@dataclass(frozen=True, eq=False)
-class PoseSample:
-    """Desired tool position (3), velocity (3), acceleration (3) in the base frame, and orientation (3×3) held."""
-
-    position: np.ndarray
-    velocity: np.ndarray
-    acceleration: np.ndarray
-    rotation: np.ndarray = field(default_factory=lambda: np.eye(3))
 
 
 class TaskSpace:
@@ -46,6 +34,9 @@ class TaskSpace:
         self.axes = AXIS_NAMES[:self.dimension]
         self._linear = min(self.dimension, 3)
         self.has_orientation = self.dimension == 6
+        if self.has_orientation:  # the orientation error's log map; the translation tasks need no Pinocchio
+            import pinocchio
+            self._log3 = pinocchio.log3
 
     def desired(self, reference: PoseSample):
         """(x_d', x_d'') in task coordinates (the orientation is held: zero rate and acceleration)."""
@@ -61,7 +52,7 @@ class TaskSpace:
         velocity_desired, _ = self.desired(reference)
         if not self.has_orientation:
             return position[:k] - reference.position[:k], task_velocity - velocity_desired
-        orientation_error = pin.log3(rotation @ reference.rotation.T)
+        orientation_error = self._log3(rotation @ reference.rotation.T)
         error = np.concatenate([position - reference.position, orientation_error])
         return error, task_velocity - velocity_desired
 
@@ -73,7 +64,7 @@ class TaskSpace:
                     reference.acceleration[:k])
         error = np.empty(6)
         error[:3] = position - reference.position
-        error[3:] = pin.log3(rotation @ reference.rotation.T)
+        error[3:] = self._log3(rotation @ reference.rotation.T)
         rate = task_velocity.copy()
         rate[:3] -= reference.velocity
         acceleration = np.zeros(6)
@@ -85,7 +76,7 @@ class TaskSpace:
         if not self.has_orientation:
             return np.asarray(position)[:self._linear]
         held = np.eye(3) if reference_rotation is None else reference_rotation
-        return np.concatenate([position, pin.log3(rotation @ held.T)])
+        return np.concatenate([position, self._log3(rotation @ held.T)])
 
     def wrench_rows(self, wrench) -> np.ndarray:
         """The task components of a base-frame wrench [Fx, Fy, Fz, Tx, Ty, Tz] at the tool origin."""
@@ -97,4 +88,7 @@ def rotation_from_rpy(rpy) -> np.ndarray:
     values = np.asarray(rpy, dtype=float)
     if values.shape != (3,) or not np.all(np.isfinite(values)):
         raise ConfigurationError(f'an orientation as roll, pitch, yaw needs 3 finite values, got {values.tolist()}')
-    return pin.rpy.rpyToMatrix(*values)
+    if not values.any():
+        return np.eye(3)
+    import pinocchio
+    return pinocchio.rpy.rpyToMatrix(*values)

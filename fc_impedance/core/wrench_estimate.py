@@ -7,7 +7,7 @@ so
 a is the acceleration the target impedance asks for (the law commands it), x'' the one the arm has; the force is
 the arm's Cartesian inertia D_x times the acceleration deficit. Under Hogan's law (10) the arm obeys eq. (9),
 M (x'' - x_d'') + B e' + K e = -F_ext, so F_ext = M (a - x''). ``mode`` picks the form: 'force_cancel' and
-'adaptive' use eq. (13) with the D_x of ``arm`` (the controller's model), 'hogan' uses eq. (9).
+'adaptive' use eq. (13) with the D_x of the controller's model, 'hogan' uses eq. (9).
 In adaptive mode eq. (13) holds only as far as the Fourier estimate h^ has converged to h (eq. 15 -> 13), and the
 estimate carries the approximation error h^ - h as a force: in the paper's Case 2 that is up to 180 N in free space
 and a median error of about 45 % in contact (test_wrench_estimate.py). ``closed_loop_known`` is False there: do not
@@ -34,7 +34,7 @@ Lag: the raw estimate is the mean over the last period (T/2 old); the filter add
 for slowly varying forces, so the estimate lags the force by ``lag_s`` = T/2 + T / (exp(T / tau) - 1) ~ tau
 (3.2 ms at the default 50 Hz). The error it causes is about lag_s * dF/dt.
 
-Use: call ``update`` (numpy) or ``update_scalars`` (floats, the 1 kHz path) once per control step, with the same
+Use: call ``update`` once per control step, with the same
 state and reference sample the law used for that step's command. A sample with the same t as the previous one
 changes nothing and returns the current estimate. The first sample after construction or ``reset``, a time that
 goes back, or a gap of more than MAX_GAP_PERIODS periods (re)starts the difference quotient: that sample returns
@@ -46,12 +46,10 @@ import math
 import numpy as np
 from scipy.linalg import lapack
 
-from fc_impedance.core.arm import TwoLinkArm, check_not_singular
 from fc_impedance.core.errors import ConfigurationError, SingularConfigurationError
 from fc_impedance.core.impedance import TargetImpedance
 from fc_impedance.core.laws import check_mode
-from fc_impedance.core.reference import ReferenceSample
-from fc_impedance.core.validation import as_vector, positive_float
+from fc_impedance.core.validation import positive_float
 
 #: Default cutoff (Hz) of the first-order filter on the estimate: 3.2 ms of lag; noise on x' is amplified by
 #: about D_x / T before it, so a real sensor stack may want less.
@@ -102,112 +100,14 @@ class _FilteredEstimate:
         return 1.0 if self._tau == 0.0 else -math.expm1(-dt / self._tau)
 
 
-class ContactWrenchEstimator(_FilteredEstimate):
-    """F_ext = [Fx, Fy] (N, the force of the arm on the environment) from (q, q') and the reference, no sensor.
-
-    ``impedance``: the controller's TargetImpedance; ``arm``: the controller's TwoLinkArm model (its D_x is the one
-    in eq. 13); ``period``: control period T (s); ``cutoff_hz``: filter cutoff, None for no filter (lag T/2);
-    ``mode``: the law the controller runs (see the module docstring).
-    """
-
-    def __init__(self, impedance: TargetImpedance, arm: TwoLinkArm, period: float,
-                 cutoff_hz: float | None = DEFAULT_CUTOFF_HZ, mode: str = 'force_cancel'):
-        self.arm = arm
-        super().__init__(period, cutoff_hz, mode)
-        self.set_impedance(impedance)
-        self.reset()
-
-    # ---- configuration ------------------------------------------------------------------------------------------
-    def set_impedance(self, impedance: TargetImpedance) -> None:
-        """Use new gains from the next sample on (as ``ControlLaw.set_impedance``)."""
-        self.impedance = impedance
-        (self._mib11, self._mib12), (self._mib21, self._mib22) = impedance.inertia_inv_damping.tolist()
-        (self._mik11, self._mik12), (self._mik21, self._mik22) = impedance.inertia_inv_stiffness.tolist()
-        (self._m11, self._m12), (self._m21, self._m22) = impedance.inertia.tolist()
-
-    def reset(self) -> None:
-        """Forget the previous sample and the filter state; the estimate is (0, 0) until two samples are in."""
-        self._previous = None  # (t, vx, vy, ax, ay, w11, w12, w21, w22) of the last sample
-        self._fx = self._fy = 0.0
-        self._filtered = False
-
-    @property
-    def estimate(self) -> np.ndarray:
-        """The last estimate [Fx, Fy] (N)."""
-        return np.array([self._fx, self._fy])
-
-    # ---- update ---------------------------------------------------------------------------------------------------
-    def update(self, t: float, q, dq, reference: ReferenceSample) -> np.ndarray:
-        """Estimate [Fx, Fy] (N) at sample time t (s) from joint positions q, velocities q' and the reference."""
-        q1, q2 = as_vector(q, 2, 'q')
-        dq1, dq2 = as_vector(dq, 2, 'dq')
-        ref = (*as_vector(reference.position, 2, 'reference position'),
-               *as_vector(reference.velocity, 2, 'reference velocity'),
-               *as_vector(reference.acceleration, 2, 'reference acceleration'))
-        return np.array(self.update_scalars(float(t), float(q1), float(q2), float(dq1), float(dq2), ref))
-
-    def update_scalars(self, t, q1, q2, dq1, dq2, ref):
-        """(Fx, Fy) from floats; ``ref`` is the 6-tuple of ``Reference.sample_scalars``."""
-        xd, yd, vxd, vyd, axd, ayd = ref
-        x, y, j11, j12, j21, j22, _, _ = self.arm.kinematics_scalars(q1, q2, dq1, dq2)
-        vx, vy = j11 * dq1 + j12 * dq2, j21 * dq1 + j22 * dq2
-        ex, ey, evx, evy = x - xd, y - yd, vx - vxd, vy - vyd
-        # The acceleration the target impedance asks for: a = x_d'' - M^-1 (B e' + K e).
-        ax = axd - (self._mib11 * evx + self._mib12 * evy) - (self._mik11 * ex + self._mik12 * ey)
-        ay = ayd - (self._mib21 * evx + self._mib22 * evy) - (self._mik21 * ex + self._mik22 * ey)
-        if self._eq13:
-            w11, w12, w21, w22 = self._cartesian_inertia(q1, q2, j11, j12, j21, j22)
-        else:
-            w11, w12, w21, w22 = self._m11, self._m12, self._m21, self._m22
-        previous = self._previous
-        if previous is not None and t == previous[0]:
-            return self._fx, self._fy  # the same sample again (a repeated state): nothing new
-        self._previous = (t, vx, vy, ax, ay, w11, w12, w21, w22)
-        if previous is None:
-            return self._fx, self._fy
-        t0, vx0, vy0, ax0, ay0, u11, u12, u21, u22 = previous
-        dt = t - t0
-        if not 0.0 < dt <= MAX_GAP_PERIODS * self.period:
-            self._filtered = False  # time jumped back or a gap: restart the difference quotient from this sample
-            return self._fx, self._fy
-        # Mean force over [t0, t]: the weight and commanded acceleration of t0, the mean measured acceleration.
-        deficit_x = ax0 - (vx - vx0) / dt
-        deficit_y = ay0 - (vy - vy0) / dt
-        raw_x = u11 * deficit_x + u12 * deficit_y
-        raw_y = u21 * deficit_x + u22 * deficit_y
-        if not self._filtered:
-            self._fx, self._fy = raw_x, raw_y
-            self._filtered = True
-        else:
-            alpha = self._alpha_nominal if abs(dt - self.period) <= 1e-9 * self.period else self._alpha(dt)
-            self._fx += alpha * (raw_x - self._fx)
-            self._fy += alpha * (raw_y - self._fy)
-        return self._fx, self._fy
-
-    def _cartesian_inertia(self, q1, q2, j11, j12, j21, j22):
-        """D_x = J^-T D J^-1 as (D11, D12, D21, D22) floats."""
-        det = j11 * j22 - j12 * j21
-        check_not_singular(det, (q1, q2))
-        d11, d12, d22 = self.arm.dynamics_scalars(q1, q2, 0.0, 0.0)[:3]
-        inv = 1.0 / det
-        # P = D J^-1, J^-1 = [[j22, -j12], [-j21, j11]] / det
-        p11, p12 = (d11 * j22 - d12 * j21) * inv, (d12 * j11 - d11 * j12) * inv
-        p21, p22 = (d12 * j22 - d22 * j21) * inv, (d22 * j11 - d12 * j12) * inv
-        # D_x = J^-T P, J^-T = [[j22, -j21], [-j12, j11]] / det
-        w11 = (j22 * p11 - j21 * p21) * inv
-        w12 = (j22 * p12 - j21 * p22) * inv
-        w22 = (j11 * p22 - j12 * p12) * inv
-        return w11, w12, w12, w22
-
-
-class TaskWrenchEstimator(_FilteredEstimate):
-    """The same estimate for any arm and task space (docs/task_space.md): eq. (13) with the task-space inertia
-    Λ = (J D^-1 J^T)^-1 of the controller's RobotModel (for a redundant arm the dynamically consistent null-space
-    projection leaves the task loop as eq. 13 says), eq. (9) with M for 'hogan'. The result is the task's rows of the
-    wrench the arm exerts, base frame: [Fx, Fy] (planar_xy), [Fx, Fy, Fz] (position), [Fx, Fy, Fz, Tx, Ty, Tz]
-    (pose; the moment about the tool origin). Sampling, pairing and filter as ContactWrenchEstimator (module
-    docstring); x'' is the difference quotient of the task velocity J q' (the angular velocity for the orientation
-    rows, whose error rate the laws take it to be)."""
+class WrenchEstimator(_FilteredEstimate):
+    """The estimate for any model and task space (docs/task_space.md): eq. (13) with the task-space inertia
+    Λ = (J D^-1 J^T)^-1 of the controller's model (the paper's D_x for its arm; for a redundant arm the dynamically
+    consistent null-space projection leaves the task loop as eq. 13 says), eq. (9) with M for 'hogan'. The result is
+    the task's rows of the wrench the arm exerts, base frame: [Fx, Fy] (planar_xy), [Fx, Fy, Fz] (position),
+    [Fx, Fy, Fz, Tx, Ty, Tz] (pose; the moment about the tool origin). Sampling, pairing and filter: the module
+    docstring; x'' is the difference quotient of the task velocity J q' (the angular velocity for the orientation
+    rows, whose error rate the laws take it to be). ``robot``: any model of fc_impedance.core.model."""
 
     def __init__(self, robot, task, impedance: TargetImpedance, period: float,
                  cutoff_hz: float | None = DEFAULT_CUTOFF_HZ, mode: str = 'force_cancel'):

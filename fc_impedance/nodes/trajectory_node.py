@@ -26,20 +26,16 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
+from fc_impedance.core.builders import pose_reference_from_parameters
 from fc_impedance.core.errors import ConfigurationError
-from fc_impedance.core.parameters import TRAJECTORY_SPECS, pose_reference_from_parameters, reference_from_parameters
+from fc_impedance.core.parameters import TRAJECTORY_SPECS
 from fc_impedance.core.realtime import apply_realtime_scheduling
+from fc_impedance.core.stamps import step_index, step_stamp_ns
 from fc_impedance.nodes import CLOCK_TOPIC, REFERENCE_TOPIC, run_node
 from fc_impedance.nodes.diagnostics import OK, WARN, DiagnosticsPublisher
-from fc_impedance.nodes.messages import (
-    PoseReferenceWriter,
-    ReferenceWriter,
-    read_clock_ns,
-    step_index,
-    step_stamp_ns,
-)
 from fc_impedance.nodes.qos import CLOCK_TRIGGER_QOS, REFERENCE_QOS
 from fc_impedance.nodes.ros_parameters import candidate_values, declare_specs, read_specs
+from fc_impedance.nodes.wire import ClockCodec, ReferenceCodec
 
 #: On sim time, no /clock tick for this long (wall s) is reported (WARN).
 CLOCK_SILENCE_S = 2.0
@@ -52,10 +48,8 @@ class TrajectoryNode(Node):
         super().__init__(node_name, **kwargs)
         declare_specs(self, TRAJECTORY_SPECS)
         self._params = read_specs(self, TRAJECTORY_SPECS)
-        #: A 3-centre reference (any arm, issue 9) goes out with its z, orientation and the base frame.
-        self._pose = len(self._params['center']) == 3
         self._reference = self._build(self._params)
-        self._writer = PoseReferenceWriter(self._params['base_frame']) if self._pose else ReferenceWriter()
+        self._writer = ReferenceCodec(self._params['base_frame'])
         self._publisher = self.create_publisher(MultiDOFJointTrajectory, REFERENCE_TOPIC, REFERENCE_QOS)
         self.samples = 0
         self._on_sim_time = bool(self.get_parameter('use_sim_time').value)
@@ -65,7 +59,7 @@ class TrajectoryNode(Node):
                                                     self._params['realtime.cpu'])
         for warning in self.scheduling.warnings:
             self.get_logger().warning(warning)
-        #: Stamp ns -> (x_d, y_d) of every sample published, when a bring-up asks for it (None: not kept).
+        #: Stamp ns -> x_d (3 floats) of every sample published, when a bring-up asks for it (None: not kept).
         self.sample_log = None
         self._published_up_to = None  # step index of the latest sample published on sim time
         self._last_tick = None        # step index of the latest /clock tick
@@ -99,9 +93,7 @@ class TrajectoryNode(Node):
     @staticmethod
     def _build(params):
         try:
-            if len(params['center']) == 3:
-                return pose_reference_from_parameters(params)
-            return reference_from_parameters(params)
+            return pose_reference_from_parameters(params)
         except ConfigurationError:
             raise
         except ValueError as error:
@@ -117,38 +109,18 @@ class TrajectoryNode(Node):
     def _apply_parameters(self, parameters) -> None:
         params = candidate_values(self._params, TRAJECTORY_SPECS, parameters)
         if params != self._params:
-            if (len(params['center']) == 3) != self._pose:
-                self.get_logger().error('center changed between 2 and 3 values: the message layout cannot change '
-                                        'while running; restart the node')
-                return
             self._reference, self._params = self._build(params), params
 
     def publish_sample(self, ns: int, t: float) -> None:
         """Publish the reference at time ``t`` (s) stamped ``ns``."""
-        if self._pose:
-            position, velocity, acceleration = self._reference.sample_pose_tuples(t)
-            self._publisher.publish(self._writer.fill(ns, position, self._quaternion(), velocity, acceleration))
-            self.samples += 1
-            if self.sample_log is not None:
-                self.sample_log[ns] = position
-            return
-        sample = self._reference.sample_scalars(t)
-        self._publisher.publish(self._writer.fill(ns, sample))
+        position, quaternion, velocity, acceleration = self._reference.sample_message(t)
+        self._publisher.publish(self._writer.write(ns, position, quaternion, velocity, acceleration))
         self.samples += 1
         if self.sample_log is not None:
-            self.sample_log[ns] = (sample[0], sample[1])
-
-    def _quaternion(self):
-        """(x, y, z, w) of the held orientation (computed once per reference)."""
-        reference = self._reference
-        if getattr(self, '_quaternion_of', None) is not reference:
-            import pinocchio as pin
-            self._quaternion_value = tuple(pin.Quaternion(reference.rotation).coeffs().tolist())
-            self._quaternion_of = reference
-        return self._quaternion_value
+            self.sample_log[ns] = position
 
     def _on_serialized_clock(self, raw: bytes) -> None:
-        ns = read_clock_ns(raw)
+        ns = ClockCodec.read(raw)
         if ns is not None:
             self._on_clock(ns)
 

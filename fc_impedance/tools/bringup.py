@@ -46,7 +46,7 @@ from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from fc_impedance.analysis.metrics import compute_metrics
-from fc_impedance.analysis.timeseries import TimeSeries
+from fc_impedance.core.timeseries import TimeSeries
 from fc_impedance.core.errors import ConfigurationError, FcImpedanceError
 from fc_impedance.nodes import (
     CLOCK_TOPIC,
@@ -62,13 +62,8 @@ from fc_impedance.nodes import (
     spin_while,
 )
 from fc_impedance.nodes.controller_node import ImpedanceControllerNode
-from fc_impedance.nodes.messages import (
-    JointStateReader,
-    read_command,
-    read_reference,
-    read_wrench,
-    step_stamp_ns,
-)
+from fc_impedance.core.stamps import step_stamp_ns
+from fc_impedance.nodes.wire import JointStateCodec, ReferenceCodec, WrenchCodec
 from fc_impedance.nodes.qos import COMMAND_QOS, JOINT_STATE_QOS, REFERENCE_QOS, STATUS_QOS, WRENCH_QOS
 from fc_impedance.nodes.trajectory_node import TrajectoryNode
 from fc_impedance.tools.cli import UsageError, exits_cleanly
@@ -118,11 +113,12 @@ class Collector(Node):
 
     def __init__(self, joint_names, context=None):
         super().__init__('graph_collector', context=context)
-        self._reader = JointStateReader(joint_names)
-        self.states = {}       # ns -> (q1, q2, dq1, dq2, effort1, effort2)
-        self.references = {}   # ns -> (x_d, y_d)
-        self.wrenches = {}     # ns -> (Fx, Fy)
-        self.commands = []     # (tau1, tau2) in arrival order
+        self._states_codec = JointStateCodec(joint_names)
+        self._joints = len(joint_names)
+        self.states = {}       # ns -> (q..., dq..., effort...)
+        self.references = {}   # ns -> x_d (3 floats)
+        self.wrenches = {}     # ns -> (Fx, Fy, Fz)
+        self.commands = []     # efforts in arrival order
         self.controller_status = {}
         self._latest_state = self._latest_wrench = -1
         self.rejected = 0      # messages that were not of the loop's shape
@@ -134,37 +130,38 @@ class Collector(Node):
 
     def _on_state(self, msg):
         try:
-            ns, q1, q2, dq1, dq2 = self._reader.read(msg)
-            efforts = self._reader.read_effort(msg)
-        except FcImpedanceError:  # not a state of our two joints
+            ns, q, dq = self._states_codec.read_message(msg)
+        except FcImpedanceError:  # not a state of our joints
             self.rejected += 1
             return
         if ns < self._latest_state:  # the simulator was reset: a new episode
             self.states.clear()
             self.commands.clear()
         self._latest_state = ns
-        self.states[ns] = (q1, q2, dq1, dq2, *efforts)
+        index = [list(msg.name).index(name) for name in self._states_codec.joint_names]
+        effort = tuple(msg.effort[i] for i in index) if len(msg.effort) == len(msg.name) else (0.0,) * self._joints
+        self.states[ns] = (*q, *dq, *effort)
 
     def _on_reference(self, msg):
         try:
-            ns, sample = read_reference(msg)
+            ns, _, position, *_ = ReferenceCodec.read_message(msg)
         except FcImpedanceError:
             self.rejected += 1
             return
-        self.references[ns] = sample[:2]  # a new episode overwrites, stamp by stamp
+        self.references[ns] = position  # a new episode overwrites, stamp by stamp
 
     def _on_wrench(self, msg):
-        ns, fx, fy = read_wrench(msg)
+        ns, _, values = WrenchCodec.read_message(msg)
         if ns < self._latest_wrench:
             self.wrenches.clear()
         self._latest_wrench = ns
-        self.wrenches[ns] = (fx, fy)
+        self.wrenches[ns] = values[:3]
 
     def _on_command(self, msg):
-        try:
-            self.commands.append(read_command(msg))
-        except FcImpedanceError:
+        if len(msg.data) != self._joints:
             self.rejected += 1
+            return
+        self.commands.append(tuple(msg.data))
 
     def _on_status(self, msg):
         self.controller_status = {value.key: value.value for value in msg.values}
@@ -351,24 +348,9 @@ class Graph:
             raise GraphError(f'{source}: ' + ', '.join(f'{count} {name}' for name, count in missing.items()
                                                        if count))
         states = np.array([states_by_ns[ns] for ns in stamps])
-        if self.scenario.uses_urdf:
-            return self._task_time_series(states, stamps, steps, references, wrenches)
-        arm = self.scenario.plant_arm()
-        x = np.array([arm.kinematics_scalars(q1, q2, 0.0, 0.0)[:2] for q1, q2 in states[:steps, :2]])
-        return TimeSeries(
-            name=self.scenario.name, mode=self.controller.mode, t=np.array(stamps[:steps]) / 1e9,
-            q=states[:steps, 0:2].copy(), dq=states[:steps, 2:4].copy(), x=x,
-            x_d=np.array([references[ns] for ns in stamps[:steps]]),
-            wrench=np.array([wrenches[ns][:2] for ns in stamps[:steps]]),  # the plane's (a 3-D engine gives Fz)
-            torque=states[1:, 4:6].copy(), h_hat=None, weights=None,
-            wall_position_x=float(self.simulator.get_parameter('wall.point').value[0]))
-
-    def _task_time_series(self, states, stamps, steps, references, wrenches) -> TimeSeries:
-        """The same rows for any arm: x is the tool position of the plant's model (as the offline runner logs it)."""
         joints = len(self.scenario.simulator['joint_names'])
-        robot = self.scenario.plant_robot()
         linear = 2 if self.scenario.controller['task'] == 'planar_xy' else 3
-        x = np.array([robot.tool_pose(q)[0][:linear] for q in states[:steps, :joints]])
+        x = self.scenario.plant_model().tool_positions(states[:steps, :joints])[:, :linear]
         wall = self.scenario.plane_wall()
         return TimeSeries(
             name=self.scenario.name, mode=self.controller.mode, t=np.array(stamps[:steps]) / 1e9,

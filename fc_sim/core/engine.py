@@ -36,6 +36,13 @@ class Plant(Protocol):
     def velocity(self) -> np.ndarray:
         """q' (rad/s), a copy."""
 
+    def joint_state(self):
+        """(q, q') as tuples of floats: what a loop reads every step."""
+
+    def holding_torque(self) -> np.ndarray:
+        """The torque that holds the arm still against its weight, from the plant's own model (a real arm's
+        controller holds it so when its commands stop)."""
+
     def contact_force(self) -> np.ndarray:
         """Force (N, 3-vector, base frame) the arm exerts on the wall at the current state."""
 

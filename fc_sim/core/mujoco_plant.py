@@ -221,6 +221,24 @@ class MujocoPlant:
     def velocity(self) -> np.ndarray:
         return self.data.qvel[self._dof_index].copy()
 
+    def check_wall(self, wall) -> None:
+        """The wall is compiled into the MuJoCo model: it cannot change while the plant exists."""
+        if wall != self.wall:
+            raise ConfigurationError("the MuJoCo plant's wall is compiled into its model: set wall.* in the parameter "
+                                     'file and restart the simulator')
+
+    def set_wall(self, wall) -> None:
+        self.check_wall(wall)
+
+    def joint_state(self):
+        """(q, q') as tuples of floats."""
+        return tuple(self._qpos[self._qpos_index].tolist()), tuple(self._qvel[self._dof_index].tolist())
+
+    def holding_torque(self) -> np.ndarray:
+        """What holds the arm against its own weight, as MuJoCo computes it (its bias forces: gravity, and the
+        Coriolis terms of the motion)."""
+        return self.bias_torque()
+
     def contact_point(self) -> np.ndarray:
         """The tool's contact point (m, base frame)."""
         return self._base_rotation.T @ (self.data.site_xpos[self._contact_site] - self._base_position)

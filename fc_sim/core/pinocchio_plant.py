@@ -21,15 +21,12 @@ class PinocchioPlant:
 
     def __init__(self, robot: RobotModel, wall: PlaneWall, substeps: int = 4, contact_offset=(0.0, 0.0, 0.0),
                  max_joint_speed: float = math.inf):
-        if wall.friction > 0.0:
-            raise ConfigurationError('the builtin engine models a smooth wall only (wall.friction = 0); use engine '
-                                     'mujoco for friction')
         if isinstance(substeps, bool) or not isinstance(substeps, int) or substeps < 1:
             raise ConfigurationError(f'physics substeps must be an integer >= 1, got {substeps!r}')
         offset = np.asarray(contact_offset, dtype=float)
         if offset.shape != (3,) or not np.all(np.isfinite(offset)):
             raise ConfigurationError(f'contact_offset needs 3 finite values (m, tool frame), got {offset.tolist()}')
-        self.robot, self.wall, self.substeps = robot, wall, substeps
+        self.robot, self.substeps = robot, substeps
         self.max_joint_speed = max_joint_speed
         self.joint_names = robot.joint_names
         model = robot.model
@@ -39,13 +36,25 @@ class PinocchioPlant:
                                                     pin.FrameType.OP_FRAME))
         robot.data = model.createData()  # the model gained a frame
         self.data = robot.data
-        rotation, origin = robot.base_to_world()
+        self._world_to_base = robot.base_to_world()[0].T
+        self.set_wall(wall)
+        self.reset(np.zeros(robot.dof), np.zeros(robot.dof))
+
+    def check_wall(self, wall: PlaneWall) -> None:
+        """Raise ConfigurationError unless this plant can model ``wall`` (smooth)."""
+        if wall.friction > 0.0:
+            raise ConfigurationError('the builtin engine models a smooth wall only (wall.friction = 0); use engine '
+                                     'mujoco for friction')
+
+    def set_wall(self, wall: PlaneWall) -> None:
+        """Another wall from the next step on (a live parameter change)."""
+        self.check_wall(wall)
+        rotation, origin = self.robot.base_to_world()
         # The wall in the URDF root's frame, where Pinocchio works: n_w = R n, p_w = R p + o.
+        self.wall = wall
         self._normal = rotation @ np.asarray(wall.normal)
         self._point = rotation @ np.asarray(wall.point) + origin
-        self._world_to_base = rotation.T
         self._k, self._c = wall.stiffness, wall.damping
-        self.reset(np.zeros(robot.dof), np.zeros(robot.dof))
 
     def reset(self, positions, velocities) -> None:
         q = np.asarray(positions, dtype=float)
@@ -64,6 +73,14 @@ class PinocchioPlant:
     @property
     def velocity(self) -> np.ndarray:
         return self.robot._ordered(self._dq)
+
+    def joint_state(self):
+        """(q, q') as tuples of floats."""
+        return tuple(self.position.tolist()), tuple(self.velocity.tolist())
+
+    def holding_torque(self) -> np.ndarray:
+        """g(q) of the plant's own model: what holds the arm still against gravity."""
+        return self.robot.gravity_torque(self.position)
 
     def _contact(self, q, dq):
         """(normal force magnitude, contact point world, contact velocity world) at (q, q') (tree order)."""

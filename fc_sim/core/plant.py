@@ -1,4 +1,6 @@
-"""The simulated arm in contact with the wall, integrated with fixed-step RK4.
+"""The paper's arm in contact with its wall, integrated with fixed-step RK4: the builtin engine for the closed-form
+arm, behind the same ``fc_sim.core.engine.Plant`` interface as the URDF engines, on plain floats (its own fast
+path: the paper's 10 s run is 160 000 acceleration evaluations).
 
 The controller is sampled (zero-order hold on torque), the plant is continuous: between two control samples the
 plant takes ``substeps`` RK4 steps with the torque held. The wall is stiff (5e4 N/m, about 400 rad/s against the
@@ -11,34 +13,75 @@ import math
 import numpy as np
 
 from fc_impedance.core.arm import TwoLinkArm
-from fc_impedance.core.errors import DivergenceError
+from fc_impedance.core.errors import ConfigurationError, DivergenceError
 from fc_impedance.core.validation import as_vector
 from fc_sim.core.contact import Wall
 
 
 class ArmPlant:
-    """State (q, q') of the true arm; ``step(tau, dt, substeps)`` advances it under a held torque."""
+    """State (q, q') of the true arm; ``step(torque, dt)`` advances it under a held torque in ``substeps`` RK4 steps."""
 
     def __init__(self, arm: TwoLinkArm, wall: Wall, q0, dq0=(0.0, 0.0),
-                 max_joint_speed: float = math.inf):
+                 max_joint_speed: float = math.inf, substeps: int = 4):
         """``max_joint_speed`` (rad/s) turns a runaway into a DivergenceError. Scenarios set it (default 10 rad/s:
         the paper's runs stay below 2.1 rad/s, while an unstable loop held by the effort limits oscillates far above
         it instead of producing NaN); the bare plant only refuses non-finite states."""
+        if isinstance(substeps, bool) or not isinstance(substeps, int) or substeps < 1:
+            raise ConfigurationError(f'physics substeps must be an integer >= 1, got {substeps!r}')
         self.arm = arm
         self.wall = wall
+        self.joint_names = arm.joint_names
+        self.substeps = substeps
         self.max_joint_speed = max_joint_speed
-        self.q1, self.q2 = (float(v) for v in as_vector(q0, 2, 'initial joint positions'))
-        self.dq1, self.dq2 = (float(v) for v in as_vector(dq0, 2, 'initial joint velocities'))
+        self.reset(q0, dq0)
+
+    def reset(self, positions, velocities) -> None:
+        self.q1, self.q2 = (float(v) for v in as_vector(positions, 2, 'initial joint positions'))
+        self.dq1, self.dq2 = (float(v) for v in as_vector(velocities, 2, 'initial joint velocities'))
         self.time = 0.0
 
     @property
     def state(self) -> np.ndarray:
         return np.array([self.q1, self.q2, self.dq1, self.dq2])
 
+    @property
+    def position(self) -> np.ndarray:
+        return np.array([self.q1, self.q2])
+
+    @property
+    def velocity(self) -> np.ndarray:
+        return np.array([self.dq1, self.dq2])
+
+    def joint_state(self):
+        """(q, q') as tuples of floats."""
+        return (self.q1, self.q2), (self.dq1, self.dq2)
+
     def contact_wrench_scalars(self):
         """(Fx, Fy) the arm exerts on the wall at the current state."""
         x, _, j11, j12, *_ = self.arm.kinematics_scalars(self.q1, self.q2, self.dq1, self.dq2)
         return self.wall.force_scalars(x, j11 * self.dq1 + j12 * self.dq2), 0.0
+
+    def contact_force(self) -> np.ndarray:
+        """Force (N, base frame) the arm exerts on the wall: along x only (a smooth wall x = const)."""
+        return np.array([self.contact_wrench_scalars()[0], 0.0, 0.0])
+
+    def contact_point(self) -> np.ndarray:
+        x, y = self.arm.kinematics_scalars(self.q1, self.q2, 0.0, 0.0)[:2]
+        return np.array([x, y, 0.0])
+
+    def holding_torque(self) -> np.ndarray:
+        """g(q) of the plant's own arm: what holds it still against gravity."""
+        return np.array(self.arm.dynamics_scalars(self.q1, self.q2, 0.0, 0.0)[5:7])
+
+    def check_wall(self, plane) -> None:
+        """Raise ConfigurationError unless ``plane`` (a PlaneWall) is a wall this plant models (x = const, smooth)."""
+        from fc_sim.core.plants import paper_wall
+        paper_wall(plane)
+
+    def set_wall(self, plane) -> None:
+        """Another wall from the next step on (a live parameter change)."""
+        from fc_sim.core.plants import paper_wall
+        self.wall = paper_wall(plane)
 
     def _acceleration(self, q1, q2, dq1, dq2, tau1, tau2):
         x, j11, j12, d11, d12, d22, bias1, bias2 = self.arm.plant_terms_scalars(q1, q2, dq1, dq2)
@@ -48,8 +91,10 @@ class ArmPlant:
         det = d11 * d22 - d12 * d12
         return (d22 * r1 - d12 * r2) / det, (d11 * r2 - d12 * r1) / det
 
-    def step(self, tau1: float, tau2: float, dt: float, substeps: int) -> None:
-        """Advance by dt with the torque held, in ``substeps`` RK4 steps; raise DivergenceError on runaway."""
+    def step(self, torque, dt: float) -> None:
+        """Advance by dt with the torque (tau1, tau2) held, in ``substeps`` RK4 steps; DivergenceError on runaway."""
+        tau1, tau2 = torque
+        substeps = self.substeps
         h = dt / substeps
         half = 0.5 * h
         q1, q2, w1, w2 = self.q1, self.q2, self.dq1, self.dq2

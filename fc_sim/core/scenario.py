@@ -6,6 +6,15 @@ from pathlib import Path
 import numpy as np
 
 from fc_impedance.core.errors import ConfigurationError, FcImpedanceError
+from fc_impedance.core.builders import (
+    DESCRIPTION_PARAMETERS,
+    effort_limiter_from_parameters,
+    law_from_parameters,
+    model_from_parameters,
+    pose_reference_from_parameters,
+    reference_from_parameters,
+    uses_urdf,
+)
 from fc_impedance.core.parameters import (
     CONTROL_RATE_SPEC,
     CONTROLLER_SPECS,
@@ -14,23 +23,15 @@ from fc_impedance.core.parameters import (
     REALTIME_SCHEDULING_SPECS,
     TRAJECTORY_SPECS,
     ParameterSpec,
-    arm_from_parameters,
     arm_parameter_specs,
-    effort_limiter_from_parameters,
-    impedance_from_parameters,
-    law_from_parameters,
     load_parameter_file,
-    pose_reference_from_parameters,
-    reference_from_parameters,
     resolve_parameters,
-    robot_from_parameters,
     robot_parameter_specs,
-    task_law_from_parameters,
-    uses_urdf,
 )
 from fc_impedance.core.sampling import require_sampled_stability
-from fc_sim.core.contact import PlaneWall, Wall
+from fc_sim.core.contact import PlaneWall
 from fc_sim.core.engine import ENGINES
+from fc_sim.core.plants import paper_wall, plane_wall_from_parameters, plant_from_parameters
 
 SIMULATOR_SPECS = [
     CONTROL_RATE_SPEC,
@@ -99,7 +100,7 @@ NODE_NAMES = ('simulator', 'impedance_controller', 'trajectory')
 
 @dataclass
 class Scenario:
-    """Everything one closed-loop run needs, validated."""
+    """Everything one closed-loop run needs, validated: the three nodes' resolved parameters."""
 
     name: str
     simulator: dict
@@ -115,80 +116,59 @@ class Scenario:
     def steps(self) -> int:
         return int(round(self.simulator['duration_s'] * self.simulator['control_rate_hz']))
 
-    def plant_arm(self):
-        return arm_from_parameters(self.simulator, 'arm')
-
-    def controller_arm(self):
-        return arm_from_parameters(self.controller, 'model')
-
-    @property
-    def uses_urdf(self) -> bool:
-        """True when the controller's model is a URDF (the generic, n-joint path); else the paper's closed form."""
-        return uses_urdf(self.controller)
-
     @property
     def folder(self):
         return self.path.parent if self.path is not None else None
 
-    def plane_wall(self) -> PlaneWall:
-        return plane_wall_from_parameters(self.simulator)
+    @property
+    def uses_urdf(self) -> bool:
+        """True when the controller's model is a URDF (else: the paper's closed-form arm)."""
+        return uses_urdf(self.controller)
 
-    def wall(self) -> Wall:
-        """The paper's wall x = const of the closed-form path (wall.normal must be +x there)."""
-        plane = self.plane_wall()
-        if not np.allclose(plane.normal, (1.0, 0.0, 0.0)):
-            raise ConfigurationError(f"the paper's closed-form arm needs the wall normal [1, 0, 0] (a wall x = const), "
-                                     f'got {list(plane.normal)}; give a robot_description_file for other walls')
-        return Wall(plane.point[0], plane.stiffness, plane.damping)
+    def _simulator_description(self) -> dict:
+        """The simulator's parameters, with the controller's URDF when it names none of its own."""
+        if uses_urdf(self.simulator) or not self.uses_urdf:
+            return self.simulator
+        return {**self.simulator, **{name: self.controller[name] for name in DESCRIPTION_PARAMETERS}}
 
-    def controller_robot(self):
-        """RobotModel of the controller's URDF (the generic path)."""
-        return robot_from_parameters(self.controller, self.folder, self.controller['model.gravity'])
+    def controller_model(self):
+        """The controller's model of the arm (its URDF's, or the paper's closed-form arm from ``model.*``)."""
+        return model_from_parameters(self.controller, 'model', self.folder)
 
-    def plant_robot(self):
-        """RobotModel of the simulator's URDF: its own instance (the plant's model may differ from the controller's).
-        Without a URDF of its own the simulator takes the controller's."""
-        params = self.simulator if uses_urdf(self.simulator) else {**self.simulator, **{
-            name: self.controller[name] for name in ('robot_description', 'robot_description_file', 'base_frame',
-                                                     'tool_frame', 'locked_joints')}}
-        return robot_from_parameters(params, self.folder, self.simulator['arm.gravity'])
+    def plant_model(self):
+        """The simulator's own model of the arm (it may differ from the controller's): its URDF's, the controller's
+        URDF when it names none, or the paper's arm from ``arm.*``."""
+        return model_from_parameters(self._simulator_description(), 'arm', self.folder)
 
-    def task_law(self, robot=None):
-        return task_law_from_parameters(self.controller, self.controller_robot() if robot is None else robot)
+    def law(self, mode: str | None = None, model=None):
+        return law_from_parameters(self.controller, self.controller_model() if model is None else model, mode)
+
+    def effort_limiter(self):
+        return effort_limiter_from_parameters(self.controller, len(self.controller['joint_names']))
+
+    def make_controller(self, model=None, log=None):
+        """The scenario's ImpedanceController (sim time), as the controller node builds it."""
+        from fc_impedance.core.controller import ImpedanceController
+        return ImpedanceController(self.controller, self.controller_model() if model is None else model,
+                                   sim_time=True, log=log)
 
     def pose_reference(self):
         return pose_reference_from_parameters(self.trajectory)
 
-    def joint_effort_limiter(self):
-        from fc_impedance.core.safety import JointEffortLimiter
-        limits = self.controller['effort_limits']
-        joints = len(self.controller['joint_names'])
-        if len(limits) not in (1, joints):
-            raise ConfigurationError(f'parameter effort_limits needs one limit per joint ({joints} values) or one for '
-                                     f'all, got {limits!r}')
-        try:
-            return JointEffortLimiter(np.broadcast_to(np.asarray(limits, dtype=float), (joints,)).copy(),
-                                      self.controller['max_effort_rate'])
-        except ValueError as error:
-            raise ConfigurationError(str(error)) from None
+    def reference(self):
+        """The planar reference (x-y), for the analyses of the paper's plane."""
+        return reference_from_parameters(self.trajectory)
+
+    def plane_wall(self) -> PlaneWall:
+        return plane_wall_from_parameters(self.simulator)
+
+    def wall(self):
+        """The paper's wall x = const, for the analyses of its plane (wall.normal must be +x)."""
+        return paper_wall(self.plane_wall())
 
     def plant(self, engine: str | None = None, substeps: int | None = None):
-        """A fresh engine (fc_sim.core.engine.Plant) at the scenario's initial state. Without a URDF of its own the
-        simulator takes the controller's (the paper's closed-form scenarios: the paper's URDF on MuJoCo)."""
-        sim = self.simulator
-        if not uses_urdf(sim) and self.uses_urdf:
-            sim = {**sim, **{name: self.controller[name] for name in ('robot_description', 'robot_description_file',
-                                                                      'base_frame', 'tool_frame', 'locked_joints')}}
-        return plant_from_parameters(sim, self.folder, engine, substeps)
-
-    def law(self):
-        return law_from_parameters(self.controller)
-
-    def effort_limiter(self):
-        return effort_limiter_from_parameters(self.controller)
-
-    def reference(self):
-        return reference_from_parameters(self.trajectory)
+        """A fresh engine (fc_sim.core.engine.Plant) at the scenario's initial state."""
+        return plant_from_parameters(self._simulator_description(), self.folder, engine, substeps)
 
     def initial_state(self):
         q0 = np.asarray(self.simulator['initial_positions'], dtype=float)
@@ -201,72 +181,35 @@ class Scenario:
         return q0, dq0
 
     def check_sampled_stability(self):
-        """Refuse a control rate too slow for the impedance (UnstableSamplingError), for the law of this mode."""
-        if self.uses_urdf:
-            return self._check_task_sampled_stability()
-        arm = self.controller_arm()
-        reference, wall, period = self.reference(), self.wall(), self.trajectory['period_s']
-        mode = self.controller['mode']
-        # The adaptive law never uses the model's masses; this check still needs an estimate of the arm's inertia
-        # and takes it from the controller's model parameters (the paper's values unless set).
-        law_inertia = path_apparent_masses(arm, reference, wall, period) if mode == 'adaptive' else None
-        return require_sampled_stability(
-            impedance_from_parameters(self.controller), self.control_period,
-            min_decay_rate=self.controller['stability.min_decay_rate'],
-            wall_stiffness=self.controller['stability.contact_stiffness'],
-            apparent_mass=contact_apparent_mass(arm, reference, wall, period),
-            force_feedback=mode == 'hogan', law_inertia=law_inertia)
+        """Refuse a control rate too slow for the impedance (UnstableSamplingError), for the law of this mode.
 
-
-    def _check_task_sampled_stability(self):
-        """The generic path: apparent masses from Λ at the initial posture (along the wall normal for contact)."""
-        robot = self.controller_robot()
-        law = self.task_law(robot)
+        The contact case needs the arm's apparent mass where it meets the wall: beside the deepest points of the
+        reference where the model can place the arm there (the paper's arm, by its inverse kinematics), else at the
+        initial posture along the wall normal."""
+        model = self.controller_model()
+        law = self.law(model=model)
         q0, _ = self.initial_state()
         law.require_regular(q0, 'the initial posture (simulator initial_positions)')
-        state = robot.state(q0, np.zeros_like(q0))
-        jacobian = state.jacobian[law.task.rows]
-        mobility = jacobian @ np.linalg.solve(state.mass_matrix, jacobian.T)  # Λ^-1
-        normal = np.zeros(law.task.dimension)
-        plane_normal = np.asarray(self.plane_wall().normal)
-        normal[:min(3, law.task.dimension)] = plane_normal[:min(3, law.task.dimension)]
-        apparent = 1.0 / float(normal @ mobility @ normal) if np.linalg.norm(normal) > 0 else 1.0
         mode = self.controller['mode']
-        law_inertia = 1.0 / np.diag(mobility) if mode == 'adaptive' else None
+        if hasattr(model, 'inverse_kinematics'):
+            reference, wall, period = self.reference(), self.wall(), self.trajectory['period_s']
+            apparent = contact_apparent_mass(model, reference, wall, period)
+            # The adaptive law never uses the model's masses; this check still needs an estimate of the arm's inertia
+            # and takes it from the controller's model parameters (the paper's values unless set).
+            law_inertia = path_apparent_masses(model, reference, wall, period) if mode == 'adaptive' else None
+        else:
+            state = model.state(q0, np.zeros_like(q0))
+            jacobian = state.jacobian[law.task.rows]
+            mobility = jacobian @ np.linalg.solve(state.mass_matrix, jacobian.T)  # Λ^-1
+            normal = np.zeros(law.task.dimension)
+            linear = min(3, law.task.dimension)
+            normal[:linear] = np.asarray(self.plane_wall().normal)[:linear]
+            apparent = 1.0 / float(normal @ mobility @ normal) if np.linalg.norm(normal) > 0 else 1.0
+            law_inertia = 1.0 / np.diag(mobility) if mode == 'adaptive' else None
         return require_sampled_stability(
             law.impedance, self.control_period, min_decay_rate=self.controller['stability.min_decay_rate'],
             wall_stiffness=self.controller['stability.contact_stiffness'], apparent_mass=apparent,
             force_feedback=mode == 'hogan', law_inertia=law_inertia)
-
-
-def plane_wall_from_parameters(sim: dict) -> PlaneWall:
-    return PlaneWall(tuple(sim['wall.point']), tuple(sim['wall.normal']), sim['wall.stiffness'], sim['wall.damping'],
-                     sim['wall.friction'])
-
-
-def plant_from_parameters(sim: dict, relative_to=None, engine: str | None = None, substeps: int | None = None):
-    """The simulator's engine from its parameters (what the simulator node and the offline runner both build), at
-    the initial state: builtin (PinocchioPlant; a URDF is needed, the paper's closed form runs in its own fast path)
-    or mujoco (the URDF, or the paper's arm when none is given)."""
-    engine = sim['engine'] if engine is None else engine
-    substeps = substeps or sim['physics_substeps']
-    robot = robot_from_parameters(sim, relative_to, sim['arm.gravity']) if uses_urdf(sim) else None
-    wall = plane_wall_from_parameters(sim)
-    if engine == 'builtin':
-        if robot is None:
-            raise ConfigurationError("the builtin engine runs the paper's closed-form arm in its fast path; give a "
-                                     'robot_description_file for the n-joint builtin plant')
-        from fc_sim.core.pinocchio_plant import PinocchioPlant
-        plant = PinocchioPlant(robot, wall, substeps, sim['contact_offset'], sim['max_joint_speed'])
-    elif engine == 'mujoco':
-        from fc_sim.core.engine_loop import mujoco_plant_from_parameters
-        plant = mujoco_plant_from_parameters(sim, robot, wall, substeps, relative_to)
-    else:
-        raise ConfigurationError(f"unknown engine {engine!r}; choose one of {', '.join(ENGINES)}")
-    q0 = np.asarray(sim['initial_positions'], dtype=float)
-    dq0 = np.asarray(sim['initial_velocities'], dtype=float)
-    plant.reset(q0, dq0)
-    return plant
 
 
 def contact_apparent_mass(arm, reference, wall, period, samples=200) -> float:
@@ -331,13 +274,9 @@ def load_scenario(path, check_stability: bool = True) -> Scenario:
             raise ConfigurationError(
                 f"control_rate_hz differs between simulator ({scenario.simulator['control_rate_hz']:g}) and "
                 f"impedance_controller ({scenario.controller['control_rate_hz']:g}); set it once under /**")
-        if scenario.uses_urdf:
-            scenario.task_law()  # builds and validates the model and the law
-            scenario.joint_effort_limiter()
-            scenario.pose_reference()
-        else:
-            scenario.law()  # builds and validates the law (impedance SPD, Q SPD, basis, weights)
-            scenario.effort_limiter()
+        scenario.law()  # builds and validates the model and the law (impedance SPD, Q SPD, basis, weights)
+        scenario.effort_limiter()
+        scenario.pose_reference()
         scenario.initial_state()
         if check_stability:
             scenario.check_sampled_stability()
