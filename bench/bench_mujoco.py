@@ -14,9 +14,9 @@ import time
 import numpy as np
 
 from fc_sim.core.contact import PlaneWall
-from fc_sim.core.engine_loop import PAPER_URDF
 from fc_sim.core.example_robots import example_robot_urdf
 from fc_sim.core.mujoco_plant import MujocoPlant
+from fc_sim.core.plants import PAPER_URDF
 
 PANDA_JOINTS = tuple(f'panda_joint{i}' for i in range(1, 8))
 

@@ -80,7 +80,7 @@ def seven_joint_step_costs(repeats, samples=2000):
     reference = base.pose_reference()
     for mode in ('hogan', 'force_cancel', 'adaptive'):
         scenario = load_scenario(ROOT / 'config' / f'panda_wall_{mode}.yaml')
-        law, limiter = scenario.task_law(), scenario.joint_effort_limiter()
+        law, limiter = scenario.law(), scenario.effort_limiter()
         states = [(series.t[k], series.q[k], series.dq[k], reference.sample_pose(series.t[k]),
                    np.r_[series.wrench[k], np.zeros(3)]) for k in rows]
         best = math.inf
@@ -88,7 +88,7 @@ def seven_joint_step_costs(repeats, samples=2000):
             costs = []
             for t, q, dq, sample, wrench in states:
                 start = time.perf_counter()
-                limiter.limit_array(law.torque(t, q, dq, sample, wrench), 1e-3)
+                limiter.limit(law.torque(t, q, dq, sample, wrench), 1e-3)
                 law.advance(1e-3)
                 costs.append(time.perf_counter() - start)
             best = min(best, statistics.median(costs))

@@ -5,11 +5,11 @@ import math
 import numpy as np
 import pinocchio as pin
 import pytest
+from fc_sim.core.engine_loop import PAPER_URDF, paper_mujoco_plant, run_with_plant
 from scipy.optimize import fsolve
 
 from fc_impedance.core.errors import ConfigurationError, DivergenceError
 from fc_sim.core.contact import PlaneWall
-from fc_sim.core.engine_loop import PAPER_URDF, paper_mujoco_plant, run_with_plant
 from fc_sim.core.example_robots import example_robot_urdf
 from fc_sim.core.mujoco_plant import MujocoPlant
 from fc_sim.core.runner import run_scenario

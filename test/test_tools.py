@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fc_impedance.core.timeseries import TimeSeries
 from fc_impedance.core.arm import TwoLinkArm
+from fc_impedance.core.timeseries import TimeSeries
 from fc_impedance.tools import reproduce
 
 CONFIG = Path(__file__).resolve().parents[1] / 'config'

@@ -22,7 +22,7 @@ def predict_peak_contact_force(scenario, mode: str | None = None) -> float:
     mode = scenario.controller['mode'] if mode is None else mode
     if mode not in ('hogan', 'force_cancel'):
         raise ValueError(f'the target impedance predicts the contact force of hogan and force_cancel, not {mode!r}')
-    law = scenario.task_law()
+    law = scenario.law('force_cancel')  # its model, task and impedance
     robot, task = law.robot, law.task
     reference = scenario.pose_reference()
     wall = scenario.plane_wall()

@@ -198,7 +198,7 @@ def predict_for_scenario(scenario, inertia=None) -> ContactForcePrediction:
     q0, _ = scenario.initial_state()
     return predict_contact_force(
         controller['impedance.inertia'] if inertia is None else inertia, controller['impedance.stiffness'],
-        scenario.controller_arm(), scenario.reference(), scenario.wall(), scenario.trajectory['period_s'],
+        scenario.controller_model(), scenario.reference(), scenario.wall(), scenario.trajectory['period_s'],
         damping=controller['impedance.damping'], elbow_up=bool(q0[1] >= 0.0))
 
 
@@ -215,7 +215,7 @@ class MeasuredPeak:
 
 def _predict_for_urdf_scenario(scenario) -> ContactForcePrediction:
     from fc_impedance.analysis.contact_prediction import predict_peak_contact_force
-    robot = scenario.controller_robot()
+    robot = scenario.controller_model()
     wall = scenario.plane_wall()
     q0, _ = scenario.initial_state()
     state = robot.state(q0, np.zeros_like(q0))
@@ -262,7 +262,7 @@ def measured_peak_force(m_value: float, scenario, mode: str | None = None) -> Me
         scenario = load_scenario(scenario, check_stability=False)
     scenario = with_inertia(scenario, m_value, mode)
     mode = scenario.controller['mode']
-    scenario.task_law() if scenario.uses_urdf else scenario.law()  # validates the impedance (not a skip)
+    scenario.law()  # validates the impedance (not a skip)
     try:
         scenario.check_sampled_stability()
         series = run_scenario(scenario)

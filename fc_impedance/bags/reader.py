@@ -20,9 +20,9 @@ import numpy as np
 from rosbags.highlevel import AnyReader, AnyReaderError
 from rosbags.rosbag2 import ReaderError
 
-from fc_impedance.core.timeseries import TimeSeries
 from fc_impedance.bags import BagError
 from fc_impedance.core.arm import TwoLinkArm
+from fc_impedance.core.timeseries import TimeSeries
 
 JOINT_STATES = '/joint_states'
 WRENCH = '/wall/wrench'
@@ -224,14 +224,15 @@ def answering_commands(state_order: np.ndarray, command_order: np.ndarray) -> np
     return answers
 
 
-def timeseries_from_bag(path, *, name: str | None = None, mode: str | None = None, arm: TwoLinkArm | None = None,
+def timeseries_from_bag(path, *, name: str | None = None, mode: str | None = None, model=None,
                         joint_names=JOINT_NAMES, wall_position_x: float = math.nan,
-                        torque_source: str = 'commands', robot=None, task_dims: int = 2,
+                        torque_source: str = 'commands', task_dims: int = 2,
                         wall_normal=(1.0, 0.0)) -> TimeSeries:
     """The run recorded in the bag at ``path`` as a TimeSeries: one row per /joint_states stamp.
 
     - t, q, dq: the joint state with header stamp t_k (s; duplicates of a stamp, e.g. start-up re-sends, count once:
-      the first received), joints read by name; x = forward kinematics of q with ``arm`` (default: the paper's).
+      the first received), joints read by name; x = the tool position of ``model`` at q (a model of
+      fc_impedance.core.model, the plant's, as the offline runner logs it; default: the paper's arm).
     - torque (``torque_source='commands'``): the /effort_controller/commands message answering that state, matched
       in receive order by :func:`answering_commands`; NaN for states with no recorded answer (the command stream
       matched late); the last state is dropped when nothing answered it. ``torque_source='effort'``: the effort of
@@ -239,8 +240,7 @@ def timeseries_from_bag(path, *, name: str | None = None, mode: str | None = Non
       timing mode or the recorder's reception order; the last state is dropped).
     - x_d (/reference transforms[0].translation) and wrench (/wall/wrench force x, y): the sample stamped t_k, or
       the latest before it (zero-order hold; rows before the first sample take the first).
-    - Any arm from its URDF: ``robot`` (a fc_impedance.core.robot.RobotModel) gives x as the tool position, and
-      x_d, x and the wrench keep ``task_dims`` coordinates (2: the arm's plane, 3: space); ``joint_names`` any n.
+    - x_d, x and the wrench keep ``task_dims`` coordinates (2: the arm's plane, 3: space); ``joint_names`` any n.
     - mode: ``mode`` if given, else the last 'mode' value of /impedance_controller/status, else 'unknown'.
       h_hat and weights are not recorded on the graph's topics and stay None.
     """
@@ -292,25 +292,12 @@ def timeseries_from_bag(path, *, name: str | None = None, mode: str | None = Non
         return (translation.x, translation.y, translation.z)[:task_dims]
 
     q_rows = q[rows]
-    if robot is not None:
-        return TimeSeries(
-            name=name or path.name,
-            mode=mode or _mode_from_status(data.get(STATUS)) or 'unknown',
-            t=t_ns / 1e9, q=q_rows, dq=dq[rows],
-            x=np.array([robot.tool_pose(qk)[0][:task_dims] for qk in q_rows]),
-            x_d=held(REFERENCE, reference_xy),
-            wrench=held(WRENCH, lambda m: (m.wrench.force.x, m.wrench.force.y, m.wrench.force.z)[:task_dims]),
-            torque=torque, wall_position_x=float(wall_position_x), wall_normal=tuple(wall_normal)[:task_dims])
-    arm = TwoLinkArm() if arm is None else arm
+    model = TwoLinkArm() if model is None else model
     return TimeSeries(
         name=name or path.name,
         mode=mode or _mode_from_status(data.get(STATUS)) or 'unknown',
-        t=t_ns / 1e9,
-        q=q_rows,
-        dq=dq[rows],
-        x=np.array([arm.forward_kinematics(qk) for qk in q_rows]).reshape(-1, 2),
+        t=t_ns / 1e9, q=q_rows, dq=dq[rows],
+        x=model.tool_positions(q_rows)[:, :task_dims],
         x_d=held(REFERENCE, reference_xy),
-        wrench=held(WRENCH, lambda m: (m.wrench.force.x, m.wrench.force.y)),
-        torque=torque,
-        wall_position_x=float(wall_position_x),
-    )
+        wrench=held(WRENCH, lambda m: (m.wrench.force.x, m.wrench.force.y, m.wrench.force.z)[:task_dims]),
+        torque=torque, wall_position_x=float(wall_position_x), wall_normal=tuple(wall_normal)[:task_dims])

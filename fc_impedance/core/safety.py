@@ -49,11 +49,11 @@ class EffortLimiter:
         for value in values:
             if not math.isfinite(value):
                 raise NonFiniteError(f'the control law produced a non-finite torque {values}; not sent')
-        out = [min(max(value, -limit), limit) for value, limit in zip(values, limits)]
+        out = [min(max(value, -limit), limit) for value, limit in zip(values, limits, strict=True)]
         previous = self.previous
         if self.max_rate > 0.0 and previous is not None:
             step = self.max_rate * dt
-            out = [min(max(value, before - step), before + step) for value, before in zip(out, previous)]
+            out = [min(max(value, before - step), before + step) for value, before in zip(out, previous, strict=True)]
         out = tuple(out)
         self.saturated = out != tuple(values)
         self.saturation_count += self.saturated

@@ -29,7 +29,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from fc_impedance.core.errors import ConfigurationError, FcImpedanceError
+from fc_impedance.core.errors import ConfigurationError
 from fc_impedance.core.faults import (
     FAULT_INJECTOR_SPECS,
     FaultInjector,
@@ -37,6 +37,7 @@ from fc_impedance.core.faults import (
     WrenchSample,
     fault_config_from_parameters,
 )
+from fc_impedance.core.stamps import NS_PER_S
 from fc_impedance.nodes import (
     COMMAND_TOPIC,
     JOINT_STATES_TOPIC,
@@ -44,16 +45,9 @@ from fc_impedance.nodes import (
     run_node,
 )
 from fc_impedance.nodes.diagnostics import OK, DiagnosticsPublisher
-from fc_impedance.nodes.messages import (
-    HOLD_STAMP_LABEL,
-    NS_PER_S,
-    CommandWriter,
-    JointStateReader,
-    JointStateWriter,
-    stamp_ns,
-)
 from fc_impedance.nodes.qos import COMMAND_QOS, JOINT_STATE_QOS, WRENCH_QOS
 from fc_impedance.nodes.ros_parameters import declare_specs, read_specs
+from fc_impedance.nodes.wire import HOLD_STAMP_LABEL, CommandCodec, JointStateCodec
 
 #: A hold for a step the simulator re-sends is published again only this long (wall s) after the first (as the
 #: controller's RESEND_AFTER_S): sooner, the first one is more likely on its way than lost.
@@ -61,6 +55,11 @@ HOLD_RESEND_AFTER_S = 0.5
 CONNECT_PERIOD_S = 0.02
 STREAMS = {'joint_states': (JointState, JOINT_STATES_TOPIC, JOINT_STATE_QOS),
            'wrench': (WrenchStamped, WRENCH_TOPIC, WRENCH_QOS)}
+
+
+def stamp_ns(stamp) -> int:
+    """builtin_interfaces/Time -> integer nanoseconds."""
+    return stamp.sec * NS_PER_S + stamp.nanosec
 
 
 def state_sample(msg) -> StateSample:
@@ -110,13 +109,13 @@ class FaultInjectorNode(Node):
         if self.stream == 'joint_states':
             self._to_sample, self._to_message = state_sample, self._state_message
             self._names = tuple(params['joint_names'])
-            self._writer = JointStateWriter(self._names)  # the usual shape, serialised in place (as the simulator)
+            self._writer = JointStateCodec(self._names)  # the usual shape, serialised in place (as the simulator)
         else:
             self._to_sample, self._to_message = wrench_sample, wrench_message
         self._publisher = self.create_publisher(msg_type, self.output_topic, self._qos)
         hold = self.stream == 'joint_states' and params['lockstep_hold']
         self._hold_pub = self.create_publisher(Float64MultiArray, COMMAND_TOPIC, COMMAND_QOS) if hold else None
-        self._effort_reader = JointStateReader(params['joint_names'])
+        self._hold_writer = CommandCodec(len(params['joint_names']), HOLD_STAMP_LABEL)
         self._subscription = None
         self._last_hold_wall = -HOLD_RESEND_AFTER_S
         self.holds_published = 0
@@ -128,10 +127,18 @@ class FaultInjectorNode(Node):
                                f'{self.describe()}')
 
     def _state_message(self, sample: StateSample, frame_id: str = ''):
-        if (sample.names == self._names and not frame_id and len(sample.position) == len(sample.velocity) == 2
-                and len(sample.effort) == 2):
-            return self._writer.fill(sample.ns, *sample.position, *sample.velocity, *sample.effort)
+        joints = len(self._names)
+        if (sample.names == self._names and not frame_id and len(sample.position) == len(sample.velocity) == joints
+                and len(sample.effort) == joints):
+            return self._writer.write(sample.ns, sample.position, sample.velocity, sample.effort)
         return state_message(sample, frame_id)
+
+    def _applied_effort(self, msg) -> tuple:
+        """What the simulator reports it applied over the last period (the effort of our joints), else zeros."""
+        names = list(msg.name)
+        if len(msg.effort) == len(names) and all(name in names for name in self._params['joint_names']):
+            return tuple(msg.effort[names.index(name)] for name in self._params['joint_names'])
+        return (0.0,) * len(self._params['joint_names'])
 
     def describe(self) -> str:
         config = self.injector.config
@@ -168,12 +175,8 @@ class FaultInjectorNode(Node):
             now = time.monotonic()
             if output.repeat and now - self._last_hold_wall < HOLD_RESEND_AFTER_S:
                 return
-            try:
-                held = self._effort_reader.read_effort(msg)  # what the simulator applied over the last period
-            except FcImpedanceError:
-                held = (0.0, 0.0)
             # Tagged with the step it stands in for, like the controller's answers: the simulator pairs on it.
-            self._hold_pub.publish(CommandWriter(len(held), HOLD_STAMP_LABEL).fill(stamp_ns(msg.header.stamp), held))
+            self._hold_pub.publish(self._hold_writer.write(stamp_ns(msg.header.stamp), self._applied_effort(msg)))
             self._last_hold_wall = now
             self.holds_published += 1
 

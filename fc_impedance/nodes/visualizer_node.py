@@ -16,9 +16,9 @@ The subscriptions are raw: a callback reads only the stamp, decodes the message 
 the reference path and otherwise keeps it as the latest, decoded at the next publication (about 20x fewer decoded
 messages at 1 kHz; in one process with the lockstep graph this keeps the loop's rate).
 
-Wrenches. The graph's wrenches carry the plane's components in force.x, force.y (frame 'world' in the header,
-fc_impedance.nodes.messages); ``force_components: world`` reads force.x, force.y, force.z as world axes instead (the
-plane's y is world z), e.g. for an F/T broadcaster's wrench transformed to world.
+Wrenches. The graph's wrenches carry the plane's components in force.x, force.y (frame base_link, the plane of
+two_link_arm.urdf); ``force_components: world`` reads force.x, force.y, force.z as world axes instead (the plane's y
+is world z), e.g. for an F/T broadcaster's wrench transformed to world.
 
 Parameters: VISUALIZER_SPECS. force_scale, the wall and force_components can be changed while running.
 """
@@ -40,6 +40,7 @@ from fc_impedance.analysis import markers as scene
 from fc_impedance.core.arm import TwoLinkArm
 from fc_impedance.core.errors import ConfigurationError, FcImpedanceError
 from fc_impedance.core.parameters import ParameterSpec
+from fc_impedance.core.stamps import NS_PER_S
 from fc_impedance.core.urdf_model import arm_parameters_from_urdf, world_to_plane
 from fc_impedance.nodes import (
     JOINT_STATES_TOPIC,
@@ -49,8 +50,16 @@ from fc_impedance.nodes import (
 )
 from fc_impedance.nodes.description_node import URDF_PATH_DEFAULT, resolve_urdf_path
 from fc_impedance.nodes.diagnostics import OK, DiagnosticsPublisher
-from fc_impedance.nodes.messages import NS_PER_S, WORLD_FRAME, JointStateReader, read_reference, stamp_ns
 from fc_impedance.nodes.ros_parameters import candidate_values, declare_specs, read_specs
+from fc_impedance.nodes.wire import JointStateCodec, ReferenceCodec
+
+#: two_link_arm.urdf's fixed frame, where the markers are drawn.
+WORLD_FRAME = 'world'
+
+
+def stamp_ns(stamp) -> int:
+    return stamp.sec * NS_PER_S + stamp.nanosec
+
 
 _STAMP = {True: struct.Struct('<iI'), False: struct.Struct('>iI')}
 
@@ -155,7 +164,7 @@ class VisualizerNode(Node):
         except (ConfigurationError, ParameterException):
             self.destroy_node()
             raise
-        self._joint_reader = JointStateReader(joint_names)
+        self._joint_reader = JointStateCodec(joint_names)
         self._world_components = params['force_components'] == 'world'
         self._converter = MarkerConverter()
         self.publications = 0
@@ -222,7 +231,7 @@ class VisualizerNode(Node):
 
     def _take_joint_state(self, msg) -> None:
         try:
-            ns, q1, q2, _, _ = self._joint_reader.read(msg)
+            ns, (q1, q2), _ = self._joint_reader.read_message(msg)
         except FcImpedanceError as error:
             self.get_logger().warning(f'{JOINT_STATES_TOPIC}: {error}', throttle_duration_sec=5.0)
             return
@@ -230,11 +239,11 @@ class VisualizerNode(Node):
 
     def _take_reference(self, msg) -> None:
         try:
-            ns, sample = read_reference(msg)
+            ns, _, position, *_ = ReferenceCodec.read_message(msg)
         except FcImpedanceError as error:
             self.get_logger().warning(f'{REFERENCE_TOPIC}: {error}', throttle_duration_sec=5.0)
             return
-        self.scene.add_reference(ns / NS_PER_S, sample[0], sample[1])
+        self.scene.add_reference(ns / NS_PER_S, position[0], position[1])
 
     def _plane_force(self, msg):
         force = msg.wrench.force

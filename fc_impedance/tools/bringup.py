@@ -46,8 +46,9 @@ from std_msgs.msg import Float64MultiArray
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from fc_impedance.analysis.metrics import compute_metrics
-from fc_impedance.core.timeseries import TimeSeries
 from fc_impedance.core.errors import ConfigurationError, FcImpedanceError
+from fc_impedance.core.stamps import step_stamp_ns
+from fc_impedance.core.timeseries import TimeSeries
 from fc_impedance.nodes import (
     CLOCK_TOPIC,
     COMMAND_TOPIC,
@@ -62,10 +63,9 @@ from fc_impedance.nodes import (
     spin_while,
 )
 from fc_impedance.nodes.controller_node import ImpedanceControllerNode
-from fc_impedance.core.stamps import step_stamp_ns
-from fc_impedance.nodes.wire import JointStateCodec, ReferenceCodec, WrenchCodec
 from fc_impedance.nodes.qos import COMMAND_QOS, JOINT_STATE_QOS, REFERENCE_QOS, STATUS_QOS, WRENCH_QOS
 from fc_impedance.nodes.trajectory_node import TrajectoryNode
+from fc_impedance.nodes.wire import JointStateCodec, ReferenceCodec, WrenchCodec
 from fc_impedance.tools.cli import UsageError, exits_cleanly
 from fc_sim.core.engine import ENGINES
 from fc_sim.core.scenario import load_scenario

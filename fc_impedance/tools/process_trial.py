@@ -27,8 +27,8 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from fc_impedance.core.errors import FcImpedanceError
 from fc_impedance.nodes import JOINT_STATES_TOPIC, REFERENCE_TOPIC, WRENCH_TOPIC, make_executor, spin_while
-from fc_impedance.nodes.messages import JointStateReader, read_reference, read_wrench
 from fc_impedance.nodes.qos import REFERENCE_QOS, STATUS_QOS, WRENCH_QOS
+from fc_impedance.nodes.wire import JointStateCodec, ReferenceCodec, WrenchCodec
 from fc_sim.core.runner import run_scenario
 from fc_sim.core.scenario import load_scenario
 
@@ -40,7 +40,7 @@ class TrialListener(Node):
 
     def __init__(self, joint_names, context, listen_states: bool = True):
         super().__init__('process_trial_listener', context=context)
-        self._reader = JointStateReader(joint_names)
+        self._reader = JointStateCodec(joint_names)
         self.states, self.references, self.forces = {}, {}, {}
         self.arrivals = []  # (monotonic s, stamp ns) of each state, for rates over a window
         self.steps_seen = []  # (monotonic s, step) from the simulator's status
@@ -62,7 +62,7 @@ class TrialListener(Node):
 
     def _on_state(self, msg):
         try:
-            ns, q1, q2, _, _ = self._reader.read(msg)
+            ns, (q1, q2), _ = self._reader.read_message(msg)
         except FcImpedanceError:
             return
         if ns not in self.states:  # the first for a stamp: the simulator's (a flood comes later)
@@ -70,11 +70,11 @@ class TrialListener(Node):
             self.arrivals.append((time.monotonic(), ns))
 
     def _on_reference(self, msg):
-        ns, sample = read_reference(msg)
+        ns, _, sample, *_ = ReferenceCodec.read_message(msg)
         self.references[ns] = sample[:2]
 
     def _on_wrench(self, msg):
-        ns, fx, _ = read_wrench(msg)
+        ns, _, (fx, *_) = WrenchCodec.read_message(msg)
         self.forces[ns] = fx
 
     def _on_simulator(self, msg):
@@ -257,7 +257,7 @@ def run_flood_trial(config, duration_s: float, log_dir, flood: str | None = None
 
 
 def _figures(scenario, listener, controller, finished, simulator, wall_s, delay_steps, delay_from_s) -> dict:
-    arm = scenario.plant_arm()
+    arm = scenario.plant_model()  # the paper's arm (these trials run its scenarios)
     wall_x = scenario.simulator['wall.point'][0]
     errors = []
     for ns, (q1, q2) in listener.states.items():

@@ -46,17 +46,13 @@ def series_from_bag(bag: Path, scenario=None):
     scenario = scenario_for_bag(bag) if scenario is None else scenario
     if scenario is None:
         return timeseries_from_bag(bag, name=bag.name)
-    if scenario.uses_urdf:  # any arm: the tool position from the plant's model, as the offline runner logs it
-        import numpy as np
-        wall = scenario.plane_wall()
-        task_dims = 2 if scenario.controller['task'] == 'planar_xy' else 3
-        series = timeseries_from_bag(
-            bag, name=bag.name, mode=scenario.controller['mode'], joint_names=scenario.simulator['joint_names'],
-            robot=scenario.plant_robot(), task_dims=task_dims, wall_normal=tuple(wall.normal),
-            wall_position_x=wall.point[0] if np.allclose(wall.normal, (1.0, 0.0, 0.0)) else math.nan)
-    else:
-        series = timeseries_from_bag(bag, name=bag.name, mode=scenario.controller['mode'], arm=scenario.plant_arm(),
-                                     wall_position_x=scenario.simulator['wall.point'][0])
+    import numpy as np
+    wall = scenario.plane_wall()
+    series = timeseries_from_bag(  # the tool position from the plant's model, as the offline runner logs it
+        bag, name=bag.name, mode=scenario.controller['mode'], joint_names=scenario.simulator['joint_names'],
+        model=scenario.plant_model(), task_dims=2 if scenario.controller['task'] == 'planar_xy' else 3,
+        wall_normal=tuple(wall.normal),
+        wall_position_x=wall.point[0] if np.allclose(wall.normal, (1.0, 0.0, 0.0)) else math.nan)
     return series.head(scenario.steps)
 
 

@@ -22,8 +22,9 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
+from fc_impedance.core.stamps import NS_PER_S
 from fc_impedance.nodes import JOINT_STATES_TOPIC
-from fc_impedance.nodes.messages import JointStateWriter, stamp_ns
+from fc_impedance.nodes.wire import JointStateCodec
 
 #: rclcpp::SystemDefaultsQoS() as Fast DDS resolves it (joint_state_broadcaster's publisher).
 ROS2_CONTROL_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
@@ -50,10 +51,11 @@ def main(argv=None) -> int:
     rclpy.init(args=[], context=context, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     node = rclpy.create_node('state_flood', context=context)
     latest_clock = [0]
-    node.create_subscription(Clock, '/clock', lambda msg: latest_clock.__setitem__(0, stamp_ns(msg.clock)), 10)
+    node.create_subscription(Clock, '/clock', lambda msg: latest_clock.__setitem__(
+        0, msg.clock.sec * NS_PER_S + msg.clock.nanosec), 10)
     publisher = node.create_publisher(JointState, args.topic, ROS2_CONTROL_QOS)
     names = args.joints if args.stamps != 'foreign' else ['gripper_left', 'gripper_right']
-    writer = JointStateWriter(names)
+    writer = JointStateCodec(names)
     half_period_ns = round(0.5e9 / args.control_rate)
     executor = rclpy.executors.SingleThreadedExecutor(context=context)
     executor.add_node(node)
@@ -79,7 +81,7 @@ def main(argv=None) -> int:
             tick = now
             while owed >= 1.0:
                 ns = 0 if args.stamps == 'zero' else latest_clock[0] + half_period_ns
-                publisher.publish(writer.fill(ns, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+                publisher.publish(writer.write(ns, (0.0, 0.0), (0.0, 0.0), (0.0, 0.0)))
                 sent += 1
                 owed -= 1.0
             time.sleep(0.001)

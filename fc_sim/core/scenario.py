@@ -5,7 +5,6 @@ from pathlib import Path
 
 import numpy as np
 
-from fc_impedance.core.errors import ConfigurationError, FcImpedanceError
 from fc_impedance.core.builders import (
     DESCRIPTION_PARAMETERS,
     effort_limiter_from_parameters,
@@ -15,6 +14,7 @@ from fc_impedance.core.builders import (
     reference_from_parameters,
     uses_urdf,
 )
+from fc_impedance.core.errors import ConfigurationError, FcImpedanceError
 from fc_impedance.core.parameters import (
     CONTROL_RATE_SPEC,
     CONTROLLER_SPECS,

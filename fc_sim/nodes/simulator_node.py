@@ -262,7 +262,8 @@ class SimulatorNode(Node):
         kind = self._params['command_fallback']
         if kind == 'zero':
             return 'zero (no torque, on request)'
-        text = f"{kind} (the plant's gravity minus {self._params['command_fallback_damping']:g} N m s/rad of joint damping"
+        damping = self._params['command_fallback_damping']
+        text = f"{kind} (the plant's gravity minus {damping:g} N m s/rad of joint damping"
         if kind == 'position':
             text += f", a {self._params['command_fallback_stiffness']:g} N m/rad spring to the posture at the timeout"
         return text + ')'
