@@ -75,7 +75,7 @@ def realtime_in_process(config, duration, priority=0, cpu=-1):
                     'warnings': list(graph.simulator.scheduling.warnings), 'latency_us': sim.latency_stats_us(),
                     'missed_cycles': sim.missed_cycles, 'ticks': sim.ticks,
                     'missed_fraction': sim.missed_cycles / max(sim.ticks, 1), 'command_timeouts': sim.command_timeouts,
-                    'latency_faults': graph.controller.latency_faults}
+                    'latency_faults': graph.controller.core.latency_faults}
     finally:
         restore_default_scheduling(cpus)
 

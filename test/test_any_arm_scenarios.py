@@ -98,20 +98,20 @@ def test_the_panda_through_the_ros_graph_equals_the_offline_runner():
 @pytest.mark.ros
 def test_the_pandas_sensorless_estimate_through_the_graph_is_the_offline_one():
     """~/wrench_estimate for a URDF arm (force-cancel, no sensor): a WrenchStamped in base_frame whose force equals
-    the offline TaskWrenchEstimator's on the same run, and the wall force at its peak within 1 %."""
+    the offline WrenchEstimator's on the same run, and the wall force at its peak within 1 %."""
     from geometry_msgs.msg import WrenchStamped
     from rclpy.node import Node
 
-    from fc_impedance.core.wrench_estimate import TaskWrenchEstimator
+    from fc_impedance.core.wrench_estimate import WrenchEstimator
     from fc_impedance.nodes.controller_node import ESTIMATE_QOS
-    from fc_impedance.nodes.messages import read_wrench_vector
+    from fc_impedance.nodes.wire import WrenchCodec
     from fc_impedance.tools.bringup import Graph
 
     duration = 2.6  # past the peak (t = 2.5 s)
     estimates = {}
 
     def on_estimate(msg):
-        ns, frame, values = read_wrench_vector(msg)
+        ns, frame, values = WrenchCodec.read_message(msg)
         estimates[ns] = (frame, values)
     with Graph(CONFIG / 'panda_wall_force_cancel.yaml', duration=duration) as graph:
         node = Node('test_estimate', context=graph.context)
@@ -122,8 +122,8 @@ def test_the_pandas_sensorless_estimate_through_the_graph_is_the_offline_one():
         graph.run(timeout_sec=300)
         series = graph.time_series()
     scenario = load_scenario(CONFIG / 'panda_wall_force_cancel.yaml')
-    law, reference = scenario.task_law(), scenario.pose_reference()
-    estimator = TaskWrenchEstimator(scenario.controller_robot(), law.task, law.impedance, scenario.control_period)
+    law, reference = scenario.law(), scenario.pose_reference()
+    estimator = WrenchEstimator(scenario.controller_model(), law.task, law.impedance, scenario.control_period)
     offline = {round(t * 1e9): estimator.update(t, series.q[k], series.dq[k], reference.sample_pose(t))
                for k, t in enumerate(series.t)}
     assert {frame for frame, _ in estimates.values()} == {'panda_link0'}

@@ -20,7 +20,7 @@ from fc_impedance.core.faults import (
 )
 from fc_impedance.core.parameters import resolve_parameters
 from fc_impedance.nodes.fault_injector_node import state_message
-from fc_impedance.nodes.messages import InvalidMessageError, JointStateReader
+from fc_impedance.nodes.wire import InvalidMessageError, JointStateCodec
 
 MS = 1_000_000
 NAMES = ('joint1', 'joint2')
@@ -102,15 +102,15 @@ def test_every_corruption_is_refused_by_the_controllers_reader(corruption):
     bad = outputs[6]
     assert bad.hold and injector.corrupted_kinds[corruption] >= 1
     (sample,) = bad.emit
-    reader = JointStateReader(NAMES)
+    reader = JointStateCodec(NAMES)
     message = state_message(sample)
     if corruption in ('stamp_back', 'stamp_jump'):  # well formed, refused by the controller for its stamp
-        assert reader.read_checked(message)[0] == sample.ns
+        assert reader.read_message(message)[0] == sample.ns
         assert sample.ns < 4 * MS if corruption == 'stamp_back' else sample.ns == 6 * MS + STAMP_JUMP_NS
         assert sample.ns != 0  # never t = 0 (refused as any older stamp: episodes begin only through ~/reset)
     else:
         with pytest.raises(InvalidMessageError) as info:
-            reader.read_checked(message)
+            reader.read_message(message)
         assert info.value.kind == {'nan': 'non_finite', 'inf': 'non_finite', 'length': 'length',
                                    'names': 'partial'}[corruption]  # an unknown joint in place of one of ours
 
@@ -152,11 +152,11 @@ def test_parameters_give_the_config():
 
 
 def test_the_strict_reader_refuses_what_the_loop_cannot_use():
-    reader = JointStateReader(NAMES, allow_extra_joints=False)
+    reader = JointStateCodec(NAMES, allow_extra_joints=False)
 
     def message(names=NAMES, position=(0.1, 0.2), velocity=(0.0, 0.0)):
         return JointState(name=list(names), position=list(position), velocity=list(velocity))
-    assert reader.read_checked(message(names=('joint2', 'joint1')))[1:3] == (0.2, 0.1)  # by name
+    assert reader.read_message(message(names=('joint2', 'joint1')))[1] == (0.2, 0.1)  # by name
     for msg, kind, text in [
         (message(names=('joint1',), position=(0.1,), velocity=(0.0,)), 'partial', 'only some of the joints: joint2'),
         (message(names=('gripper',), position=(0.1,), velocity=(0.0,)), 'foreign', 'none of joint1, joint2'),
@@ -169,8 +169,8 @@ def test_the_strict_reader_refuses_what_the_loop_cannot_use():
         (message(velocity=(0.0, math.inf)), 'non_finite', 'non-finite'),
     ]:
         with pytest.raises(InvalidMessageError, match=re.escape(text)) as info:
-            reader.read_checked(msg)
+            reader.read_message(msg)
         assert info.value.kind == kind
     reader.allow_extra_joints = True
-    assert reader.read_checked(message(names=('joint1', 'joint2', 'joint3'), position=(0.1, 0.2, 9.0),
-                                       velocity=(0, 0, 0)))[1:3] == (0.1, 0.2)
+    assert reader.read_message(message(names=('joint1', 'joint2', 'joint3'), position=(0.1, 0.2, 9.0),
+                                       velocity=(0, 0, 0)))[1] == (0.1, 0.2)

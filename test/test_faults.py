@@ -29,13 +29,14 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from fc_impedance.analysis.metrics import compute_metrics
 from fc_impedance.core.arm import TwoLinkArm
+from fc_impedance.core.builders import law_from_parameters, model_from_parameters
 from fc_impedance.core.faults import FaultConfig, FaultInjector, StateSample
-from fc_impedance.core.parameters import CONTROLLER_SPECS, law_from_parameters, resolve_parameters
+from fc_impedance.core.parameters import CONTROLLER_SPECS, resolve_parameters
+from fc_impedance.core.stamps import step_stamp_ns
 from fc_impedance.nodes import CLOCK_TOPIC, COMMAND_TOPIC, JOINT_STATES_TOPIC, REFERENCE_TOPIC, WRENCH_TOPIC
 from fc_impedance.nodes.controller_node import ESTIMATE_QOS, ImpedanceControllerNode
 from fc_impedance.nodes.diagnostics import DIAGNOSTICS_QOS, DIAGNOSTICS_TOPIC
 from fc_impedance.nodes.fault_injector_node import FaultInjectorNode
-from fc_impedance.nodes.messages import ClockWriter, JointStateWriter, ReferenceWriter, WrenchWriter, read_wrench
 from fc_impedance.nodes.qos import (
     CLOCK_PUBLISHER_QOS,
     COMMAND_QOS,
@@ -44,8 +45,8 @@ from fc_impedance.nodes.qos import (
     STATUS_QOS,
     WRENCH_QOS,
 )
+from fc_impedance.nodes.wire import ClockCodec, JointStateCodec, ReferenceCodec, WrenchCodec
 from fc_impedance.tools.bringup import Graph, GraphError
-from fc_sim.core.plant import ArmPlant
 from fc_sim.core.runner import run_scenario
 from fc_sim.core.scenario import load_scenario
 from fc_sim.nodes.simulator_node import SimulatorNode
@@ -135,18 +136,18 @@ def test_the_loop_stays_stable_under_dropped_delayed_and_noisy_states(fault_free
     controller, counts = graph.controller, graph.injector().injector.counts
     clean = figures(fault_free[mode])
     faulty = figures(series)
-    report(f'{mode}, {fault}', {**faulty, 'fault_free': clean, 'skipped_steps': controller.skipped_steps,
-                                'max_state_age_ms': controller.max_age_ns / 1e6, 'held_steps': counts['holds']})
-    assert graph.simulator.finished and not controller.fault and controller.safe_steps == 0
+    report(f'{mode}, {fault}', {**faulty, 'fault_free': clean, 'skipped_steps': controller.core.skipped_steps,
+                                'max_state_age_ms': controller.core.max_age_ns / 1e6, 'held_steps': counts['holds']})
+    assert graph.simulator.finished and not controller.core.fault and controller.core.safe_steps == 0
     assert_safe_commands(series)
     # Bounded tracking: in free space at most 1 mm (max) and 0.5 mm (rms) worse than without the fault.
     assert faulty['max_free_space_error_mm'] < clean['max_free_space_error_mm'] + 1.0
     assert faulty['free_space_rms_error_mm'] < clean['free_space_rms_error_mm'] + 0.5
     assert faulty['peak_contact_force_n'] == pytest.approx(clean['peak_contact_force_n'], rel=0.06)
     if fault.startswith('drop'):
-        assert controller.skipped_steps == counts['dropped'] > 200  # each drop: one step on the held command
+        assert controller.core.skipped_steps == counts['dropped'] > 200  # each drop: one step on the held command
     if fault.startswith('delay'):
-        assert controller.max_age_ns == 1_000_000 and controller.tolerated_delay_steps == 1
+        assert controller.core.max_age_ns == 1_000_000 and controller.core.tolerated_delay_steps == 1
         if mode == 'force_cancel':  # design.md § 1: one period of delay still matches the paper (157.7 N)
             assert faulty['peak_contact_force_n'] == pytest.approx(157.7, abs=0.1)
 
@@ -157,17 +158,17 @@ def test_duplicated_reordered_and_corrupted_states_are_refused_and_the_loop_goes
     controller, node = graph.controller, graph.injector()
     counts, kinds = node.injector.counts, node.injector.corrupted_kinds
     report('force_cancel, duplicates 5 % + reorders 3 % + corruptions 5 %',
-           {**figures(series), 'rejections': controller.rejections, 'injected': kinds,
-            'ignored_duplicates': controller.ignored_duplicates})
-    assert graph.simulator.finished and controller.safe_steps == 0
+           {**figures(series), 'rejections': controller.core.rejections, 'injected': kinds,
+            'ignored_duplicates': controller.core.ignored_duplicates})
+    assert graph.simulator.finished and controller.core.safe_steps == 0
     assert_safe_commands(series)
-    assert controller.ignored_duplicates == counts['duplicated'] > 50
-    assert controller.rejections['stamp_back'] == counts['reordered'] + kinds.get('stamp_back', 0)
+    assert controller.core.ignored_duplicates == counts['duplicated'] > 50
+    assert controller.core.rejections['stamp_back'] == counts['reordered'] + kinds.get('stamp_back', 0)
     # The 'names' corruption puts an unknown joint in place of the second: a partial state of our joints.
     for kind, refused in (('names', 'partial'), ('length', 'length'), ('stamp_jump', 'stamp_jump')):
-        assert controller.rejections[refused] == kinds.get(kind, 0) > 0, kind
-    assert controller.rejections['non_finite'] == kinds.get('nan', 0) + kinds.get('inf', 0) > 0
-    assert controller.rejected_states == sum(controller.rejections.values())
+        assert controller.core.rejections[refused] == kinds.get(kind, 0) > 0, kind
+    assert controller.core.rejections['non_finite'] == kinds.get('nan', 0) + kinds.get('inf', 0) > 0
+    assert controller.core.rejected_states == sum(controller.core.rejections.values())
     assert figures(series)['peak_contact_force_n'] == pytest.approx(
         figures(fault_free['force_cancel'])['peak_contact_force_n'], rel=0.02)
 
@@ -187,21 +188,21 @@ def test_latency_beyond_the_tolerated_delay_diverges_unchecked_and_goes_to_the_s
         graph.run(timeout_sec=120)
         series = graph.time_series()
         controller = graph.controller
-        since_step = round(controller.fault_since_ns / 1e6)
+        since_step = round(controller.core.fault_since_ns / 1e6)
         # The first state the controller sees is step 0, at step `delay`; the mean age of the last 20 states passes
         # the bound (1.5 ms) at the n-th state with n * delay / 20 > 1.5: the safe state from there on.
         assert graph.spin_until(lambda: listener.level('impedance_controller') == DiagnosticStatus.ERROR, 5.0)
         message = listener.message('impedance_controller')
     report(f'force_cancel, delay {delay} periods', {
         'check off: diverged at step': diverged_at, 'check on: safe state from state step': since_step,
-        'at loop step': since_step + delay, 'safe_steps': controller.safe_steps,
+        'at loop step': since_step + delay, 'safe_steps': controller.core.safe_steps,
         'max |tau|': [round(v, 2) for v in np.abs(series.torque).max(axis=0)],
-        'max |dq| rad/s': round(float(np.abs(series.dq).max()), 3), 'reason': controller.fault})
+        'max |dq| rad/s': round(float(np.abs(series.dq).max()), 3), 'reason': controller.core.fault})
     assert diverged_at < 300  # design.md § 1: two periods of delay diverge within 0.2 s
     assert graph.simulator.finished and since_step == math.floor(30 / delay)
-    assert controller.safe_steps == controller.steps - since_step
-    assert 'over the last 20 states, beyond 1.5 ms (sustained delay' in controller.fault
-    assert f'the last {delay} ms); the gains tolerate 1 period(s) (1 ms) at 1000 Hz' in controller.fault
+    assert controller.core.safe_steps == controller.core.steps - since_step
+    assert 'over the last 20 states, beyond 1.5 ms (sustained delay' in controller.core.fault
+    assert f'the last {delay} ms); the gains tolerate 1 period(s) (1 ms) at 1000 Hz' in controller.core.fault
     assert 'safe state (hold)' in message and f'the last {delay} ms' in message
     assert_safe_commands(series)
     # The window lets the first delay-periods of the start-up transient through (faster than fault-free: up to about
@@ -220,20 +221,20 @@ def test_a_latency_fault_is_latched_until_reset_or_recovers_after_young_states()
         assert graph.spin_until(lambda: graph.simulator.k >= 600, DEADLINE_S)
         controller = graph.controller
         # 3 periods from 0.3 s: the 11th late state (stamped 0.310 s) brings the mean of 20 beyond 1.5 ms.
-        assert controller.fault and controller.fault_since_ns == 310_000_000  # latched after the delay ended
+        assert controller.core.fault and controller.core.fault_since_ns == 310_000_000  # latched after the delay ended
         assert reset.wait_for_service(timeout_sec=DEADLINE_S)
         future = reset.call_async(Trigger.Request())
         assert graph.spin_until(future.done, DEADLINE_S) and future.result().success
         assert 'latency safe state' in future.result().message
         graph.run(timeout_sec=120)
         series = graph.time_series()
-        latched = (controller.latency_faults, controller.fault)
+        latched = (controller.core.latency_faults, controller.core.fault)
     with fault_graph('force_cancel', 1.2, state_faults=faults, controller={'latency.recover_steps': 50}) as graph:
         graph.run(timeout_sec=120)
         recovered = graph.time_series()
         controller = graph.controller
-        steps_in_safe_state = controller.safe_steps
-        assert controller.latency_faults == 1 and not controller.fault
+        steps_in_safe_state = controller.core.safe_steps
+        assert controller.core.latency_faults == 1 and not controller.core.fault
     tail = series.t > 1.0
     report('force_cancel, delay 3 periods from 0.3 to 0.4 s', {
         'latched: error at the end (mm)': round(float(series.tracking_error[-1]) * 1e3, 3),
@@ -258,7 +259,7 @@ def test_wrench_failure_in_contact_falls_back_to_force_cancel(fault_free, failur
               else {'corrupt_rate': 1.0, 'corruptions': ['nan'], 'start_s': onset})
     series, graph = run_series('hogan', wrench_faults=faults)
     controller = graph.controller
-    fallback_step = round(controller.wrench_fallback_since_ns / 1e6)
+    fallback_step = round(controller.core.wrench_fallback_since_ns / 1e6)
     force_cancel, hogan = fault_free['force_cancel'], fault_free['hogan']
     after = series.t >= onset
     peak, peak_fc = series.wrench[after, 0].max(), force_cancel.wrench[after, 0].max()
@@ -269,23 +270,23 @@ def test_wrench_failure_in_contact_falls_back_to_force_cancel(fault_free, failur
         'steps after detection': fallback_step - round(onset * 1000), 'peak force after (N)': round(float(peak), 2),
         'force_cancel run (N)': round(float(peak_fc), 2), 'hogan run (N)': round(float(hogan.wrench[:, 0].max()), 2),
         'max relative deviation from the force_cancel run': float(deviation.max()),
-        'reason': controller.wrench_fallback_reason})
-    assert graph.simulator.finished and controller.wrench_fallback and controller.wrench_fallbacks == 1
+        'reason': controller.core.wrench_fallback_reason})
+    assert graph.simulator.finished and controller.core.wrench_fallback and controller.core.wrench_fallbacks == 1
     assert fallback_step == round(onset * 1000)  # the very step whose wrench failed: within one period
-    assert controller.wrench_fallback_steps == len(series.t) + 1 - fallback_step  # and every step after
+    assert controller.core.wrench_fallback_steps == len(series.t) + 1 - fallback_step  # and every step after
     assert abs(peak - peak_fc) <= 0.2 * peak_fc and deviation.max() < 0.2
     assert_safe_commands(series)
     expected = 'no wrench on /wall/wrench' if failure == 'wrench lost' else 'non-finite wrench'
-    assert expected in controller.wrench_fallback_reason and controller.health()[0] == DiagnosticStatus.WARN
+    assert expected in controller.core.wrench_fallback_reason and controller.health()[0] == DiagnosticStatus.WARN
 
 
 def test_hogan_returns_from_the_fallback_when_configured_and_the_sensor_recovers(fault_free):
     series, graph = run_series('hogan', wrench_faults={'drop_rate': 1.0, 'start_s': 1.6, 'end_s': 1.9},
                                controller={'wrench.recover': True})
     controller = graph.controller
-    assert graph.simulator.finished and not controller.wrench_fallback and controller.wrench_fallbacks == 1
+    assert graph.simulator.finished and not controller.core.wrench_fallback and controller.core.wrench_fallbacks == 1
     # 1.6 s to 1.9 s: the step of 1.9 s too, as its wrench (the first one back) arrives after its state.
-    assert controller.wrench_fallback_steps == 301
+    assert controller.core.wrench_fallback_steps == 301
     late = series.t > 2.2
     hogan = fault_free['hogan']
     assert np.abs(series.wrench[late, 0] - hogan.wrench[late, 0]).max() < 0.05 * hogan.wrench[:, 0].max()
@@ -305,15 +306,15 @@ def test_stale_states_stop_commanding_and_the_loop_resumes_cleanly():
         future = pause.call_async(SetBool.Request(data=True))
         assert graph.spin_until(future.done, DEADLINE_S)
         controller = graph.controller
-        assert graph.spin_until(lambda: controller.stale, DEADLINE_S)
+        assert graph.spin_until(lambda: controller.core.stale, DEADLINE_S)
         level, message, _ = controller.health()
         assert level == DiagnosticStatus.WARN and message.startswith('stale: no valid joint state')
-        steps = controller.steps
+        steps = controller.core.steps
         future = pause.call_async(SetBool.Request(data=False))
         assert graph.spin_until(future.done, DEADLINE_S)
         graph.run(timeout_sec=120)
         series = graph.time_series()
-        assert not controller.stale and controller.stale_episodes == 1 and controller.steps > steps
+        assert not controller.core.stale and controller.core.stale_episodes == 1 and controller.core.steps > steps
     np.testing.assert_array_equal(series.torque, offline('case2_adaptive', 0.6).torque)  # the weights as well
 
 
@@ -348,7 +349,7 @@ def test_singularities_give_no_nan_and_no_torque_beyond_the_limits(mode, case):
                                simulator=[('initial_positions', q0), ('wall.point', [5.0, 0.0, 0.0])])
     controller = graph.controller
     sin_q2 = np.abs(np.sin(series.q[:, 1]))
-    report(f'{mode}, {case}', {'min |sin q2|': float(sin_q2.min()), 'singular_steps': controller.singular_steps,
+    report(f'{mode}, {case}', {'min |sin q2|': float(sin_q2.min()), 'singular_steps': controller.core.singular_steps,
                                'max |tau|': [round(v, 2) for v in np.abs(series.torque).max(axis=0)],
                                'max |dq|': round(float(np.abs(series.dq).max()), 3),
                                'max error (mm)': round(float(series.tracking_error.max()) * 1e3, 3),
@@ -357,7 +358,7 @@ def test_singularities_give_no_nan_and_no_torque_beyond_the_limits(mode, case):
                                else 0.0})
     assert graph.simulator.finished
     assert_safe_commands(series, limits)
-    assert controller.singular_steps > 0 and sin_q2.min() < 1e-3
+    assert controller.core.singular_steps > 0 and sin_q2.min() < 1e-3
     assert series.tracking_error[-100:].max() < 1e-3  # on target at the end
 
 
@@ -375,10 +376,10 @@ class FakeSimulator(Node):
         self.clock = self.create_publisher(ClockMsg, CLOCK_TOPIC, CLOCK_PUBLISHER_QOS)
         self.command_subscription = self.create_subscription(
             Float64MultiArray, COMMAND_TOPIC, lambda msg: self.commands.append(tuple(msg.data)), COMMAND_QOS)
-        self._state = JointStateWriter(['joint1', 'joint2'])
-        self._reference = ReferenceWriter()
-        self._wrench = WrenchWriter()
-        self._clock = ClockWriter()
+        self._state = JointStateCodec(['joint1', 'joint2'])
+        self._reference = ReferenceCodec('base_link')
+        self._wrench = WrenchCodec('base_link')
+        self._clock = ClockCodec()
 
     def matched(self, wrench=False):
         return (self.states.get_subscription_count() >= 1 and self.references.get_subscription_count() >= 1
@@ -386,20 +387,22 @@ class FakeSimulator(Node):
                 and (not wrench or self.wrenches.get_subscription_count() >= 1))
 
     def reference(self, ns, sample=(0.8, 0.8, 0.0, 0.0, 0.0, 0.0)):
-        self.references.publish(self._reference.fill(ns, sample))
+        """The reference (x_d, y_d, x_d', y_d', x_d'', y_d'') in the plane z = 0."""
+        self.references.publish(self._reference.write(ns, (*sample[0:2], 0.0), (0.0, 0.0, 0.0, 1.0),
+                                                      (*sample[2:4], 0.0), (*sample[4:6], 0.0)))
 
     def state(self, ns, names=('joint1', 'joint2'), position=(0.0022, 1.5019), velocity=(0.0, 0.0), clock=None):
         """A joint state stamped ``ns``, after /clock at ``clock`` (default: ``ns``, as a simulator in lockstep)."""
-        self.clock.publish(self._clock.fill(ns if clock is None else clock))
+        self.clock.publish(self._clock.write(ns if clock is None else clock))
         if names == ('joint1', 'joint2') and len(position) == len(velocity) == 2:
-            self.states.publish(self._state.fill(ns, *position, *velocity, 0.0, 0.0))
+            self.states.publish(self._state.write(ns, position, velocity, (0.0, 0.0)))
         else:
             msg = JointState(name=list(names), position=list(position), velocity=list(velocity))
             msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ns, 1_000_000_000)
             self.states.publish(msg)
 
     def wrench(self, ns, fx, fy=0.0):
-        self.wrenches.publish(self._wrench.fill(ns, fx, fy))
+        self.wrenches.publish(self._wrench.write(ns, (fx, fy, 0.0)))
 
 
 MS = 1_000_000
@@ -431,16 +434,16 @@ def test_every_bad_joint_state_is_rejected_and_the_next_valid_one_is_answered(ro
         ns = kwargs.pop('ns', k * MS)
         fake.reference(k * MS)
         fake.state(ns, clock=k * MS, **kwargs)
-        before = controller.rejections[kind]
-        assert ros_nodes.spin_until(lambda kind=kind, n=before: controller.rejections[kind] > n), what
+        before = controller.core.rejections[kind]
+        assert ros_nodes.spin_until(lambda kind=kind, n=before: controller.core.rejections[kind] > n), what
         fake.state(k * MS)  # the next valid state is answered as usual
         assert ros_nodes.spin_until(lambda k=k: len(fake.commands) == k + 1), what
         k += 1
     fake.state((k - 3) * MS, clock=k * MS)  # a stamp older than the last answered (not t = 0: that would be a restart)
-    assert ros_nodes.spin_until(lambda: controller.rejections['stamp_back'] == 1)
+    assert ros_nodes.spin_until(lambda: controller.core.rejections['stamp_back'] == 1)
     fake.reference(k * MS, (math.nan, 0.8, 0.0, 0.0, 0.0, 0.0))  # a non-finite reference: refused too
-    assert ros_nodes.spin_until(lambda: controller.rejected_inputs == 1)
-    assert len(fake.commands) == k and controller.rejected_states == len(cases) + 1
+    assert ros_nodes.spin_until(lambda: controller.core.rejected_inputs == 1)
+    assert len(fake.commands) == k and controller.core.rejected_states == len(cases) + 1
     level, message, values = controller.health()
     assert level == DiagnosticStatus.WARN and 'rejected' in message
     assert values['rejected_names'] == 1 and values['rejected_partial'] == 2
@@ -453,10 +456,10 @@ def test_every_bad_joint_state_is_rejected_and_the_next_valid_one_is_answered(ro
     while time.monotonic() < deadline:
         fake.state(k * MS, position=(math.nan, 0.0))
         ros_nodes.spin_until(lambda: False, 0.02)
-    assert controller.stale and len(fake.commands) == k
+    assert controller.core.stale and len(fake.commands) == k
     fake.reference(k * MS)
     fake.state(k * MS)
-    assert ros_nodes.spin_until(lambda: len(fake.commands) == k + 1) and not controller.stale
+    assert ros_nodes.spin_until(lambda: len(fake.commands) == k + 1) and not controller.core.stale
 
 
 def test_a_non_finite_wrench_makes_hogan_fall_back_at_once(ros_nodes):
@@ -469,15 +472,15 @@ def test_a_non_finite_wrench_makes_hogan_fall_back_at_once(ros_nodes):
         fake.wrench(k * MS, fx)
         fake.state(k * MS)
         assert ros_nodes.spin_until(lambda k=k: len(fake.commands) == k + 1)
-    assert controller.wrench_fallback and controller.wrench_fallback_since_ns == MS
-    assert 'non-finite wrench [nan, 0.0]' in controller.wrench_fallback_reason
+    assert controller.core.wrench_fallback and controller.core.wrench_fallback_since_ns == MS
+    assert 'non-finite wrench [nan, 0.0, 0.0' in controller.core.wrench_fallback_reason
     assert all(math.isfinite(v) for command in fake.commands for v in command)
     client = Node('test_reset', context=ros_nodes.context)
     ros_nodes.add(client)
     reset = client.create_client(Trigger, '/impedance_controller/reset_fault')
     assert reset.wait_for_service(timeout_sec=DEADLINE_S)
     response = ros_nodes.wait(reset.call_async(Trigger.Request()))
-    assert response.success and 'wrench fallback' in response.message and not controller.wrench_fallback
+    assert response.success and 'wrench fallback' in response.message and not controller.core.wrench_fallback
 
 
 def test_after_stale_states_the_adaptive_law_integrates_one_period_not_the_gap(ros_nodes):
@@ -487,18 +490,19 @@ def test_after_stale_states_the_adaptive_law_integrates_one_period_not_the_gap(r
         Parameter('state_timeout_s', value=0.1)]))
     fake = ros_nodes.add(FakeSimulator(ros_nodes.context))
     assert ros_nodes.spin_until(fake.matched)
-    law = law_from_parameters(resolve_parameters(CONTROLLER_SPECS, {'mode': 'adaptive'}, 'impedance_controller'))
+    params = resolve_parameters(CONTROLLER_SPECS, {'mode': 'adaptive'}, 'impedance_controller')
+    law = law_from_parameters(params, model_from_parameters(params))
     sample, q, dq = (0.8, 0.8, 0.0, 0.0, 0.0, 0.0), (0.0022, 1.5019), (0.01, -0.02)
     for i, k in enumerate((0, 1, 2000)):
         if i == 2:
-            assert ros_nodes.spin_until(lambda: controller.stale, DEADLINE_S)
+            assert ros_nodes.spin_until(lambda: controller.core.stale, DEADLINE_S)
         fake.reference(k * MS, sample)
         fake.state(k * MS, position=q, velocity=dq)
         assert ros_nodes.spin_until(lambda i=i: len(fake.commands) == i + 1)
         law.torque_scalars(k * 1e-3, *q, *dq, sample, 0.0, 0.0)
         law.advance(1e-3)  # one period each time, the first after the gap included
-    assert not controller.stale and controller.stale_episodes == 1 and controller.skipped_steps == 0
-    np.testing.assert_array_equal(controller.weights, law.weights)
+    assert not controller.core.stale and controller.core.stale_episodes == 1 and controller.core.skipped_steps == 0
+    np.testing.assert_array_equal(controller.core.weights, law.weights)
 
 
 def test_effort_limits_and_the_rate_limit_hold_on_every_command_and_saturation_is_reported():
@@ -579,28 +583,25 @@ def offline(name, duration, **controller):
 
 
 def offline_noisy_adaptive(duration, noise_std, seed=1, **controller):
-    """The offline loop (fc_sim.core.runner's sequence) with the fault injector's position noise between plant and
-    law: what the graph computes with a noise-only injector, without the middleware. The graph's controller also
-    answers the final state (t = duration), so the law advances once more here. Returns the weight-column norms at
-    the end of every second, the final weights and the peak contact force."""
+    """The offline loop (fc_sim.core.runner's sequence: the same ImpedanceController step) with the fault injector's
+    position noise between plant and controller: what the graph computes with a noise-only injector, without the
+    middleware. The graph's controller also answers the final state (t = duration), so the law advances once more
+    here. Returns the weight-column norms at the end of every second, the final weights and the peak contact force."""
     scenario = load_scenario(CONFIG / 'case2_adaptive.yaml')
     scenario.simulator['duration_s'] = duration
     scenario.controller.update(controller)
     noise = FaultInjector(FaultConfig(noise_std=noise_std, seed=seed))
-    law, limiter, reference = scenario.law(), scenario.effort_limiter(), scenario.reference()
-    q0, dq0 = scenario.initial_state()
-    plant = ArmPlant(scenario.plant_arm(), scenario.wall(), q0, dq0, scenario.simulator['max_joint_speed'])
-    period, substeps, steps = scenario.control_period, scenario.simulator['physics_substeps'], scenario.steps
+    core, trajectory, plant = scenario.make_controller(), scenario.pose_reference(), scenario.plant()
+    period, steps, rate = scenario.control_period, scenario.steps, scenario.simulator['control_rate_hz']
+    law = core.laws['adaptive']
     norms, peak = [], 0.0
     for k in range(steps + 1):
-        t = k * period
-        (measured,) = noise.push(StateSample(k, ('joint1', 'joint2'), (plant.q1, plant.q2),
-                                             (plant.dq1, plant.dq2))).emit
-        tau = limiter.limit(*law.torque_scalars(t, *measured.position, *measured.velocity,
-                                                reference.sample_scalars(t), 0.0, 0.0), period)
-        law.advance(period)
+        q, dq = plant.joint_state()
+        (measured,) = noise.push(StateSample(k, ('joint1', 'joint2'), q, dq)).emit
+        reference = core.make_reference('', *trajectory.sample_message(k * period))
+        command = core.update(step_stamp_ns(k, rate), measured.position, measured.velocity, reference)
         if k < steps:
-            plant.step(*tau, period, substeps)
+            plant.step(command.efforts, period)
             peak = max(peak, plant.contact_wrench_scalars()[0])
         if k % 1000 == 999:
             norms.append(np.linalg.norm(law.weights, axis=0))
@@ -619,8 +620,8 @@ def test_adaptive_weights_stay_bounded_over_60_s_of_noise_and_repeated_contact()
         graph.run(timeout_sec=300)
         series = graph.time_series()
         # The controller answers the final state (t = 60 s) too: its weights once it has.
-        assert graph.spin_until(lambda: graph.controller.steps >= graph.simulator.k + 1, DEADLINE_S)
-        weights, peak = graph.controller.weights, graph.controller.peak_abs_weight
+        assert graph.spin_until(lambda: graph.controller.core.steps >= graph.simulator.k + 1, DEADLINE_S)
+        weights, peak = graph.controller.core.weights, graph.controller.core.peak_abs_weight
         steps_per_s = graph.steps_per_second
     norms_on, weights_on, _ = offline_noisy_adaptive(duration, 1e-3, **settings)
     norms_off, _, peak_force_off = offline_noisy_adaptive(duration, 1e-3, **{**settings, 'adaptive.robustness': 'none'})
@@ -680,8 +681,8 @@ def test_every_node_reports_its_health_on_diagnostics_and_the_estimate_tracks_th
     estimates = {}
 
     def on_estimate(msg):
-        ns, fx, _ = read_wrench(msg)
-        estimates[ns] = fx
+        ns, _, values = WrenchCodec.read_message(msg)
+        estimates[ns] = values[0]
     names = ('simulator', 'impedance_controller', 'trajectory', 'fault_injector_joint_states')
     with fault_graph('force_cancel', DURATION_S, state_faults={}, controller={'state_timeout_s': 0.0}) as graph:
         listener.attach(graph)
@@ -719,4 +720,4 @@ def test_the_controller_status_is_latched_on_its_topic(ros_nodes):
     for key in ('rejected_names', 'stale', 'state_age_ms', 'tolerated_delay_steps', 'latency_fault',
                 'wrench_fallback', 'saturations', 'singular_steps'):
         assert key in values, key
-    assert values['tolerated_delay_steps'] == '1' and node.tolerated_delay_steps == 1
+    assert values['tolerated_delay_steps'] == '1' and node.core.tolerated_delay_steps == 1

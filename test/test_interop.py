@@ -23,7 +23,7 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 from fc_impedance.core.errors import ConfigurationError
 from fc_impedance.nodes import COMMAND_TOPIC, JOINT_STATES_TOPIC, REFERENCE_TOPIC, WRENCH_TOPIC
 from fc_impedance.nodes.controller_node import ImpedanceControllerNode
-from fc_impedance.nodes.messages import ReferenceWriter
+from fc_impedance.nodes.wire import ReferenceCodec
 from fc_impedance.tools.bringup import Graph
 from fc_sim.core.runner import run_scenario
 from fc_sim.core.scenario import load_scenario
@@ -51,7 +51,7 @@ class Ros2ControlArm(Node):
         self.commands = []
         self.command_subscription = self.create_subscription(
             Float64MultiArray, COMMAND_TOPIC, lambda msg: self.commands.append(tuple(msg.data)), ROS2_CONTROL_QOS)
-        self._reference = ReferenceWriter()
+        self._reference = ReferenceCodec('base_link')
 
     def matched(self):
         return (self.states.get_subscription_count() >= 1 and self.wrenches.get_subscription_count() >= 1
@@ -60,10 +60,11 @@ class Ros2ControlArm(Node):
 
     def publish(self, ns, names=('gripper_left', 'joint2', 'gripper_right', 'joint1'), force=30.0):
         stamp = divmod(ns, 1_000_000_000)
-        self.references.publish(self._reference.fill(ns, (0.8, 0.8, 0.0, 0.0, 0.0, 0.0)))
+        self.references.publish(self._reference.write(ns, (0.8, 0.8, 0.0), (0.0, 0.0, 0.0, 1.0), (0.0,) * 3,
+                                                      (0.0,) * 3))
         wrench = WrenchStamped()
         wrench.header.stamp.sec, wrench.header.stamp.nanosec = stamp
-        wrench.header.frame_id = 'world'
+        wrench.header.frame_id = 'base_link'  # the frame of the plane of the paper's arm
         wrench.wrench.force.x = force
         self.wrenches.publish(wrench)
         positions = {'joint1': 0.0022, 'joint2': 1.5019, 'gripper_left': 0.01, 'gripper_right': 0.01}
@@ -85,14 +86,14 @@ def test_hogan_works_against_ros2_control_qos_on_a_shared_joint_states(ros_nodes
         assert ros_nodes.spin_until(lambda n=index + 1: len(arm.commands) >= n)
     arm.publish(3_000_000, names=('gripper_left', 'gripper_right'))  # another broadcaster's joints: ignored
     arm.publish(4_000_000, names=('joint1', 'gripper_left'))          # only one of ours: rejected, reported
-    assert ros_nodes.spin_until(lambda: controller.rejections['partial'] == 1)
-    assert controller.foreign_states == 1 and len(arm.commands) == 2 and controller.steps == 2
-    assert not controller.wrench_fallback and controller.active_mode == 'hogan'
+    assert ros_nodes.spin_until(lambda: controller.core.rejections['partial'] == 1)
+    assert controller.core.foreign_states == 1 and len(arm.commands) == 2 and controller.core.steps == 2
+    assert not controller.core.wrench_fallback and controller.core.active_mode == 'hogan'
     # The measured force entered the law: the same state with 40 N more on the wall commands a different torque.
     assert arm.commands[0] != arm.commands[1]
     assert all(math.isfinite(value) for command in arm.commands for value in command)
     print(f'\n[issue 11] ros2_control QoS: commands {arm.commands}, foreign states ignored '
-          f'{controller.foreign_states}, partial rejected {controller.rejections["partial"]}')
+          f'{controller.core.foreign_states}, partial rejected {controller.core.rejections["partial"]}')
 
 
 def test_a_foreign_zero_stamp_state_mid_run_neither_resets_the_laws_nor_stalls_lockstep():
@@ -104,19 +105,19 @@ def test_a_foreign_zero_stamp_state_mid_run_neither_resets_the_laws_nor_stalls_l
         assert graph.wait_matched()
         assert graph.spin_until(lambda: graph.simulator.k >= 300, DEADLINE_S)
         assert graph.spin_until(lambda: foreign.get_subscription_count() >= 1, DEADLINE_S)
-        weights = graph.controller.weights
+        weights = graph.controller.core.weights
         # What several tools publish: a state stamped 0 with our joints, and one of other joints.
         foreign.publish(JointState(name=['joint1', 'joint2'], position=[0.0, 0.0], velocity=[0.0, 0.0]))
         foreign.publish(JointState(name=['finger'], position=[0.0], velocity=[0.0]))
-        assert graph.spin_until(lambda: graph.controller.rejections['stamp_back'] >= 1, DEADLINE_S)
-        assert graph.spin_until(lambda: graph.controller.foreign_states >= 1, DEADLINE_S)
-        assert graph.controller.episodes == 1
-        assert np.abs(graph.controller.weights - weights).max() > 0.0 or graph.simulator.done  # still adapting
+        assert graph.spin_until(lambda: graph.controller.core.rejections['stamp_back'] >= 1, DEADLINE_S)
+        assert graph.spin_until(lambda: graph.controller.core.foreign_states >= 1, DEADLINE_S)
+        assert graph.controller.core.episodes == 1
+        assert np.abs(graph.controller.core.weights - weights).max() > 0.0 or graph.simulator.done  # still adapting
         graph.run(timeout_sec=120)
         series = graph.time_series()
         controller = graph.controller
-    assert controller.episodes == 1 and controller.steps == round(duration * 1000)
-    assert '/impedance_controller/reset' in controller.last_rejection
+    assert controller.core.episodes == 1 and controller.core.steps == round(duration * 1000)
+    assert '/impedance_controller/reset' in controller.core.last_rejection
     # Nothing of the foreign messages entered the loop: the torques are the offline runner's, bit for bit.
     np.testing.assert_array_equal(series.torque, offline('case2_adaptive', duration).torque)
 
@@ -137,12 +138,12 @@ def test_a_switch_to_hogan_mid_run_takes_effect_at_the_first_step_whose_wrench_a
         graph.run(timeout_sec=120)
         controller = graph.controller
         series = graph.time_series()
-    switched = controller.mode_switch_ns
+    switched = controller.core.mode_switch_ns
     print(f'\n[issue 11] switch to hogan asked at step {asked_at}, in effect from step '
           f'{None if switched is None else round(switched / 1e6)}')
-    assert controller.mode == controller.active_mode == 'hogan' and not controller.pending_mode
+    assert controller.mode == controller.core.active_mode == 'hogan' and not controller.core.pending_mode
     assert switched is not None and switched >= asked_at * 1_000_000
-    assert controller.wrench_fallbacks == 0  # the volatile subscription got every wrench from its first on
+    assert controller.core.wrench_fallbacks == 0  # the volatile subscription got every wrench from its first on
     # Free space (first contact at 1.35 s): hogan and force-cancel command the same torques.
     np.testing.assert_array_equal(series.torque, offline('case1_force_cancel', duration).torque)
 

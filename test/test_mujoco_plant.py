@@ -5,13 +5,13 @@ import math
 import numpy as np
 import pinocchio as pin
 import pytest
-from fc_sim.core.engine_loop import PAPER_URDF, paper_mujoco_plant, run_with_plant
 from scipy.optimize import fsolve
 
 from fc_impedance.core.errors import ConfigurationError, DivergenceError
 from fc_sim.core.contact import PlaneWall
 from fc_sim.core.example_robots import example_robot_urdf
 from fc_sim.core.mujoco_plant import MujocoPlant
+from fc_sim.core.plants import PAPER_URDF, paper_mujoco_plant
 from fc_sim.core.runner import run_scenario
 from fc_sim.core.scenario import load_scenario
 
@@ -232,7 +232,7 @@ def test_armature_damping_and_friction_change_the_dynamics_as_they_should(paper_
 def test_paper_scenarios_on_mujoco_peak_like_the_builtin_plant(name, paper_peak):
     scenario = load_scenario(f'config/{name}.yaml')
     builtin = run_scenario(scenario)
-    on_mujoco = run_with_plant(scenario, paper_mujoco_plant(scenario))
+    on_mujoco = run_scenario(scenario, plant=paper_mujoco_plant(scenario))
     builtin_peak = builtin.wrench[:, 0].max()
     np.testing.assert_allclose(builtin_peak, paper_peak, rtol=1e-4)
     np.testing.assert_allclose(on_mujoco.wrench[:, 0].max(), builtin_peak, rtol=1e-2)

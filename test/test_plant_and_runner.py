@@ -64,10 +64,10 @@ def test_plant_acceleration_in_contact_matches_forward_dynamics():
     arm = TwoLinkArm()
     q = arm.inverse_kinematics([0.955, 1.0])
     tau = (3.0, -2.0)
-    plant = ArmPlant(arm, Wall(0.95, 5.0e4), q)
+    plant = ArmPlant(arm, Wall(0.95, 5.0e4), q, substeps=1)
     qdd = arm.forward_dynamics(q, [0.0, 0.0], tau, [5.0e4 * 0.005, 0.0])
     dt = 1e-7
-    plant.step(*tau, dt, 1)
+    plant.step(tau, dt)
     np.testing.assert_allclose(plant.state[2:] / dt, qdd, rtol=1e-5)
     np.testing.assert_allclose(plant.time, dt)
 
@@ -91,7 +91,7 @@ def test_gravity_compensation_at_rest_stays_at_rest():
     plant = ArmPlant(arm, NO_WALL, PAPER_Q0)
     tau = arm.gravity_vector(PAPER_Q0)
     for _ in range(1000):
-        plant.step(*tau, 1e-3, 4)
+        plant.step(tau, 1e-3)
     np.testing.assert_allclose(plant.state[:2], PAPER_Q0, rtol=0.0, atol=1e-12)
     np.testing.assert_allclose(plant.state[2:], 0.0, atol=1e-12)
     assert plant.time == pytest.approx(1.0)
@@ -101,7 +101,7 @@ def test_without_compensation_the_arm_falls():
     """Guards the test above: the paper's start pose is not an equilibrium."""
     plant = ArmPlant(TwoLinkArm(), NO_WALL, PAPER_Q0)
     for _ in range(100):
-        plant.step(0.0, 0.0, 1e-3, 4)
+        plant.step((0.0, 0.0), 1e-3)
     assert plant.state[0] < PAPER_Q0[0] - 0.03  # the shoulder drops about 0.07 rad in 0.1 s
 
 
@@ -117,7 +117,7 @@ def test_compensated_arm_conserves_kinetic_energy(dq0):
     initial = kinetic_energy(arm, plant.state)
     energies = []
     for _ in range(1000):
-        plant.step(*arm.gravity_vector(plant.state[:2]), 1e-3, 4)
+        plant.step(arm.gravity_vector(plant.state[:2]), 1e-3)
         energies.append(kinetic_energy(arm, plant.state))
     np.testing.assert_allclose(energies, initial, rtol=1e-6)
     assert abs(plant.state[1] - PAPER_Q0[1]) > 0.5  # the elbow really moved, so C q' was exercised
@@ -131,7 +131,7 @@ def test_free_arm_conserves_total_energy():
     scale = abs(initial) + kinetic_energy(arm, plant.state)
     total = []
     for _ in range(1000):
-        plant.step(0.0, 0.0, 1e-3, 4)
+        plant.step((0.0, 0.0), 1e-3)
         total.append(kinetic_energy(arm, plant.state) + potential_energy(arm, plant.state[:2]))
     np.testing.assert_allclose(total, initial, rtol=0.0, atol=1e-6 * scale)
     assert kinetic_energy(arm, plant.state) > 2.0 * kinetic_energy(arm, np.array([*PAPER_Q0, 1.0, -1.0]))
@@ -147,7 +147,7 @@ def test_wall_spring_conserves_energy():
     initial = kinetic_energy(arm, plant.state)
     deepest = 0.0
     for _ in range(400):
-        plant.step(0.0, 0.0, 1e-4, 4)
+        plant.step((0.0, 0.0), 1e-4)
         x = arm.forward_kinematics(plant.state[:2])[0]
         deepest = max(deepest, x - 0.95)
         spring = 0.5 * wall.stiffness * max(x - 0.95, 0.0) ** 2
@@ -258,13 +258,13 @@ def test_recorded_torque_is_the_law_at_the_recorded_sample(runs, name):
         torque = law.torque(series.t[k], series.q[k], series.dq[k], reference.sample(series.t[k]), series.wrench[k])
         np.testing.assert_allclose(series.torque[k], torque, rtol=1e-12, atol=1e-9)
         np.testing.assert_allclose(series.x_d[k], reference.sample(series.t[k]).position, rtol=1e-15)
-        np.testing.assert_allclose(series.x[k], scenario.plant_arm().forward_kinematics(series.q[k]), rtol=1e-15)
+        np.testing.assert_allclose(series.x[k], scenario.plant_model().forward_kinematics(series.q[k]), rtol=1e-15)
 
 
 def test_recorded_adaptive_weights_follow_eq_19(runs):
     """W_{k+1} - W_k = -T / gamma z(t_k) x_e(t_k)^T P B_e: one Euler step of (19) per control period."""
     scenario, series, _ = runs['case2_adaptive']
-    law, reference, arm = scenario.law(), scenario.reference(), scenario.controller_arm()
+    law, reference, arm = scenario.law(), scenario.reference(), scenario.controller_model()
     b_e = np.vstack([np.zeros((2, 2)), np.linalg.inv(law.impedance.inertia)])
     period = scenario.control_period
     in_contact = np.nonzero(series.wrench[:, 0] > 0.0)[0]

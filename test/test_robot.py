@@ -140,7 +140,7 @@ def test_builtin_plant_for_the_papers_urdf_equals_the_closed_form_plant(paper_ro
     for k in range(800):  # pushed into the wall x = 0.95 and along it
         tau = np.array([12.0 + 4.0 * np.sin(3e-3 * k), 4.0])
         plant.step(tau, 1e-3)
-        reference.step(tau[0], tau[1], 1e-3, 4)
+        reference.step(tau, 1e-3)
         force = plant.contact_force()
         touched = touched or force[0] > 0.0
         np.testing.assert_allclose(force[:2], reference.contact_wrench_scalars(), rtol=1e-7, atol=1e-6)

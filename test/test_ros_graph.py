@@ -16,12 +16,9 @@ import pytest
 import rclpy
 import yaml
 from conftest import CONFIG, DEADLINE_S, NodeSet
-from geometry_msgs.msg import WrenchStamped
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
-from rclpy.serialization import deserialize_message, serialize_message
-from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
@@ -29,32 +26,12 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from fc_impedance.analysis.metrics import compute_metrics
 from fc_impedance.core.arm import TwoLinkArm
-from fc_impedance.core.errors import ShapeError
+from fc_impedance.core.supervision import RESEND_AFTER_S
 from fc_impedance.nodes import COMMAND_TOPIC, JOINT_STATES_TOPIC, REFERENCE_TOPIC, WRENCH_TOPIC
-from fc_impedance.nodes.controller_node import RESEND_AFTER_S, ImpedanceControllerNode
-from fc_impedance.nodes.messages import (
-    ClockWriter,
-    CommandWriter,
-    JointStateReader,
-    JointStateWriter,
-    PoseReferenceWriter,
-    ReferenceScreen,
-    ReferenceWriter,
-    WrenchWriter,
-    read_clock_ns,
-    read_command,
-    read_command_tag,
-    read_pose_reference,
-    read_reference,
-    read_serialized_command,
-    read_wrench,
-    stamp_ns,
-    stamp_time,
-    step_index,
-    step_stamp_ns,
-)
+from fc_impedance.nodes.controller_node import ImpedanceControllerNode
 from fc_impedance.nodes.qos import COMMAND_QOS, JOINT_STATE_QOS, REFERENCE_QOS
 from fc_impedance.nodes.trajectory_node import TrajectoryNode
+from fc_impedance.nodes.wire import JointStateCodec, ReferenceCodec
 from fc_impedance.tools import bringup
 from fc_impedance.tools.bringup import Collector, Graph, run_graph
 from fc_sim.core.runner import run_scenario
@@ -82,119 +59,6 @@ def relative_difference(first, second) -> float:
     first, second = np.atleast_1d(np.asarray(first, float)), np.atleast_1d(np.asarray(second, float))
     scale = np.maximum(np.abs(second), 1e-300)
     return float(np.max(np.abs(first - second) / scale))
-
-
-# ---- messages -------------------------------------------------------------------------------------------------
-
-def test_writers_serialize_what_the_readers_read_back():
-    ns = 12 * 1_000_000_000 + 345_678_901
-    state = deserialize_message(JointStateWriter(['joint1', 'joint2']).fill(ns, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6),
-                                JointState)
-    assert list(state.name) == ['joint1', 'joint2'] and stamp_ns(state.header.stamp) == ns
-    assert JointStateReader(['joint2', 'joint1']).read(state) == (ns, 0.2, 0.1, 0.4, 0.3)
-    assert JointStateReader(['joint1', 'joint2']).read_effort(state) == (0.5, 0.6)
-    sample = (0.8, 1.0, -0.1, 0.2, -1.5, 2.5)
-    writer = ReferenceWriter()
-    writer.fill(1, (9.0,) * 6)  # the template is refilled, not appended to
-    reference = deserialize_message(writer.fill(ns, sample), MultiDOFJointTrajectory)
-    assert read_reference(reference) == (ns, sample) and reference.header.frame_id == 'world'
-    assert reference.points[0].transforms[0].rotation.w == 1.0
-    wrench = deserialize_message(WrenchWriter().fill(ns, 140.5, 0.0), WrenchStamped)
-    assert read_wrench(wrench) == (ns, 140.5, 0.0) and wrench.header.frame_id == 'world'
-    command = deserialize_message(CommandWriter().fill(ns, (-3.0, 4.5)), Float64MultiArray)
-    assert read_command(command) == (-3.0, 4.5) and read_command_tag(command) == ('answer', ns)
-    # The layout says what JointGroupEffortController's readers expect: one dimension of the joints.
-    assert (command.layout.dim[0].size, command.layout.dim[0].stride, command.layout.data_offset) == (2, 2, 0)
-    assert read_command_tag(Float64MultiArray(data=[1.0, 2.0])) is None  # anyone else's command: no tag
-    assert stamp_ns(deserialize_message(ClockWriter().fill(ns), Clock).clock) == ns
-    with pytest.raises(ShapeError, match='lack joint'):
-        JointStateReader(['joint1', 'joint2']).read(JointState(name=['joint1'], position=[0.0], velocity=[0.0]))
-
-
-def test_references_and_clock_ticks_read_from_their_bytes_equal_rclpys_reading():
-    """ReferenceScreen / read_clock_ns: the controller's and the trajectory node's readings without rclpy's
-    conversion give what rclpy reads, and a message of another layout is left to rclpy (None), never misread."""
-    ns = 3 * 1_000_000_000 + 7
-    screen = ReferenceScreen()
-    writer = PoseReferenceWriter('panda_link0')
-    first = writer.fill(ns, (0.5, 0.0, 0.4), (1.0, 0.0, 0.0, 0.0), (0.1, 0.0, 0.0), (0.0, 0.0, -0.2))
-    assert screen.read(first) is None  # nothing learnt yet
-    message = deserialize_message(first, MultiDOFJointTrajectory)
-    screen.learn(message, first)
-    assert read_pose_reference(message) == read_pose_reference(deserialize_message(first, MultiDOFJointTrajectory))
-    for k in range(1, 4):
-        raw = writer.fill(ns + k, (0.5 + k, -1e-300, 0.4), (0.0, 1.0, 0.0, 0.0), (k, 2.0, 3.0), (4.0, 5.0, -k))
-        assert screen.read(raw) == read_pose_reference(deserialize_message(raw, MultiDOFJointTrajectory))
-    assert screen.frame_id == 'panda_link0'
-    # Another frame, another joint name, two points, a non-zero angular part: not this layout.
-    other_frame = PoseReferenceWriter('world').fill(ns, (1.0, 2.0, 3.0), (0.0, 0.0, 0.0, 1.0), (0.0,) * 3, (0.0,) * 3)
-    assert screen.read(other_frame) is None
-    renamed = deserialize_message(first, MultiDOFJointTrajectory)
-    renamed.joint_names = ['tool']
-    assert screen.read(serialize_message(renamed)) is None
-    two_points = deserialize_message(first, MultiDOFJointTrajectory)
-    two_points.points.append(two_points.points[0])
-    assert screen.read(serialize_message(two_points)) is None
-    turning = deserialize_message(first, MultiDOFJointTrajectory)
-    turning.points[0].velocities[0].angular.z = 1.0
-    assert screen.read(serialize_message(turning)) == read_pose_reference(turning)  # angular parts are not read
-    with pytest.raises(ShapeError):
-        screen.learn(MultiDOFJointTrajectory(), serialize_message(MultiDOFJointTrajectory()))
-    assert screen.read(first) is not None  # a malformed message does not cost the trajectory node its layout
-    paper = ReferenceWriter().fill(ns, (0.8, 1.0, -0.1, 0.2, -1.5, 2.5))
-    screen.learn(deserialize_message(paper, MultiDOFJointTrajectory), paper)
-    assert screen.read(paper) == (ns, (0.8, 1.0, 0.0), (0.0, 0.0, 0.0, 1.0), (-0.1, 0.2, 0.0), (-1.5, 2.5, 0.0))
-    assert read_clock_ns(ClockWriter().fill(ns)) == ns and read_clock_ns(b'\x00\x01\x00\x00') is None
-
-
-def test_commands_read_from_their_bytes_equal_rclpys_reading():
-    """read_serialized_command (the simulator's reading): rclpy's data and read_command_tag, for tagged, untagged,
-    empty and many-dimension commands; a truncated message is a ShapeError, not a misreading."""
-    from std_msgs.msg import MultiArrayDimension
-
-    tagged = CommandWriter(7).fill(5 * 10**9 + 3, tuple(float(i) for i in range(7)))
-    messages = [deserialize_message(tagged, Float64MultiArray), Float64MultiArray(), Float64MultiArray(data=[1.5]),
-                deserialize_message(CommandWriter(2, 'hold@stamp_ns:').fill(42, (1.0, -2.0)), Float64MultiArray)]
-    several = Float64MultiArray(data=[3.0, 4.0])
-    several.layout.dim = [MultiArrayDimension(label='effort@stamp_ns:0000000000000000007', size=2, stride=2),
-                          MultiArrayDimension(label='odd', size=1, stride=1)]
-    several.layout.data_offset = 5
-    lookalike = Float64MultiArray(data=[1.0])
-    lookalike.layout.dim = [MultiArrayDimension(label='effort@stamp_ns:12x', size=1, stride=1)]
-    for message in (*messages, several, lookalike):
-        raw = serialize_message(message)
-        assert read_serialized_command(raw) == (tuple(message.data), read_command_tag(message))
-    assert read_serialized_command(tagged)[1] == ('answer', 5 * 10**9 + 3)
-    for cut in (3, 8, 30, len(tagged) - 1):
-        with pytest.raises(ShapeError):
-            read_serialized_command(tagged[:cut])
-
-
-def test_the_state_screen_counts_our_joints_before_and_after_it_knows_the_sources_layout():
-    """JointStateScreen.names_present: the scan of the names, and once ``read`` has learnt the state source's layout,
-    one comparison of its frame and names, with the same answers."""
-    from fc_impedance.nodes.messages import JointStateScreen, JointStateVectorWriter
-
-    ours = ['a1', 'a2', 'a3']
-    screen = JointStateScreen(ours)
-    source = JointStateVectorWriter(ours).fill(1, [0.1] * 3, [0.2] * 3, [0.0] * 3)
-    others = {'foreign': (JointStateVectorWriter(['g1', 'g2']).fill(1, [0.0] * 2, [0.0] * 2, [0.0] * 2), 0),
-              'partial': (JointStateVectorWriter(['a1', 'a3']).fill(1, [0.0] * 2, [0.0] * 2, [0.0] * 2), 2),
-              'reordered': (JointStateVectorWriter(['a3', 'a1', 'a2']).fill(1, [0.0] * 3, [0.0] * 3, [0.0] * 3), 3),
-              'with extra': (JointStateVectorWriter([*ours, 'g1']).fill(1, [0.0] * 4, [0.0] * 4, [0.0] * 4), 3)}
-    for learnt in (False, True):
-        assert screen.names_present(source) == 3
-        for name, (raw, count) in others.items():
-            assert screen.names_present(raw) == count, (name, learnt)
-        assert screen.read(source) == (1, (0.1,) * 3, (0.2,) * 3)
-
-
-def test_stamps_of_steps_and_their_times_are_the_offline_runners():
-    for rate in (1000.0, 300.0, 500.0):
-        for k in (0, 1, 7, 999, 123_456):
-            ns = step_stamp_ns(k, rate)
-            assert step_index(ns, rate) == k and stamp_time(ns, rate) == k * (1.0 / rate)
-    assert stamp_time(1_234, 1000.0) == 1.234e-6  # off the grid: plain ns / 1e9
 
 
 # ---- the paper's cases through the graph ----------------------------------------------------------------------
@@ -277,9 +141,9 @@ def test_adaptive_weights_survive_a_switch_away_and_back():
         assert graph.wait_matched()
         assert graph.spin_until(lambda: graph.simulator.k >= 200, DEADLINE_S)
         _set_mode(graph, client, 'force_cancel')
-        learnt = graph.controller.weights
+        learnt = graph.controller.core.weights
         assert graph.spin_until(lambda: graph.simulator.k >= 500, DEADLINE_S)
-        np.testing.assert_array_equal(graph.controller.weights, learnt)  # not adapting while inactive
+        np.testing.assert_array_equal(graph.controller.core.weights, learnt)  # not adapting while inactive
         _set_mode(graph, client, 'adaptive')
         graph.run(timeout_sec=120)
         collector = graph.collector  # it keeps the latest of the controller's ~/status
@@ -287,9 +151,9 @@ def test_adaptive_weights_survive_a_switch_away_and_back():
                                 DEADLINE_S)
         status = collector.controller_status
         assert status['mode'] == 'adaptive' and float(status['max_compute_us']) >= float(status['last_compute_us'])
-        assert float(status['weights_norm']) == pytest.approx(np.linalg.norm(graph.controller.weights), rel=1e-5)
-        assert float(status['max_abs_weight']) == pytest.approx(np.abs(graph.controller.weights).max())
-    assert not np.array_equal(graph.controller.weights, learnt)
+        assert float(status['weights_norm']) == pytest.approx(np.linalg.norm(graph.controller.core.weights), rel=1e-5)
+        assert float(status['max_abs_weight']) == pytest.approx(np.abs(graph.controller.core.weights).max())
+    assert not np.array_equal(graph.controller.core.weights, learnt)
     assert np.abs(learnt).max() > 0.0 and not np.array_equal(learnt[:, 0], np.r_[-30.0, np.zeros(20)])
 
 
@@ -315,7 +179,7 @@ def test_a_controller_that_starts_late_is_waited_for_and_the_numbers_still_match
         controller = nodes.add(ImpedanceControllerNode(context=context))
         assert nodes.spin_until(lambda: simulator.done, DEADLINE_S)
         assert simulator.finished and simulator.k == 500
-        assert controller.steps >= 500
+        assert controller.core.steps >= 500
     finally:
         nodes.close()
         context.try_shutdown()
@@ -347,13 +211,14 @@ class FakeSimulator(Node):
         self.references = self.create_publisher(MultiDOFJointTrajectory, REFERENCE_TOPIC, REFERENCE_QOS)
         self.command_subscription = self.create_subscription(
             Float64MultiArray, COMMAND_TOPIC, lambda msg: self.commands.append(tuple(msg.data)), COMMAND_QOS)
-        self._state = JointStateWriter(['joint1', 'joint2'])
-        self._reference = ReferenceWriter()
+        self._state = JointStateCodec(['joint1', 'joint2'])
+        self._reference = ReferenceCodec('base_link')
 
     def publish(self, ns, names=None):
-        self.references.publish(self._reference.fill(ns, (0.8, 0.8, 0.0, 0.0, 0.0, 0.0)))
+        self.references.publish(self._reference.write(ns, (0.8, 0.8, 0.0), (0.0, 0.0, 0.0, 1.0), (0.0,) * 3,
+                                                      (0.0,) * 3))
         if names is None:
-            self.states.publish(self._state.fill(ns, 0.0022, 1.5019, 0.0, 0.0, 0.0, 0.0))
+            self.states.publish(self._state.write(ns, (0.0022, 1.5019), (0.0, 0.0), (0.0, 0.0)))
         else:  # the joints in another order (or another joint)
             msg = JointState(name=names, position=[1.5019, 0.0022], velocity=[0.0, 0.0])
             msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ns, 1_000_000_000)
@@ -370,17 +235,17 @@ def test_the_controller_answers_each_stamp_once_and_re_sends_a_lost_answer(ros_n
     fake.publish(0)
     assert ros_nodes.spin_until(lambda: len(fake.commands) == 1)
     fake.publish(0)  # a repeat at once: ignored (the answer is on its way)
-    assert ros_nodes.spin_until(lambda: controller.ignored_duplicates == 1)
+    assert ros_nodes.spin_until(lambda: controller.core.ignored_duplicates == 1)
     answered = time.monotonic()
     ros_nodes.spin_until(lambda: time.monotonic() - answered > RESEND_AFTER_S)
     fake.publish(0)  # still repeated after RESEND_AFTER_S: the answer was lost, send it again
     assert ros_nodes.spin_until(lambda: len(fake.commands) == 2)
-    assert fake.commands[0] == fake.commands[1] and controller.resent_commands == 1
+    assert fake.commands[0] == fake.commands[1] and controller.core.resent_commands == 1
     fake.publish(1_000_000, names=['joint2', 'joint1'])  # next step, joints in the other order: read by name
     assert ros_nodes.spin_until(lambda: len(fake.commands) == 3)
-    assert controller.steps == 2
+    assert controller.core.steps == 2
     fake.publish(2_000_000, names=['joint1', 'elbow'])  # a state without joint2 is rejected, not answered
-    assert ros_nodes.spin_until(lambda: controller.rejected_states == 1)
+    assert ros_nodes.spin_until(lambda: controller.core.rejected_states == 1)
     assert len(fake.commands) == 3
 
 
@@ -459,7 +324,7 @@ def test_pause_holds_the_loop_and_reset_starts_the_scenario_again():
         assert 'new episode 2' in _call(graph, reset_controller, Trigger.Request()).message
         graph.run(timeout_sec=120)
         second = graph.time_series()
-        assert graph.controller.episodes == 2
+        assert graph.controller.core.episodes == 2
     expected = offline('case2_adaptive', duration)
     np.testing.assert_array_equal(first.torque, expected.torque)
     np.testing.assert_array_equal(second.torque, expected.torque)

@@ -150,13 +150,13 @@ def test_an_invalid_value_is_rejected_with_a_reason_and_the_old_value_stays(ros_
                                                                              reason):
     node, _, client = controller
     before = _get(ros_nodes, client, name)
-    stiffness = node._law.impedance.stiffness.copy()  # noqa: SLF001 (the law in use must not change either)
+    stiffness = node.core._law.impedance.stiffness.copy()  # noqa: SLF001 (the law in use must not change either)
     result = _set(ros_nodes, client, name, value)
     assert not result.successful
     assert reason in result.reason
     assert _get(ros_nodes, client, name) == before
     assert node.mode == 'hogan' and node.has_wrench_subscription
-    np.testing.assert_array_equal(node._law.impedance.stiffness, stiffness)  # noqa: SLF001
+    np.testing.assert_array_equal(node.core._law.impedance.stiffness, stiffness)  # noqa: SLF001
 
 
 def test_gains_change_while_running_in_every_law(ros_nodes, controller):
@@ -164,15 +164,15 @@ def test_gains_change_while_running_in_every_law(ros_nodes, controller):
     assert _set(ros_nodes, client, 'impedance.stiffness', [2000.0, 2500.0]).successful
     assert _set(ros_nodes, client, 'adaptive.gamma', 0.2).successful
     for mode in ('hogan', 'force_cancel', 'adaptive'):
-        law = node._laws[mode]  # noqa: SLF001
+        law = node.core.laws[mode]
         np.testing.assert_array_equal(np.diag(law.impedance.stiffness), [2000.0, 2500.0])
-    assert node._laws['adaptive'].gamma == 0.2  # noqa: SLF001
+    assert node.core.laws['adaptive'].gamma == 0.2
 
 
 def test_trajectory_shape_changes_live_and_bad_shapes_are_rejected(ros_nodes):
     node = ros_nodes.add(TrajectoryNode(context=ros_nodes.context))
     assert node.set_parameters([Parameter('radius', value=0.1)])[0].successful
-    assert node._reference.radius == 0.1  # noqa: SLF001
+    assert node._reference.path.radius == 0.1  # noqa: SLF001
     result = node.set_parameters([Parameter('center', value=[0.8])])[0]
     assert not result.successful and 'reference center' in result.reason
     assert list(node.get_parameter('center').value) == [0.8, 1.0]
@@ -208,7 +208,7 @@ def test_the_joints_parameter_of_ros2_control_names_the_joints(ros_nodes, tmp_pa
         load_scenario(aliased)
     node = ros_nodes.add(ImpedanceControllerNode(context=ros_nodes.context, parameter_overrides=[
         Parameter('joints', value=['joint2', 'joint1'])]))
-    assert node._params['joint_names'] == ['joint2', 'joint1']  # the effort command's order
+    assert node.core.params['joint_names'] == ['joint2', 'joint1']  # the effort command's order
     with pytest.raises(ConfigurationError, match='distinct joints'):
         ImpedanceControllerNode(context=ros_nodes.context, parameter_overrides=[
             Parameter('joints', value=['joint1', 'joint1'])])
@@ -239,4 +239,4 @@ def test_a_singular_null_space_posture_is_refused_when_the_controller_starts(ros
     start = [0.0, -0.1872, 0.0, -2.0933, 0.0, 1.9061, 0.7854]
     node = ros_nodes.add(ImpedanceControllerNode(
         context=ros_nodes.context, parameter_overrides=[*overrides, Parameter('nullspace.posture', value=start)]))
-    assert node._params['nullspace.posture'] == start
+    assert node.core.params['nullspace.posture'] == start

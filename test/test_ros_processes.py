@@ -25,10 +25,10 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from fc_impedance.core.errors import ShapeError
+from fc_impedance.core.errors import FcImpedanceError
 from fc_impedance.nodes import COMMAND_TOPIC, JOINT_STATES_TOPIC
-from fc_impedance.nodes.messages import CommandWriter, JointStateReader
 from fc_impedance.nodes.qos import COMMAND_QOS, STATUS_QOS
+from fc_impedance.nodes.wire import CommandCodec, JointStateCodec
 from fc_impedance.tools.process_trial import run_flood_trial
 from fc_sim.core.runner import run_scenario
 from fc_sim.core.scenario import load_scenario
@@ -72,7 +72,7 @@ class Listener(Node):
         super().__init__('test_listener', context=context)
         self.states = {}
         self.status = {}
-        self._reader = JointStateReader(['joint1', 'joint2'])
+        self._reader = JointStateCodec(['joint1', 'joint2'])
         # Test equipment must not lose a state when this process falls behind on a loaded machine: a reader queue
         # that holds the whole run (DDS acknowledges what is queued, so the simulator's history never overflows).
         self.create_subscription(JointState, JOINT_STATES_TOPIC, self._on_state, LISTENER_QOS)
@@ -80,9 +80,9 @@ class Listener(Node):
 
     def _on_state(self, msg):
         try:
-            ns, *state = self._reader.read(msg)
-            self.states[ns] = (*state, *self._reader.read_effort(msg))
-        except ShapeError:
+            ns, q, dq = self._reader.read_message(msg)
+            self.states[ns] = (*q, *dq, *msg.effort)
+        except FcImpedanceError:
             pass  # not the simulator's (a node of another session on the same domain would be a test-setup error)
 
     def _on_status(self, msg):
@@ -198,7 +198,7 @@ def test_a_second_command_publisher_is_reported_and_never_applied(launch, ros_no
     assert spin_until(ros_nodes.executor, lambda: len(listener.states) >= 300, 120.0), _log(simulator)
     publisher = rogue.create_publisher(Float64MultiArray, COMMAND_TOPIC, COMMAND_QOS)
     sent = 0
-    future_step = CommandWriter(2)
+    future_step = CommandCodec(2)
 
     def flood():
         nonlocal sent
@@ -206,7 +206,7 @@ def test_a_second_command_publisher_is_reported_and_never_applied(launch, ros_no
             return True
         if publisher.get_subscription_count() >= 1:
             publisher.publish(Float64MultiArray(data=[500.0, 500.0]))
-            publisher.publish(future_step.fill(5_000_000_000, (500.0, 500.0)))  # "the answer to t = 5 s"
+            publisher.publish(future_step.write(5_000_000_000, (500.0, 500.0)))  # "the answer to t = 5 s"
             sent += 2
         return False
     assert spin_until(ros_nodes.executor, flood, 120.0), _log(simulator)

@@ -8,9 +8,9 @@ import pytest
 from fc_impedance.core.arm import TwoLinkArm
 from fc_impedance.core.errors import ConfigurationError, UnknownModeError
 from fc_impedance.core.impedance import TargetImpedance
-from fc_impedance.core.parameters import impedance_from_parameters
 from fc_impedance.core.reference import ReferenceSample
-from fc_impedance.core.wrench_estimate import ContactWrenchEstimator
+from fc_impedance.core.task_space import TaskSpace
+from fc_impedance.core.wrench_estimate import WrenchEstimator
 from fc_sim.core.runner import run_scenario
 from fc_sim.core.scenario import load_scenario
 
@@ -19,13 +19,21 @@ CONFIG = Path(__file__).resolve().parents[1] / 'config'
 EDGE_S = 0.05
 
 
-def _estimate(name, cutoff_hz=50.0):
-    scenario = load_scenario(CONFIG / f'{name}.yaml')
+PLANE = TaskSpace('planar_xy')
+
+
+def planar_estimator(impedance, arm=None, period=1e-3, cutoff_hz=50.0, mode='force_cancel'):
+    return WrenchEstimator(TwoLinkArm() if arm is None else arm, PLANE, impedance, period, cutoff_hz, mode)
+
+
+def _estimate(name, cutoff_hz=50.0, scenario=None):
+    """The estimate along a scenario's offline run, with the scenario's controller model (any arm)."""
+    scenario = load_scenario(CONFIG / f'{name}.yaml') if scenario is None else scenario
     series = run_scenario(scenario)
-    reference = scenario.reference()
-    estimator = ContactWrenchEstimator(impedance_from_parameters(scenario.controller), scenario.controller_arm(),
-                                       scenario.control_period, cutoff_hz, mode=scenario.controller['mode'])
-    estimate = np.array([estimator.update(t, series.q[k], series.dq[k], reference.sample(t))
+    law, reference = scenario.law(), scenario.pose_reference()
+    estimator = WrenchEstimator(scenario.controller_model(), law.task, law.impedance, scenario.control_period,
+                                cutoff_hz, mode=scenario.controller['mode'])
+    estimate = np.array([estimator.update(t, series.q[k], series.dq[k], reference.sample_pose(t))
                          for k, t in enumerate(series.t)])
     return series, estimate, estimator
 
@@ -93,7 +101,7 @@ def test_adaptive_mode_is_flagged_because_its_loop_is_eq13_only_once_h_hat_has_c
 def test_at_rest_the_estimate_is_the_impedance_force_weighted_by_dx_or_m(mode):
     arm = TwoLinkArm()
     impedance = TargetImpedance([0.2, 0.12], [80.0, 120.0], [2500.0, 3500.0])
-    estimator = ContactWrenchEstimator(impedance, arm, 1e-3, cutoff_hz=30.0, mode=mode)
+    estimator = planar_estimator(impedance, arm, cutoff_hz=30.0, mode=mode)
     for q in ([0.3, 1.2], [-0.4, 2.0], [1.0, -1.3]):
         estimator.reset()
         x = arm.forward_kinematics(q)
@@ -107,18 +115,15 @@ def test_at_rest_the_estimate_is_the_impedance_force_weighted_by_dx_or_m(mode):
         np.testing.assert_allclose(estimator.estimate, result)
 
 
-def test_numpy_and_scalar_paths_agree_and_restarts_on_time_jumps():
-    arm = TwoLinkArm()
-    one = ContactWrenchEstimator(TargetImpedance.paper(), arm, 1e-3)
-    two = ContactWrenchEstimator(TargetImpedance.paper(), arm, 1e-3)
+def test_a_repeated_stamp_changes_nothing_and_time_jumps_restart_the_difference_quotient():
+    one = planar_estimator(TargetImpedance.paper())
     rng = np.random.default_rng(5)
     assert not one.ready
     for k in range(20):
         q, dq = rng.uniform([0.0, 0.5], [1.0, 2.5]), rng.uniform(-1, 1, 2)
         ref = tuple(rng.uniform(-1, 1, 6))
         sample = ReferenceSample(np.array(ref[:2]), np.array(ref[2:4]), np.array(ref[4:]))
-        np.testing.assert_allclose(one.update(k * 1e-3, q, dq, sample),
-                                   two.update_scalars(k * 1e-3, *q, *dq, ref), rtol=1e-12)
+        one.update(k * 1e-3, q, dq, sample)
     assert one.ready
     held = one.estimate
     np.testing.assert_array_equal(one.update(19 * 1e-3, q + 0.1, dq, sample), held)  # the same stamp again: no-op
@@ -134,31 +139,20 @@ def test_numpy_and_scalar_paths_agree_and_restarts_on_time_jumps():
 
 def test_bad_settings_are_refused():
     with pytest.raises(ConfigurationError, match='Nyquist'):
-        ContactWrenchEstimator(TargetImpedance.paper(), TwoLinkArm(), 1e-3, cutoff_hz=600.0)
+        planar_estimator(TargetImpedance.paper(), cutoff_hz=600.0)
     with pytest.raises(UnknownModeError, match='unknown control mode'):
-        ContactWrenchEstimator(TargetImpedance.paper(), TwoLinkArm(), 1e-3, mode='sensor')
+        planar_estimator(TargetImpedance.paper(), mode='sensor')
     with pytest.raises(ValueError, match='period'):
-        ContactWrenchEstimator(TargetImpedance.paper(), TwoLinkArm(), 0.0)
+        planar_estimator(TargetImpedance.paper(), period=0.0)
 
 
 # ---- any arm from its URDF (issue 9): eq. (13) with Λ, eq. (9) with M ----------------------------------------------
-
-def _task_estimate(scenario):
-    from fc_impedance.core.wrench_estimate import TaskWrenchEstimator
-
-    series = run_scenario(scenario)
-    law, reference = scenario.task_law(), scenario.pose_reference()
-    estimator = TaskWrenchEstimator(scenario.controller_robot(), law.task, law.impedance, scenario.control_period,
-                                    50.0, mode=scenario.controller['mode'])
-    return series, np.array([estimator.update(t, series.q[k], series.dq[k], reference.sample_pose(t))
-                             for k, t in enumerate(series.t)])
-
 
 @pytest.mark.parametrize('mode', ['force_cancel', 'hogan'])
 def test_the_task_space_estimate_matches_the_pandas_wall_force(mode):
     """The 7-joint Panda (pose task, null-space posture): the estimate's x row against the wall force in steady
     contact; the other rows, which no force drives, stay near zero."""
-    series, estimate = _task_estimate(load_scenario(CONFIG / f'panda_wall_{mode}.yaml'))
+    series, estimate, _ = _estimate(f'panda_wall_{mode}')
     assert estimate.shape == (len(series.t), 6)
     force = series.wrench[:, 0]
     steady = _steady_contact(series)
@@ -172,10 +166,10 @@ def test_the_task_space_estimate_matches_the_pandas_wall_force(mode):
     assert np.abs(estimate[force == 0.0, :3]).max() < 0.02 * force.max()
 
 
-def test_the_task_space_estimate_on_the_papers_urdf_is_the_closed_form_one():
-    """planar_xy through urdf/two_link_arm.urdf: the generic estimator equals ContactWrenchEstimator."""
+def test_the_estimate_through_the_papers_urdf_is_the_closed_form_models():
+    """planar_xy through urdf/two_link_arm.urdf (Pinocchio): the same estimate as the closed-form model's."""
     scenario = load_scenario(CONFIG / 'case1_force_cancel.yaml')
     _, closed_form, _ = _estimate('case1_force_cancel')
     scenario.controller['robot_description_file'] = 'urdf/two_link_arm.urdf'
-    _, generic = _task_estimate(scenario)
+    _, generic, _ = _estimate('case1_force_cancel', scenario=scenario)
     np.testing.assert_allclose(generic, closed_form, rtol=1e-6, atol=1e-6)

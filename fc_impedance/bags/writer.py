@@ -40,6 +40,7 @@ from rosbags.rosbag2.metadata import dump_qos_v9
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from fc_impedance.bags import BagError, BagExistsError, BagWriteError
+from fc_impedance.bags.mcap_scan import MCAP_MAGIC, McapScan
 
 #: rosbag2 metadata version written (Jazzy writes 9).
 ROSBAG2_VERSION = 9
@@ -56,11 +57,11 @@ _NS_PER_S = 1_000_000_000
 #: what makes room for the footer and metadata.yaml of what is on disk (a few KiB for the graph's topics).
 RESERVE_BYTES = 128 * 1024
 RESERVE_NAME = '.fc_impedance_reserve'
-_MCAP_MAGIC = b'\x89MCAP0\r\n'
+
 # MCAP records that end a file without a summary section: Data End (data section crc 0 = not computed) and Footer
 # (summary start 0 = no summary, readers then scan the data section), then the magic.
 _DATA_END = struct.pack('<BQI', 0x0F, 4, 0)
-_FOOTER_WITHOUT_SUMMARY = struct.pack('<BQQQI', 0x02, 20, 0, 0, 0) + _MCAP_MAGIC
+_FOOTER_WITHOUT_SUMMARY = struct.pack('<BQQQI', 0x02, 20, 0, 0, 0) + MCAP_MAGIC
 _ROSBAGS_VERSION = version('rosbags')
 
 
@@ -369,8 +370,6 @@ class BagWriter:
         return counts
 
     def _seal_mcap(self, writer: Writer, mcap_path: Path, reason: str) -> tuple:
-        from fc_impedance.bags.recover import McapScan  # recover builds on this module: imported where needed
-
         channels, counts, first, last = {}, {}, {}, {}
         scan = McapScan(mcap_path)
         for record in scan.records():

@@ -37,15 +37,15 @@ class LatencyBounds:
 class Configuration:
     """The controller's objects for one parameter set (see the module docstring)."""
 
-    def __init__(self, params: dict, model, contact_mass: float):
+    def __init__(self, params: dict, model, contact_mass: float, check_stability: bool = True):
         try:
-            self._build(params, model, contact_mass)
+            self._build(params, model, contact_mass, check_stability)
         except ConfigurationError:
             raise
         except ValueError as error:  # the core's other domain errors (ImpedanceError, NonFiniteError, ...)
             raise ConfigurationError(str(error)) from None
 
-    def _build(self, params, model, contact_mass):
+    def _build(self, params, model, contact_mass, check_stability):
         self.params = params
         self.rate = params['control_rate_hz']
         self.period = 1.0 / self.rate
@@ -54,7 +54,8 @@ class Configuration:
         impedance = self.laws['force_cancel'].impedance
         self.impedance = impedance
         self._contact_mass = contact_mass
-        require_sampled_stability(impedance, self.period, **self.stability_arguments(params['mode']))
+        if check_stability:
+            require_sampled_stability(impedance, self.period, **self.stability_arguments(params['mode']))
         self.estimator = WrenchEstimator(model, self.laws['force_cancel'].task, impedance, self.period,
                                          params['wrench_estimate.cutoff_hz'], mode=estimator_mode(params['mode']))
         self.latency = self._latency_bounds(params)
@@ -78,7 +79,7 @@ class Configuration:
         max_age = params['latency.max_age_s']
         judges = {}
         for mode, steps in tolerated.items():
-            bound = round((steps * period + margin) * 1e9)
+            bound = max(round((steps * period + margin) * 1e9), 0)  # -1: not even no delay (an unchecked study)
             judges[mode] = LatencyJudge(bound, params['latency.window_steps'],
                                         max(round(max_age * 1e9), bound + 1) if max_age > 0.0 else None)
         return LatencyBounds(tolerated, judges)

@@ -45,15 +45,18 @@ class ImpedanceController(Supervisor):
     """See the module docstring. ``params``: the resolved controller parameters (CONTROLLER_SPECS); ``model``: the
     controller's model of the arm (fc_impedance.core.model); ``sim_time``: stamps are the simulator's steps;
     ``log(level, text)``: where reports go ('info', 'warn', 'error'); ``describe_state_source()``: the state topic and
-    its publishers, for the second-source reports."""
+    its publishers, for the second-source reports; ``check_stability`` False lets an offline study run gains the
+    sampled-stability check refuses (to see them diverge)."""
 
-    def __init__(self, params: dict, model, *, sim_time: bool = True, log=None, describe_state_source=None):
+    def __init__(self, params: dict, model, *, sim_time: bool = True, log=None, describe_state_source=None,
+                 check_stability: bool = True):
         self.model = model
         bound = model.contact_mass_bound()
         # The sampled-stability check's contact mass: the model's lightest over its workspace where it knows one, else
         # the target's own translational inertia (the laws divide by it).
         self._contact_mass = bound if bound is not None else float(min(params['impedance.inertia'][:3]))
-        self.config = Configuration(params, model, self._contact_mass)
+        self._check_stability = check_stability
+        self.config = Configuration(params, model, self._contact_mass, check_stability)
         self.sim_time = bool(sim_time)
         self._log = log or (lambda level, text: None)
         self._describe_source = describe_state_source or (lambda: 'the state topic')
@@ -133,7 +136,7 @@ class ImpedanceController(Supervisor):
 
     def check(self, params: dict) -> None:
         """Raise ConfigurationError (the reason) if ``params`` cannot be applied; change nothing."""
-        Configuration(params, self.model, self._contact_mass)
+        Configuration(params, self.model, self._contact_mass, self._check_stability)
 
     def reconfigure(self, params: dict, wall: float = 0.0):
         """Apply a new parameter set at once, or raise ConfigurationError and change nothing. The adaptive law keeps
@@ -142,7 +145,7 @@ class ImpedanceController(Supervisor):
         Returns the command of a pending step the new set lets through (e.g. one that waited for a wrench)."""
         if params == self.params:
             return None
-        fresh = Configuration(params, self.model, self._contact_mass)
+        fresh = Configuration(params, self.model, self._contact_mass, self._check_stability)
         adaptive, new = self.laws['adaptive'], fresh.laws['adaptive']
         adaptive.robustness = new.robustness
         adaptive.singularity = new.singularity

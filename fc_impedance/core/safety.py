@@ -24,7 +24,7 @@ class EffortLimiter:
         except (TypeError, ValueError):
             raise NonFiniteError(f'effort limits must be numbers, one per joint, got {limits!r}') from None
         if not values or not all(math.isfinite(limit) and limit > 0.0 for limit in values):
-            raise NonFiniteError(f'effort limits must be finite and > 0 N m, one per joint, got {list(values)}')
+            raise NonFiniteError(f'effort limits must be > 0 N m and finite, one per joint, got {list(values)}')
         self.limits = values
         self.max_rate = non_negative_float(max_rate, 'max effort rate')
         self.previous = None

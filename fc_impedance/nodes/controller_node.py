@@ -140,7 +140,13 @@ class ImpedanceControllerNode(Node):
 
     # ---- glue -------------------------------------------------------------------------------------------------------
     def _log(self, level: str, text: str) -> None:
-        {'info': self._logger.info, 'warn': self._logger.warning, 'error': self._logger.error}[level](text)
+        # One call site per severity: rclpy refuses a call site whose severity changes between calls.
+        if level == 'error':
+            self._logger.error(text)
+        elif level == 'warn':
+            self._logger.warning(text)
+        else:
+            self._logger.info(text)
 
     def _describe_state_source(self) -> str:
         return f'{self._state_sub.topic_name} ({self._state_publishers.describe()})'

@@ -419,7 +419,7 @@ def summary(graph: Graph, series: TimeSeries | None) -> str:
         text += (f'; peak contact force {metrics["peak_contact_force_n"]:.1f} N, tracking error at 0.1 s '
                  f'{metrics["tracking_error_at_0p1s_m"] * 1000:.2f} mm')
     if graph.controller.mode == 'adaptive':
-        text += f'; peak |w| {graph.controller.peak_abs_weight:.2f}'
+        text += f'; peak |w| {graph.controller.core.peak_abs_weight:.2f}'
     return text
 
 
@@ -468,8 +468,8 @@ def bringup(args, out=None) -> tuple:
         figures = {'steps': sim.k, 'steps_per_s': graph.steps_per_second, 'timing': sim.timing}
         if sim.timing == 'realtime':
             figures.update(latency_us=sim.latency_stats_us(), missed_cycles=sim.missed_cycles, ticks=sim.ticks,
-                           command_timeouts=sim.command_timeouts, safe_steps=graph.controller.safe_steps,
-                           latency_faults=graph.controller.latency_faults)
+                           command_timeouts=sim.command_timeouts, safe_steps=graph.controller.core.safe_steps,
+                           latency_faults=graph.controller.core.latency_faults)
         write_errors = [r.write_error for r in graph.recorders() if getattr(r, 'write_error', '')]
     if args.record is not None:
         try:

@@ -34,6 +34,17 @@ class Wall:
         except ValueError as error:
             raise ConfigurationError(str(error)) from None
 
+    @classmethod
+    def from_plane(cls, plane: 'PlaneWall') -> 'Wall':
+        """The paper's wall from a plane wall, whose normal must be +x and which must be smooth."""
+        if not np.allclose(plane.normal, (1.0, 0.0, 0.0)):
+            raise ConfigurationError(f"the paper's closed-form arm needs the wall normal [1, 0, 0] (a wall x = "
+                                     f'const), got {list(plane.normal)}; give a robot_description_file for other walls')
+        if plane.friction > 0.0:
+            raise ConfigurationError('the builtin engine models a smooth wall only (wall.friction = 0); use engine '
+                                     'mujoco for friction')
+        return cls(plane.point[0], plane.stiffness, plane.damping)
+
     def force_scalars(self, x: float, vx: float) -> float:
         """Normal force Fx (N) for end-effector x (m) and x' (m/s); Fy is always 0."""
         penetration = x - self.position_x

@@ -75,13 +75,11 @@ class ArmPlant:
 
     def check_wall(self, plane) -> None:
         """Raise ConfigurationError unless ``plane`` (a PlaneWall) is a wall this plant models (x = const, smooth)."""
-        from fc_sim.core.plants import paper_wall
-        paper_wall(plane)
+        Wall.from_plane(plane)
 
     def set_wall(self, plane) -> None:
         """Another wall from the next step on (a live parameter change)."""
-        from fc_sim.core.plants import paper_wall
-        self.wall = paper_wall(plane)
+        self.wall = Wall.from_plane(plane)
 
     def _acceleration(self, q1, q2, dq1, dq2, tau1, tau2):
         x, j11, j12, d11, d12, d22, bias1, bias2 = self.arm.plant_terms_scalars(q1, q2, dq1, dq2)

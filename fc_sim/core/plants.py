@@ -25,17 +25,6 @@ def plane_wall_from_parameters(sim: dict) -> PlaneWall:
                      sim['wall.friction'])
 
 
-def paper_wall(plane: PlaneWall) -> Wall:
-    """The paper's wall x = const (the closed-form plant's), from a plane wall whose normal must be +x."""
-    if not np.allclose(plane.normal, (1.0, 0.0, 0.0)):
-        raise ConfigurationError(f"the paper's closed-form arm needs the wall normal [1, 0, 0] (a wall x = const), "
-                                 f'got {list(plane.normal)}; give a robot_description_file for other walls')
-    if plane.friction > 0.0:
-        raise ConfigurationError('the builtin engine models a smooth wall only (wall.friction = 0); use engine mujoco '
-                                 'for friction')
-    return Wall(plane.point[0], plane.stiffness, plane.damping)
-
-
 def plant_from_parameters(sim: dict, relative_to=None, engine: str | None = None, substeps: int | None = None):
     """The simulator's engine (``engine`` overrides the parameter), at the initial state."""
     engine = sim['engine'] if engine is None else engine
@@ -45,7 +34,7 @@ def plant_from_parameters(sim: dict, relative_to=None, engine: str | None = None
     if engine == 'builtin':
         if robot is None:
             from fc_sim.core.plant import ArmPlant
-            plant = ArmPlant(arm_from_parameters(sim, 'arm'), paper_wall(wall), (0.0, 0.0), (0.0, 0.0),
+            plant = ArmPlant(arm_from_parameters(sim, 'arm'), Wall.from_plane(wall), (0.0, 0.0), (0.0, 0.0),
                              sim['max_joint_speed'], substeps)
         else:
             from fc_sim.core.pinocchio_plant import PinocchioPlant

@@ -29,9 +29,9 @@ from fc_impedance.core.parameters import (
     robot_parameter_specs,
 )
 from fc_impedance.core.sampling import require_sampled_stability
-from fc_sim.core.contact import PlaneWall
+from fc_sim.core.contact import PlaneWall, Wall
 from fc_sim.core.engine import ENGINES
-from fc_sim.core.plants import paper_wall, plane_wall_from_parameters, plant_from_parameters
+from fc_sim.core.plants import plane_wall_from_parameters, plant_from_parameters
 
 SIMULATOR_SPECS = [
     CONTROL_RATE_SPEC,
@@ -107,6 +107,8 @@ class Scenario:
     controller: dict
     trajectory: dict
     path: Path | None = None
+    #: Loaded with the sampled-stability check (False: an offline study of gains it would refuse).
+    stability_checked: bool = True
 
     @property
     def control_period(self) -> float:
@@ -150,7 +152,7 @@ class Scenario:
         """The scenario's ImpedanceController (sim time), as the controller node builds it."""
         from fc_impedance.core.controller import ImpedanceController
         return ImpedanceController(self.controller, self.controller_model() if model is None else model,
-                                   sim_time=True, log=log)
+                                   sim_time=True, log=log, check_stability=self.stability_checked)
 
     def pose_reference(self):
         return pose_reference_from_parameters(self.trajectory)
@@ -164,7 +166,7 @@ class Scenario:
 
     def wall(self):
         """The paper's wall x = const, for the analyses of its plane (wall.normal must be +x)."""
-        return paper_wall(self.plane_wall())
+        return Wall.from_plane(self.plane_wall())
 
     def plant(self, engine: str | None = None, substeps: int | None = None):
         """A fresh engine (fc_sim.core.engine.Plant) at the scenario's initial state."""
@@ -269,7 +271,7 @@ def load_scenario(path, check_stability: bool = True) -> Scenario:
             name=path.stem,
             simulator=resolved(SIMULATOR_SPECS, 'simulator'),
             controller=resolved(CONTROLLER_SPECS, 'impedance_controller'),
-            trajectory=resolved(TRAJECTORY_SPECS, 'trajectory'), path=path)
+            trajectory=resolved(TRAJECTORY_SPECS, 'trajectory'), path=path, stability_checked=check_stability)
         if scenario.simulator['control_rate_hz'] != scenario.controller['control_rate_hz']:
             raise ConfigurationError(
                 f"control_rate_hz differs between simulator ({scenario.simulator['control_rate_hz']:g}) and "

@@ -71,6 +71,8 @@ class SimulatorNode(Node):
     error = _from_protocol('error', "Why the run failed ('' while it has not).")
     commands = _from_protocol('commands', 'Commands applied or held.')
     ignored_commands = _from_protocol('ignored_commands', 'Commands that came after the end.')
+    rejected_commands = _from_protocol('rejected_commands', 'Commands refused (wrong size, not finite).')
+    resends = _from_protocol('resends', 'Steps published again (the handshake, a step left unanswered).')
     ticks = _from_protocol('ticks', 'Real time: periods of the wall-clock timer.')
     missed_cycles = _from_protocol('missed_cycles', 'Real time: periods without a fresh command.')
     command_timeouts = _from_protocol('command_timeouts', 'Real time: episodes of stale commands.')
