@@ -158,7 +158,9 @@ class _Codec:
 
 
 class _StateReading:
-    __slots__ = ('present', 'refusal', 'position', 'velocity', 'effort', 'effort_refusal')
+    """What a JointState layout reads as: the refusals (kind, message) that hold for all its messages, the getters."""
+
+    __slots__ = ('present', 'names_refusal', 'refusal', 'effort_refusal', 'position', 'velocity', 'effort')
 
 
 class JointStateCodec(_Codec):
@@ -240,21 +242,24 @@ class JointStateCodec(_Codec):
 
     @staticmethod
     def _accepts(reading) -> bool:
-        return reading.refusal is None
+        return reading.names_refusal is None
 
     def _reading(self, tree, values):
         names = [text(values, leaf) for leaf in tree['name']]
         reading = _StateReading()
         reading.present = self._presence(names)
-        reading.refusal = reading.effort_refusal = None
+        reading.names_refusal = reading.refusal = reading.effort_refusal = None
         try:
             index = self._names_index(names)
+        except InvalidMessageError as error:
+            reading.names_refusal = reading.refusal = reading.effort_refusal = (error.kind, str(error))
+            return reading
+        try:
             self._check_lengths(names, len(tree['position']), len(tree['velocity']))
+            reading.position = tuple_getter(tree['position'][i] for i in index)
+            reading.velocity = tuple_getter(tree['velocity'][i] for i in index)
         except InvalidMessageError as error:
             reading.refusal = (error.kind, str(error))
-            return reading
-        reading.position = tuple_getter(tree['position'][i] for i in index)
-        reading.velocity = tuple_getter(tree['velocity'][i] for i in index)
         effort = tree['effort']
         if len(effort) == len(names):
             reading.effort = tuple_getter(effort[i] for i in index)
@@ -315,9 +320,8 @@ class JointStateCodec(_Codec):
             return self.read_effort_message(self._deserialize(raw))
         layout, values = found
         reading = layout.reading
-        refusal = reading.refusal or reading.effort_refusal
-        if refusal is not None:
-            raise InvalidMessageError(*refusal)
+        if reading.effort_refusal is not None:
+            raise InvalidMessageError(*reading.effort_refusal)
         return reading.effort(values)
 
     def _message_indices(self, msg):
