@@ -174,6 +174,8 @@ def test_strings_are_read_as_rclpy_reads_them():
         raw = state(names)
         assert len(deserialize_message(raw, JointState).name) == len(names)  # (well-formed for rclpy)
         assert outcome(lambda raw=raw: codec.read(raw)) == expected_from_bytes(raw, ['ab', 'c']), names
+        read_names = deserialize_message(raw, JointState).name
+        assert codec.names_present(raw) == ('all' if {'ab', 'c'} <= set(read_names) else 'some'), names
 
 
 def test_the_layout_is_walked_once_per_sender_and_again_when_it_changes(monkeypatch):
