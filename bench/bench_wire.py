@@ -96,7 +96,7 @@ def _rows():
     command_msg = Float64MultiArray()
 
     def rclpy_command():
-        command_msg.layout.dim = [MultiArrayDimension(label='effort@stamp_ns:%019d' % 1, size=7, stride=7)]
+        command_msg.layout.dim = [MultiArrayDimension(label=f'effort@stamp_ns:{1:019d}', size=7, stride=7)]
         command_msg.data = tau
         return serialize_message(command_msg)
     rows.append(('command write, 7 joints', {'wire': lambda: command.write(1, tau),

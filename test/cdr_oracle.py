@@ -55,11 +55,11 @@ def canon(value):
     return value
 
 
-def outcome(call):
-    """``call()``'s result, canonical, or the ``kind`` of the InvalidMessageError it raised."""
+def outcome(function, *args):
+    """``function(*args)``'s result, canonical, or ('refused', kind) of the InvalidMessageError it raised."""
     from fc_impedance.nodes.wire import InvalidMessageError
     try:
-        return canon(call())
+        return canon(function(*args))
     except InvalidMessageError as error:
         return ('refused', error.kind)
 

@@ -88,12 +88,12 @@ def test_random_states_read_as_rclpy_reads_them():
             msg = random_state(rng, ours)
             raw = serialize_message(msg)
             want = expected_state(deserialize_message(raw, JointState), ours, allow_extra)
-            assert outcome(lambda: codec.read(raw)) == want, (ours, msg)
-            assert outcome(lambda: codec.read(raw)) == want  # a second time: from the layout now cached
-            assert outcome(lambda: codec.read_message(deserialize_message(raw, JointState))) == want
+            assert outcome(codec.read, raw) == want, (ours, msg)
+            assert outcome(codec.read, raw) == want  # a second time: from the layout now cached
+            assert outcome(codec.read_message, deserialize_message(raw, JointState)) == want
             want_effort = expected_state(deserialize_message(raw, JointState), ours, allow_extra, effort=True)
-            assert outcome(lambda: codec.read_effort(raw)) == want_effort
-            assert outcome(lambda: codec.read_effort_message(deserialize_message(raw, JointState))) == want_effort
+            assert outcome(codec.read_effort, raw) == want_effort
+            assert outcome(codec.read_effort_message, deserialize_message(raw, JointState)) == want_effort
             checked['refused' if want[0] == 'refused' else 'read'] += 1
     assert min(checked.values()) > 100  # both outcomes drawn often
 
@@ -109,7 +109,7 @@ def test_other_encodings_and_padding_go_the_right_way():
         want = expected_state(msg, ours)
         for raw in (encode(msg, little=False), encode(msg, pad=b'\xab'), serialize_message(msg) + b'\xff' * 9):
             assert expected_from_bytes(raw, ours) == want  # the oracle's bytes are what rclpy reads as msg
-            assert outcome(lambda raw=raw: codec.read(raw)) == want
+            assert outcome(codec.read, raw) == want
             assert codec.stamp_ns(raw) == msg.header.stamp.sec * 10 ** 9 + msg.header.stamp.nanosec
 
 
@@ -127,11 +127,11 @@ def test_truncated_bytes_are_refused_as_rclpy_refuses_them():
         msg = random_state(rng, ours)
         raw = encode(msg)
         if rng.random() < 0.5:  # sometimes with its layout cached
-            outcome(lambda: codec.read(serialize_message(msg)))
+            outcome(codec.read, serialize_message(msg))
         for end in range(len(raw)):
             cut = raw[:end]
             assert expected_from_bytes(cut, ours) == ('refused', 'unreadable')
-            assert outcome(lambda cut=cut: codec.read(cut)) == ('refused', 'unreadable'), end
+            assert outcome(codec.read, cut) == ('refused', 'unreadable'), end
             assert codec.names_present(cut) in ('none', 'some')
 
 
@@ -146,12 +146,12 @@ def test_corrupted_bytes_read_as_rclpy_reads_them_or_are_refused():
         msg = random_state(rng, ours)
         raw = bytearray(serialize_message(msg))
         if rng.random() < 0.5:
-            outcome(lambda raw=raw: codec.read(bytes(raw)))
+            outcome(codec.read, bytes(raw))
         for _ in range(rng.randint(1, 3)):
             raw[rng.randrange(len(raw))] = rng.choice([0, 1, 0xFF, 0x80, rng.randrange(256)])
         raw = bytes(raw)
         want = expected_from_bytes(raw, ours)
-        assert outcome(lambda raw=raw: codec.read(raw)) == want
+        assert outcome(codec.read, raw) == want
         kinds.add(want[1] if want[0] == 'refused' else 'read')
     assert {'read', 'unreadable', 'foreign'} <= kinds
 
@@ -162,18 +162,20 @@ def test_strings_are_read_as_rclpy_reads_them():
     codec = JointStateCodec(['ab', 'c'])
 
     def state(names):  # names as raw CDR strings (length word, bytes), then 0, 1, 2... as positions and velocities
-        raw = bytearray(b'\x00\x01\x00\x00' + struct.pack('<iII', 1, 2, 1) + b'\0\0\0\0' + struct.pack('<I', len(names)))
+        raw = bytearray(b'\x00\x01\x00\x00' + struct.pack('<iII', 1, 2, 1) + b'\0' * 4 + struct.pack('<I', len(names)))
         for length, data in names:
             raw += struct.pack('<I', length) + data + b'\0' * (-len(data) % 4)
         for _ in range(2):
-            raw += struct.pack('<I', len(names)) + b'\0' * (-len(raw) % 8) + struct.pack(f'<{len(names)}d', *range(len(names)))
+            raw += struct.pack('<I', len(names))
+            raw += b'\0' * (-(len(raw) - 4) % 8) + struct.pack(f'<{len(names)}d', *range(len(names)))
         return bytes(raw + struct.pack('<I', 0))
     cases = [[(3, b'ab\0'), (2, b'c\0')], [(5, b'ab\0zz'), (2, b'c\0')], [(2, b'ab'), (1, b'c')],
              [(3, b'a\xff\0'), (2, b'c\0')], [(0, b''), (3, b'ab\0'), (2, b'c\0')], [(4, b'ab\0\0'), (2, b'c\0')]]
     for names in cases:
         raw = state(names)
-        assert len(deserialize_message(raw, JointState).name) == len(names)  # (well-formed for rclpy)
-        assert outcome(lambda raw=raw: codec.read(raw)) == expected_from_bytes(raw, ['ab', 'c']), names
+        read_back = deserialize_message(raw, JointState)  # (the equipment: bytes rclpy reads whole)
+        assert len(read_back.name) == len(names) and list(read_back.velocity) == list(range(len(names)))
+        assert outcome(codec.read, raw) == expected_from_bytes(raw, ['ab', 'c']), names
         read_names = deserialize_message(raw, JointState).name
         assert codec.names_present(raw) == ('all' if {'ab', 'c'} <= set(read_names) else 'some'), names
 
@@ -193,14 +195,14 @@ def test_the_layout_is_walked_once_per_sender_and_again_when_it_changes(monkeypa
         return serialize_message(msg)
     for _ in range(50):  # one sender: one walk, whatever its values
         raw = sent(['j1', 'j2', 'x'])
-        assert outcome(lambda raw=raw: codec.read(raw)) == expected_from_bytes(raw, ['j1', 'j2'])
+        assert outcome(codec.read, raw) == expected_from_bytes(raw, ['j1', 'j2'])
     assert len(walks) == 1
     # Each change of layout reads right: names swapped (same lengths), a frame of the same length, efforts added,
     # a joint renamed to a name of the same length, the first layout again.
     changes = [sent(['j2', 'j1', 'x']), sent(['j2', 'j1', 'x'], frame='bash'), sent(['j3', 'j1', 'y']),
                sent(['j1', 'j2', 'x']), sent(['j2', 'j1', 'x'], efforts=[1.0]), sent(['j2', 'j1', 'y'])]
     for raw in changes:
-        assert outcome(lambda raw=raw: codec.read(raw)) == expected_from_bytes(raw, ['j1', 'j2'])
+        assert outcome(codec.read, raw) == expected_from_bytes(raw, ['j1', 'j2'])
     assert len(walks) == 1 + 5  # the first layout, met again, was still cached
 
 
@@ -275,7 +277,8 @@ def test_writes_are_rclpy_messages_bit_for_bit_with_zero_padding():
 
 
 @pytest.mark.parametrize('arguments', [
-    (0, [1.0], [1.0, 2.0], [1.0, 2.0]), (0, [1.0, 2.0], [1.0, 2.0], [1.0, 2.0, 3.0]), (0, [1.0, 'x'], [1.0, 2.0], [1, 2]),
+    (0, [1.0], [1.0, 2.0], [1.0, 2.0]), (0, [1.0, 2.0], [1.0, 2.0], [1.0, 2.0, 3.0]),
+    (0, [1.0, 'x'], [1.0, 2.0], [1, 2]),
     (2 ** 31 * 10 ** 9, [1.0, 2.0], [1.0, 2.0], [1.0, 2.0]), (1.5, [1.0, 2.0], [1.0, 2.0], [1.0, 2.0]),
     (0, None, [1.0, 2.0], [1.0, 2.0])])
 def test_unwritable_values_are_refused(arguments):
@@ -301,9 +304,9 @@ def test_refusals_say_what_is_wrong():
     words = {'foreign': 'none of j1, j2', 'partial': 'j2 missing', 'names': 'repeat j2', 'length': '1 positions',
              'non_finite': 'nan'}
     for kind, msg in cases.items():
-        for read in (lambda: codec.read(serialize_message(msg)), lambda: codec.read_message(msg)):
+        for read, data in ((codec.read, serialize_message(msg)), (codec.read_message, msg)):
             with pytest.raises(InvalidMessageError) as refused:
-                read()
+                read(data)
             assert refused.value.kind == kind and words[kind] in str(refused.value)
     with pytest.raises(InvalidMessageError) as refused:
         codec.read(b'\x00\x01\x00\x00' + b'\x01' * 11)

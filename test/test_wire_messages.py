@@ -127,7 +127,7 @@ def random_reference(rng):
 
 
 def random_label(rng):
-    digits = '%019d' % rng.randint(0, 10 ** 19 - 1)
+    digits = f'{rng.randint(0, 10 ** 19 - 1):019d}'
     return rng.choice([f'effort@stamp_ns:{digits}', f'hold@stamp_ns:{digits}', 'effort@stamp_ns:12', '', 'x' * 30,
                        f'effort@stamp_ns:{digits}x', f'other@stamp_ns:{digits}', 'effort@stamp_ns:' + '١' * 19])
 
@@ -165,12 +165,12 @@ def test_random_messages_read_as_rclpy_reads_them(name):
         msg = random_message(rng)
         raw = serialize_message(msg)
         want = expected(deserialize_message(raw, message_class))
-        assert outcome(lambda raw=raw: codec.read(raw)) == want, msg
-        assert outcome(lambda raw=raw: codec.read(raw)) == want
-        assert outcome(lambda raw=raw: codec.read_message(deserialize_message(raw, message_class))) == want
+        assert outcome(codec.read, raw) == want, msg
+        assert outcome(codec.read, raw) == want
+        assert outcome(codec.read_message, deserialize_message(raw, message_class)) == want
         for other in (encode(msg, little=False), encode(msg, pad=b'\xcd'), raw + b'\0' * 5):
             assert expected_from(other, message_class, expected) == want  # (the oracle's bytes are msg's)
-            assert outcome(lambda other=other: codec.read(other)) == want
+            assert outcome(codec.read, other) == want
 
 
 @pytest.mark.parametrize('name', CASES)
@@ -181,19 +181,19 @@ def test_truncated_and_corrupted_bytes_read_as_rclpy_reads_them_or_are_refused(n
     kinds = set()
     for _ in range(30):
         raw = encode(random_message(rng))
-        outcome(lambda raw=raw: codec.read(raw))
+        outcome(codec.read, raw)
         for end in range(len(raw)):
-            assert outcome(lambda cut=raw[:end]: codec.read(cut)) == ('refused', 'unreadable')
+            assert outcome(codec.read, raw[:end]) == ('refused', 'unreadable')
     for _ in range(800):
         raw = bytearray(serialize_message(random_message(rng)))
         if rng.random() < 0.5:
-            outcome(lambda raw=raw: codec.read(bytes(raw)))
+            outcome(codec.read, bytes(raw))
         for _ in range(rng.randint(1, 3)):
             raw[rng.randrange(len(raw))] = rng.choice([0, 1, 0xFF, 0x80, rng.randrange(256)])
         raw = bytes(raw)
         capfd.readouterr()
         want = expected_from(raw, message_class, expected, capfd)
-        assert outcome(lambda raw=raw: codec.read(raw)) == want
+        assert outcome(codec.read, raw) == want
         kinds.add(want[1] if isinstance(want, tuple) and want[0] == 'refused' else 'read')
     assert {'read', 'unreadable'} <= kinds
 
@@ -220,7 +220,7 @@ def test_a_label_read_up_to_its_nul_as_rclpy_does():
     raw = bytes(raw)  # same length: the last 4 label bytes are now NUL, 'a', 'b', NUL
     cut = deserialize_message(raw, Float64MultiArray).layout.dim[0].label
     want = expected_from(raw, Float64MultiArray, expected_command)
-    assert outcome(lambda: CommandCodec(1).read(raw)) == want and (want[1] is None) == (TAG.fullmatch(cut) is None)
+    assert outcome(CommandCodec(1).read, raw) == want and (want[1] is None) == (TAG.fullmatch(cut) is None)
 
 
 def test_writes_are_the_messages_they_stand_for():
@@ -297,5 +297,5 @@ def test_a_reference_reads_its_linear_parts_only_and_refuses_other_shapes():
     for shape in ([], [(1, 1, 1), (1, 1, 1)], [(2, 1, 1)], [(1, 0, 1)], [(1, 1, 0)]):
         msg.points = [MultiDOFJointTrajectoryPoint(transforms=[Transform()] * t, velocities=[Twist()] * v,
                                                    accelerations=[Twist()] * a) for t, v, a in shape]
-        for read in (lambda: codec.read(serialize_message(msg)), lambda: codec.read_message(msg)):
-            assert outcome(read) == ('refused', 'shape')
+        for read, data in ((codec.read, serialize_message(msg)), (codec.read_message, msg)):
+            assert outcome(read, data) == ('refused', 'shape')

@@ -123,20 +123,8 @@ class _Walker:
             if count and element in _SIZES:
                 first = self._place(element, _SIZES[element], _SIZES[element], count)
                 return list(range(first, first + count))
-            if count * _least_size(element) > self.end - self.offset:  # before a long loop over a bogus count
-                raise CdrError(f'a sequence of {count} elements at byte {self.offset} cannot fit in {self.end} bytes')
-            return [self.value(element) for _ in range(count)]
+            return [self.value(element) for _ in range(count)]  # (a bogus count ends at the bytes' end: >= 4 each)
         return {name: self.value(field) for name, field in schema[2]}
-
-
-@cache
-def _least_size(schema) -> int:
-    """Fewest bytes an element of ``schema`` takes (padding aside)."""
-    if schema == STRING or isinstance(schema, tuple) and schema[0] == 'seq':
-        return 4
-    if isinstance(schema, str):
-        return _SIZES[schema]
-    return sum(_least_size(field) for _, field in schema[2])
 
 
 def walk(schema, raw: bytes):
