@@ -59,6 +59,21 @@ def _rows():
             'wire': lambda codec=codec, raw=raw: (codec.names_present(raw), codec.stamp_ns(raw), codec.read(raw)),
             'messages.py': lambda screen=screen, raw=raw: (screen.names_present(raw), screen.stamp_ns(raw),
                                                            screen.read(raw))}))
+        if n == 7:
+            other = JointStateCodec(list(reversed(names)) + ['extra']).write(2, [0.5] * 8, [0.6] * 8, [0.7] * 8)
+            flip = [raw, other]
+
+            def alternate(read, flip=flip):  # a second sender of the same joints: the layouts alternate
+                flip.reverse()
+                return read(flip[0])
+            rows.append((f'JointState read, two senders alternating, {arm}', {
+                'wire': lambda codec=codec: alternate(codec.read),
+                'messages.py': lambda screen=screen: alternate(screen.read)}))
+
+            def first_message(codec=codec, raw=raw):  # the layout cache emptied (the setter does): a walk
+                codec.allow_extra_joints = True
+                return codec.read(raw)
+            rows.append((f'JointState read, a new layout each time, {arm}', {'wire': first_message}))
         message = deserialize_message(raw, JointState)
         rows.append((f'JointState read_message, {arm}', {
             'wire': lambda codec=codec, message=message: codec.read_message(message),

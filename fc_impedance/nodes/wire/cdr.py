@@ -82,46 +82,74 @@ class Walk:
     __slots__ = ('struct', 'values', 'tree', 'words', 'offsets', 'codes')
 
 
+_WORD = struct.Struct('<I').unpack_from
+_PADS = [f'{pad}x' if pad else '' for pad in range(8)]
+
+
 class _Walker:
+    __slots__ = ('raw', 'end', 'offset', 'fmt', 'offsets', 'codes', 'words')
+
     def __init__(self, raw):
         self.raw, self.end, self.offset = raw, len(raw), PAYLOAD_START
         self.fmt, self.offsets, self.codes, self.words = ['2s2x'], [0], ['2s'], [0]
 
-    def _place(self, code: str, size: int, alignment: int, count: int = 1) -> int:
-        """Index of the first of ``count`` items of ``size`` bytes placed at the next offset aligned so."""
-        pad = -(self.offset - PAYLOAD_START) % alignment
-        start = self.offset + pad
+    def _place(self, code: str, size: int, count: int = 1) -> int:
+        """Index of the first of ``count`` items of ``size`` bytes, aligned to their size, placed next."""
+        offset = self.offset
+        pad = (PAYLOAD_START - offset) % size
+        start = offset + pad
         stop = start + size * count
         if stop > self.end:
             raise CdrError(f'{count} x {code} at byte {start} run past the end of the {self.end} bytes')
+        fmt = self.fmt
         if pad:
-            self.fmt.append(f'{pad}x')
-        self.fmt.append(code if count == 1 else f'{count}{code}')
+            fmt.append(_PADS[pad])
         first = len(self.offsets)
-        self.offsets.extend(range(start, stop, size))
-        self.codes.extend([code] * count)
+        if count == 1:
+            fmt.append(code)
+            self.offsets.append(start)
+            self.codes.append(code)
+        else:
+            fmt.append(f'{count}{code}')
+            self.offsets.extend(range(start, stop, size))
+            self.codes.extend([code] * count)
         self.offset = stop
         return first
 
     def word(self):
         """(index, value) of a string length or sequence count."""
-        index = self._place('I', 4, 4)
+        index = self._place('I', 4)
         self.words.append(index)
-        return index, struct.unpack_from('<I', self.raw, self.offsets[index])[0]
+        return index, _WORD(self.raw, self.offset - 4)[0]
+
+    def string(self) -> int:
+        index, length = self.word()
+        if length:
+            self._place_bytes(length)
+        return index
+
+    def _place_bytes(self, length: int) -> None:
+        start = self.offset  # (bytes: no alignment)
+        if start + length > self.end:
+            raise CdrError(f'a string of {length} bytes at byte {start} runs past the end of the {self.end} bytes')
+        code = f'{length}s'
+        self.fmt.append(code)
+        self.offsets.append(start)
+        self.codes.append(code)
+        self.offset = start + length
 
     def value(self, schema):
-        if schema == STRING:
-            index, length = self.word()
-            if length:
-                self._place(f'{length}s', length, 1)
-            return index
         if isinstance(schema, str):
-            return self._place(schema, _SIZES[schema], _SIZES[schema])
+            return self.string() if schema == STRING else self._place(schema, _SIZES[schema])
         if schema[0] == 'seq':
             _, count = self.word()
             element = schema[1]
-            if count and element in _SIZES:
-                first = self._place(element, _SIZES[element], _SIZES[element], count)
+            if element == STRING:
+                return [self.string() for _ in range(count)]
+            if element in _SIZES:
+                if not count:
+                    return []
+                first = self._place(element, _SIZES[element], count)
                 return list(range(first, first + count))
             return [self.value(element) for _ in range(count)]  # (a bogus count ends at the bytes' end: >= 4 each)
         return {name: self.value(field) for name, field in schema[2]}

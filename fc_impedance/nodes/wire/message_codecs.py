@@ -39,7 +39,6 @@ from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectory
 from fc_impedance.core.errors import ConfigurationError, FcImpedanceError
 from fc_impedance.core.stamps import NS_PER_S
 from fc_impedance.nodes.wire.cdr import (
-    CDR_LE,
     CdrError,
     Layout,
     LayoutCache,
@@ -58,8 +57,8 @@ COMMAND_STAMP_LABEL = 'effort@stamp_ns:'
 #: The same for a hold: the command applied last, published for a step whose state the controller never got.
 HOLD_STAMP_LABEL = 'hold@stamp_ns:'
 _STAMP_DIGITS = 19  # int64 nanoseconds
+_TAG_LIMIT = 10 ** _STAMP_DIGITS
 _TAG_KINDS = {COMMAND_STAMP_LABEL.encode(): 'answer', HOLD_STAMP_LABEL.encode(): 'hold'}
-_CDR_BE = b'\x00\x00'
 #: Where a message that starts with a std_msgs/Header has its stamp in a walk's values (0 is the encapsulation).
 _SEC, _NANOSEC = 1, 2
 _STAMP_LE, _STAMP_BE = struct.Struct('<4xiI').unpack_from, struct.Struct('>4xiI').unpack_from
@@ -132,7 +131,7 @@ class _Codec:
 
     def _deserialize(self, raw):
         try:
-            return deserialize_message(raw, self.message_class)
+            return deserialize_message(bytes(raw), self.message_class)
         except Exception as error:  # noqa: BLE001 - rclpy raises several types for bytes it cannot read
             raise InvalidMessageError('unreadable', f'{len(raw)} bytes that neither the CDR walk nor rclpy read as '
                                                     f'{self.message_class.__name__}: {error}') from None
@@ -143,18 +142,13 @@ class _Codec:
 
     def stamp_ns(self, raw: bytes) -> int:
         """header.stamp of the serialized message (ns), from its first bytes: a pre-check, the rest unread."""
-        head = raw[:2]
         try:
-            if head == CDR_LE:
-                sec, nanosec = _STAMP_LE(raw)
-            elif head == _CDR_BE:
-                sec, nanosec = _STAMP_BE(raw)
-            else:
-                raise struct.error('another encapsulation')
-        except struct.error:
-            raise InvalidMessageError('unreadable', f'{len(raw)} bytes hold no CDR {self.message_class.__name__} '
-                                                    f'stamp') from None
-        return sec * NS_PER_S + nanosec
+            if raw[0] == 0 and raw[1] < 2:  # encapsulation 0x0000 (CDR, big endian) or 0x0001 (little endian)
+                sec, nanosec = (_STAMP_LE if raw[1] else _STAMP_BE)(raw)
+                return sec * NS_PER_S + nanosec
+        except (IndexError, struct.error):
+            pass
+        raise InvalidMessageError('unreadable', f'{len(raw)} bytes hold no CDR {self.message_class.__name__} stamp')
 
 
 class _StateReading:
@@ -501,7 +495,7 @@ class CommandCodec(_Codec):
     def write(self, ns: int, efforts) -> bytes:
         """The serialized command: ``efforts`` (one per joint) answering the state stamped ``ns``."""
         try:
-            if not 0 <= ns < 10 ** _STAMP_DIGITS:
+            if not 0 <= ns < _TAG_LIMIT:
                 raise ValueError(f'the label holds stamps of 0 to {_STAMP_DIGITS} digits')
             return self._fill((b'%019d' % ns,), efforts)
         except (struct.error, TypeError, ValueError) as error:
