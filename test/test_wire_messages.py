@@ -299,3 +299,40 @@ def test_a_reference_reads_its_linear_parts_only_and_refuses_other_shapes():
                                                    accelerations=[Twist()] * a) for t, v, a in shape]
         for read, data in ((codec.read, serialize_message(msg)), (codec.read_message, msg)):
             assert outcome(read, data) == ('refused', 'shape')
+
+
+@pytest.mark.ros
+def test_written_bytes_travel_through_rclpy_to_raw_and_plain_subscribers(ros_nodes):
+    """What a node does with the codecs: publish the bytes, read them from a raw subscription and the message from
+    a plain one; both read as written."""
+    import rclpy
+    from sensor_msgs.msg import JointState
+
+    from fc_impedance.nodes.wire import JointStateCodec
+
+    node = ros_nodes.add(rclpy.create_node('wire_round_trip', context=ros_nodes.context))
+    joints = ['panda_joint1', 'épaule', 'x']
+    cases = [(JointState, JointStateCodec(joints), (5, [0.5, -0.0, 1e-310], [1.0, 2.0, 3.0], [4.0, 5.0, 6.0])),
+             (WrenchStamped, WrenchCodec('panda_link0'), (6, (1.0, 2.0, 3.0), (4.0, 5.0, 6.0))),
+             (MultiDOFJointTrajectory, ReferenceCodec('panda_link0'),
+              (7, (0.5, 0.0, 0.4), (1.0, 0.0, 0.0, 0.0), (0.1, 0.2, 0.3), (0.4, 0.5, 0.6))),
+             (Float64MultiArray, CommandCodec(3), (8, (1.0, 2.0, 3.0))), (Clock, ClockCodec(), (9,))]
+    received = []
+    for index, (message_class, codec, _) in enumerate(cases):
+        topic = f'wire_round_trip_{index}'
+        node.create_subscription(message_class, topic, lambda raw, codec=codec: received.append(
+            ('raw', codec, codec.read(raw))), 10, raw=True)
+        node.create_subscription(message_class, topic, lambda msg, codec=codec: received.append(
+            ('plain', codec, codec.read_message(msg))), 10)
+        node.create_publisher(message_class, topic, 10)
+    publishers = {p.topic_name.lstrip('/'): p for p in node.publishers}
+    expected = {}
+    for index, (_, codec, arguments) in enumerate(cases):
+        raw = codec.write(*arguments)
+        expected[codec] = canon(codec.read(raw))
+        assert ros_nodes.spin_until(lambda index=index: publishers[f'wire_round_trip_{index}'].get_subscription_count()
+                                    == 2)
+        publishers[f'wire_round_trip_{index}'].publish(raw)
+    assert ros_nodes.spin_until(lambda: len(received) == 2 * len(cases))
+    for _, codec, reading in received:
+        assert canon(reading) == expected[codec]
