@@ -22,7 +22,9 @@ that tuple. Every offset the walk computes follows from the length and count wor
 whose encapsulation id and length/count words equal another's has the same layout (the first word that differed
 would lie at an offset both walks share). That tuple of words is a layout's key: the codecs keep the layouts of the
 last few senders and read their next messages with one ``unpack_from`` and one key compare. Bytes that end before
-the message does are refused (``CdrError``): rclpy cannot read them either.
+the message does are refused (``CdrError``): rclpy cannot read them either, except where a count inside a nested
+message exceeds the bytes left, which Jazzy's rclpy reads as an empty sequence before carrying on from the wrong
+offset (its C type support drops the nested failure): a misreading the walk refuses.
 """
 
 import importlib
