@@ -308,6 +308,7 @@ def test_refusals_say_what_is_wrong():
             with pytest.raises(InvalidMessageError) as refused:
                 read(data)
             assert refused.value.kind == kind and words[kind] in str(refused.value)
+            assert kind != 'names' or 'unknown' not in str(refused.value)  # repeated, yet nothing unknown
     with pytest.raises(InvalidMessageError) as refused:
         codec.read(b'\x00\x01\x00\x00' + b'\x01' * 11)
     assert refused.value.kind == 'unreadable'

@@ -78,44 +78,38 @@ def _schema_of_type(slot, where):
 class Walk:
     """One message's layout: ``struct`` unpacks the whole message into ``values``; ``tree`` has the message's shape
     with indices into ``values`` as leaves (a string's leaf indexes its length word; its bytes, if any, follow);
-    ``words`` are the indices of the length and count words (with index 0, the encapsulation id); ``offsets[i]`` is
-    the byte offset of ``values[i]``; ``codes[i]`` its struct code."""
+    ``words`` are the indices of the length and count words (with index 0, the encapsulation id), ``strings`` those
+    of the strings' bytes; ``fmt`` the struct format's pieces."""
 
-    __slots__ = ('struct', 'values', 'tree', 'words', 'offsets', 'codes')
+    __slots__ = ('struct', 'values', 'tree', 'words', 'strings', 'fmt')
 
 
 _WORD = struct.Struct('<I').unpack_from
-_PADS = [f'{pad}x' if pad else '' for pad in range(8)]
+_PADS = [f'{pad}x' for pad in range(8)]
 
 
 class _Walker:
-    __slots__ = ('raw', 'end', 'offset', 'fmt', 'offsets', 'codes', 'words')
+    """The walk's state: where it is in the bytes, the format so far, how many items it holds."""
+
+    __slots__ = ('raw', 'end', 'offset', 'items', 'fmt', 'words', 'strings')
 
     def __init__(self, raw):
-        self.raw, self.end, self.offset = raw, len(raw), PAYLOAD_START
-        self.fmt, self.offsets, self.codes, self.words = ['2s2x'], [0], ['2s'], [0]
+        self.raw, self.end, self.offset, self.items = raw, len(raw), PAYLOAD_START, 1
+        self.fmt, self.words, self.strings = ['2s2x'], [0], []
 
     def _place(self, code: str, size: int, count: int = 1) -> int:
         """Index of the first of ``count`` items of ``size`` bytes, aligned to their size, placed next."""
         offset = self.offset
-        pad = (PAYLOAD_START - offset) % size
-        start = offset + pad
+        start = offset + (PAYLOAD_START - offset) % size
         stop = start + size * count
         if stop > self.end:
             raise CdrError(f'{count} x {code} at byte {start} run past the end of the {self.end} bytes')
-        fmt = self.fmt
-        if pad:
-            fmt.append(_PADS[pad])
-        first = len(self.offsets)
-        if count == 1:
-            fmt.append(code)
-            self.offsets.append(start)
-            self.codes.append(code)
-        else:
-            fmt.append(f'{count}{code}')
-            self.offsets.extend(range(start, stop, size))
-            self.codes.extend([code] * count)
+        if start != offset:
+            self.fmt.append(_PADS[start - offset])
+        self.fmt.append(code if count == 1 else f'{count}{code}')
         self.offset = stop
+        first = self.items
+        self.items = first + count
         return first
 
     def word(self):
@@ -124,30 +118,41 @@ class _Walker:
         self.words.append(index)
         return index, _WORD(self.raw, self.offset - 4)[0]
 
-    def string(self) -> int:
-        index, length = self.word()
-        if length:
-            self._place_bytes(length)
-        return index
-
-    def _place_bytes(self, length: int) -> None:
-        start = self.offset  # (bytes: no alignment)
-        if start + length > self.end:
-            raise CdrError(f'a string of {length} bytes at byte {start} runs past the end of the {self.end} bytes')
-        code = f'{length}s'
-        self.fmt.append(code)
-        self.offsets.append(start)
-        self.codes.append(code)
-        self.offset = start + length
+    def strings_of(self, count: int):
+        """Leaves of ``count`` strings (each: a length word, then that many bytes unaligned)."""
+        raw, end, fmt, words, strings = self.raw, self.end, self.fmt, self.words, self.strings
+        offset, items, leaves = self.offset, self.items, []
+        for _ in range(count):
+            pad = (PAYLOAD_START - offset) % 4
+            start = offset + pad
+            if start + 4 > end:
+                raise CdrError(f'a string length at byte {start} runs past the end of the {end} bytes')
+            length = _WORD(raw, start)[0]
+            offset = start + 4 + length
+            if offset > end:
+                raise CdrError(f'a string of {length} bytes at byte {start + 4} runs past the end of the {end} bytes')
+            if pad:
+                fmt.append(_PADS[pad])
+            fmt.append('I')
+            words.append(items)
+            leaves.append(items)
+            if length:
+                fmt.append(f'{length}s')
+                strings.append(items + 1)
+                items += 2
+            else:
+                items += 1
+        self.offset, self.items = offset, items
+        return leaves
 
     def value(self, schema):
         if isinstance(schema, str):
-            return self.string() if schema == STRING else self._place(schema, _SIZES[schema])
+            return self.strings_of(1)[0] if schema == STRING else self._place(schema, _SIZES[schema])
         if schema[0] == 'seq':
             _, count = self.word()
             element = schema[1]
             if element == STRING:
-                return [self.string() for _ in range(count)]
+                return self.strings_of(count)
             if element in _SIZES:
                 if not count:
                     return []
@@ -165,10 +170,28 @@ def walk(schema, raw: bytes):
     walker = _Walker(raw)
     result = Walk()
     result.tree = walker.value(schema)
+    result.fmt = walker.fmt
     result.struct = struct.Struct('<' + ''.join(walker.fmt))
     result.values = result.struct.unpack_from(raw)
-    result.words, result.offsets, result.codes = walker.words, walker.offsets, walker.codes
+    result.words, result.strings = walker.words, walker.strings
     return result
+
+
+def _items(fmt):
+    """(byte offset, struct code) of each item of a walk's format pieces."""
+    offset, items = 0, []
+    for piece in ('2s', '2x', *fmt[1:]):
+        code, count = piece[-1], int(piece[:-1] or 1)
+        if code == 'x':
+            offset += count
+        elif code == 's':
+            items.append((offset, piece))
+            offset += count
+        else:
+            size = _SIZES[code]
+            items.extend((offset + size * i, code) for i in range(count))
+            offset += size * count
+    return items
 
 
 def text(values, leaf) -> str:
@@ -192,10 +215,7 @@ class Layout:
     __slots__ = ('size', 'unpack', 'key_of', 'key', 'reading')
 
     def __init__(self, walked: Walk, fixed_strings=True):
-        keys = list(walked.words)
-        if fixed_strings:  # the bytes of every non-empty string (each follows its length word)
-            keys += [index + 1 for index in walked.words[1:]
-                     if index + 1 < len(walked.codes) and walked.codes[index + 1].endswith('s')]
+        keys = walked.words + walked.strings if fixed_strings else walked.words
         self.size = walked.struct.size
         self.unpack = walked.struct.unpack_from
         self.key_of = tuple_getter(sorted(keys))
@@ -240,7 +260,7 @@ class Template:
         if walked is None:
             raise CdrError(f'rclpy did not serialise {type(msg).__name__} as little-endian CDR')
         self.tree, self.values = walked.tree, walked.values
-        self._offsets, self._codes = walked.offsets, walked.codes
+        self._offsets, self._codes = zip(*_items(walked.fmt), strict=True)
         self._buffer = bytearray(walked.struct.pack(*walked.values))
 
     def offset(self, index: int) -> int:

@@ -173,6 +173,7 @@ class JointStateCodec(_Codec):
             raise ConfigurationError(f'joint_names repeat a name: {list(names)}')
         super().__init__()
         self.joint_names = names
+        self._ours = frozenset(names)
         self._allow_extra_joints = bool(allow_extra_joints)
         self._encoded = tuple(name.encode() for name in names)
         self._message_names, self._message_index = None, None
@@ -208,31 +209,26 @@ class JointStateCodec(_Codec):
         """Where each of our joints is in ``names``; InvalidMessageError 'foreign', 'partial' or 'names'."""
         ours = self.joint_names
         missing = [name for name in ours if name not in names]
-        if len(missing) == len(ours):
-            raise InvalidMessageError('foreign', f"JointState names {list(names)} hold none of {', '.join(ours)}")
         if missing:
+            if len(missing) == len(ours):
+                raise InvalidMessageError('foreign', f"JointState names {list(names)} hold none of {', '.join(ours)}")
             raise InvalidMessageError('partial', f"JointState names {list(names)} hold only some of the joints: "
                                                  f"{', '.join(missing)} missing")
         problems = []
-        repeated = sorted({name for name in names if names.count(name) > 1})
-        if repeated:
-            problems.append(f"repeat {', '.join(repeated)}")
-        unknown = [name for name in names if name not in ours]
-        if unknown and not self._allow_extra_joints:
+        if len(set(names)) != len(names):
+            problems.append(f"repeat {', '.join(sorted({name for name in names if names.count(name) > 1}))}")
+        unknown = [] if self._allow_extra_joints else [name for name in names if name not in self._ours]
+        if unknown:
             problems.append(f"name unknown joint(s) {', '.join(unknown)} (expected {', '.join(ours)})")
         if problems:
             raise InvalidMessageError('names', f"JointState names {list(names)} {'; '.join(problems)}")
-        return tuple(names.index(name) for name in ours)
+        return tuple([names.index(name) for name in ours])
 
     @staticmethod
     def _check_lengths(names, positions: int, velocities: int) -> None:
         if positions != len(names) or velocities != len(names):
             raise InvalidMessageError('length', f'JointState has {len(names)} names but {positions} positions and '
                                                 f'{velocities} velocities')
-
-    def _presence(self, names) -> str:
-        present = sum(name in names for name in self.joint_names)
-        return 'none' if not present else 'all' if present == len(self.joint_names) else 'some'
 
     @staticmethod
     def _accepts(reading) -> bool:
@@ -241,7 +237,8 @@ class JointStateCodec(_Codec):
     def _reading(self, tree, values):
         names = [text(values, leaf) for leaf in tree['name']]
         reading = _StateReading()
-        reading.present = self._presence(names)
+        present = len(self._ours.intersection(names))
+        reading.present = 'none' if not present else 'all' if present == len(self.joint_names) else 'some'
         reading.names_refusal = reading.refusal = reading.effort_refusal = None
         try:
             index = self._names_index(names)
