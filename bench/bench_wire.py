@@ -1,13 +1,14 @@
 """The loop's messages to and from bytes: the wire codecs against the readers and writers of messages.py and against
 rclpy's own conversion, in one run.
 
-    .venv/bin/python bench/bench_wire.py [--calls 20000] [--passes 7]
+    .venv/bin/python bench/bench_wire.py [--calls 20000] [--passes 7] [--clock cpu|wall]
 
-Median µs per call over the passes; the candidates of one row are timed in turn within each pass, so a busy moment
-of the host weighs on all of them alike. No middleware: the functions are called on bytes made here (the Panda's
-7 joints, the paper's 2, a foreign gripper's states, the 3-D reference, a 7-joint command, a /clock tick).
-"rclpy" reads are ``deserialize_message`` plus the reading of the message object; rclpy writes are
-``serialize_message`` of a message whose fields were set from the same values.
+Median µs per call over the passes, in CPU time of this process by default (on a shared host, the time other
+processes take the core is not counted; ``--clock wall`` for perf_counter); the candidates of one row are timed in
+turn within each pass, so a busy moment of the host weighs on all of them alike. No middleware: the functions are
+called on bytes made here (the Panda's 7 joints, the paper's 2, a foreign gripper's states, the 3-D reference, a
+7-joint command, a /clock tick). "rclpy" reads are ``deserialize_message`` plus the reading of the message object;
+rclpy writes are ``serialize_message`` of a message whose fields were set from the same values.
 """
 
 import argparse
@@ -129,26 +130,28 @@ def _rows():
     return rows
 
 
-def _per_call_us(call, calls: int) -> float:
-    start = time.perf_counter()
+def _per_call_us(call, calls: int, clock) -> float:
+    start = clock()
     for _ in range(calls):
         call()
-    return (time.perf_counter() - start) / calls * 1e6
+    return (clock() - start) / calls * 1e6
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     parser.add_argument('--calls', type=int, default=20000)
     parser.add_argument('--passes', type=int, default=7)
+    parser.add_argument('--clock', choices=('cpu', 'wall'), default='cpu')
     args = parser.parse_args(argv)
+    clock = time.process_time if args.clock == 'cpu' else time.perf_counter
     rows = _rows()
-    print(f'bench_wire: µs per call, median of {args.passes} passes of {args.calls} calls')
+    print(f'bench_wire: µs per call ({args.clock} time), median of {args.passes} passes of {args.calls} calls')
     print(f'  {"":52} {"wire":>7} {"messages.py":>12} {"rclpy":>7}  wire / messages.py')
     for label, candidates in rows:
         times = {name: [] for name in candidates}
         for _ in range(args.passes):
             for name, call in candidates.items():
-                times[name].append(_per_call_us(call, args.calls))
+                times[name].append(_per_call_us(call, args.calls, clock))
         median = {name: statistics.median(values) for name, values in times.items()}
         cells = [f'{median[name]:7.2f}' if name in median else f'{"-":>7}' for name in ('wire', 'messages.py', 'rclpy')]
         ratio = f'{median["wire"] / median["messages.py"]:5.2f}' if 'messages.py' in median else ''
