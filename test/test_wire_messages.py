@@ -277,7 +277,8 @@ def test_unwritable_values_are_refused(write):
 
 
 @pytest.mark.parametrize('make', [lambda: CommandCodec(0), lambda: CommandCodec(True), lambda: CommandCodec(2.0),
-                                  lambda: CommandCodec(2, 'effort:'), lambda: WrenchCodec('a\0b'),
+                                  lambda: CommandCodec(2, 'effort:'), lambda: CommandCodec(2, None),
+                                  lambda: WrenchCodec('a\0b'),
                                   lambda: ReferenceCodec(None)])
 def test_codecs_that_cannot_be_made_say_why(make):
     with pytest.raises(ConfigurationError):

@@ -474,7 +474,7 @@ class CommandCodec(_Codec):
     fixed_strings = False  # the label carries the stamp: only its length is the layout's
 
     def __init__(self, joints: int, label: str = COMMAND_STAMP_LABEL):
-        if label.encode() not in _TAG_KINDS:
+        if not isinstance(label, str) or label.encode() not in _TAG_KINDS:
             raise ConfigurationError(f'command label must be {COMMAND_STAMP_LABEL!r} or {HOLD_STAMP_LABEL!r}, '
                                      f'got {label!r}')
         if not isinstance(joints, int) or isinstance(joints, bool) or joints < 1:
@@ -530,6 +530,7 @@ class ClockCodec(_Codec):
         self._fill = template.writer([[clock['sec'], clock['nanosec']]])
 
     def write(self, ns: int) -> bytes:
+        """The serialized tick at time ``ns``."""
         try:
             return self._fill(divmod(ns, NS_PER_S))
         except (struct.error, TypeError, ValueError) as error:
@@ -548,4 +549,5 @@ class ClockCodec(_Codec):
 
     @staticmethod
     def read_message(msg) -> int:
+        """``read`` for a Clock message."""
         return time_ns(msg.clock)
