@@ -1,5 +1,6 @@
-"""The loop's messages to and from bytes: the wire codecs against the readers and writers of messages.py and against
-rclpy's own conversion, in one run.
+"""The loop's messages to and from bytes: the wire codecs against the readers and writers they replaced
+(``fc_impedance/nodes/messages.py``, taken from the git history: the last commit that had it) and against rclpy's own
+conversion, in one run.
 
     .venv/bin/python bench/bench_wire.py [--calls 20000] [--passes 7] [--clock cpu|wall]
 
@@ -12,9 +13,13 @@ rclpy writes are ``serialize_message`` of a message whose fields were set from t
 """
 
 import argparse
+import importlib.util
 import statistics
+import subprocess
 import sys
+import tempfile
 import time
+from pathlib import Path
 
 from geometry_msgs.msg import WrenchStamped
 from rclpy.serialization import deserialize_message, serialize_message
@@ -23,8 +28,28 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import MultiDOFJointTrajectory
 
-from fc_impedance.nodes import messages as old
 from fc_impedance.nodes.wire import ClockCodec, CommandCodec, JointStateCodec, ReferenceCodec, WrenchCodec
+
+ROOT = Path(__file__).resolve().parents[1]
+OLD_PATH = 'fc_impedance/nodes/messages.py'
+
+
+def _old_messages():
+    """The module the codecs replaced, from the git history (it still imports: it needs only fc_impedance.core)."""
+    git = ['git', '-C', str(ROOT)]
+    deleted = subprocess.run([*git, 'rev-list', '-1', 'HEAD', '--', OLD_PATH], capture_output=True, text=True,
+                             check=True).stdout.strip()
+    source = subprocess.run([*git, 'show', f'{deleted}^:{OLD_PATH}'], capture_output=True, text=True,
+                            check=True).stdout
+    path = Path(tempfile.mkdtemp(prefix='bench_wire_')) / 'old_messages.py'
+    path.write_text(source)
+    spec = importlib.util.spec_from_file_location('old_messages', path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+old = _old_messages()
 
 PANDA = [f'panda_joint{i}' for i in range(1, 8)]
 PAPER = ['joint1', 'joint2']
@@ -55,7 +80,7 @@ def _rows():
         rows.append((f'JointState read, {arm}', {
             'wire': lambda codec=codec, raw=raw: codec.read(raw),
             'messages.py': lambda screen=screen, raw=raw: screen.read(raw),
-            'rclpy': lambda reader=reader, raw=raw: reader.read_checked_vectors(deserialize_message(raw, JointState))}))
+            'rclpy': lambda codec=codec, raw=raw: codec.read_message(deserialize_message(raw, JointState))}))
         rows.append((f'JointState names_present + stamp_ns + read, {arm}', {
             'wire': lambda codec=codec, raw=raw: (codec.names_present(raw), codec.stamp_ns(raw), codec.read(raw)),
             'messages.py': lambda screen=screen, raw=raw: (screen.names_present(raw), screen.stamp_ns(raw),
@@ -98,7 +123,7 @@ def _rows():
     old_screen.learn(deserialize_message(raw, MultiDOFJointTrajectory), raw)
     rows.append(('reference read', {
         'wire': lambda: reference.read(raw), 'messages.py': lambda: old_screen.read(raw),
-        'rclpy': lambda: old.read_pose_reference(deserialize_message(raw, MultiDOFJointTrajectory))}))
+        'rclpy': lambda: reference.read_message(deserialize_message(raw, MultiDOFJointTrajectory))}))
 
     wrench, old_wrench = WrenchCodec('panda_link0'), old.WrenchVectorWriter('panda_link0')
     rows.append(('wrench write', {'wire': lambda: wrench.write(1, (1.0, 2.0, 3.0), (4.0, 5.0, 6.0)),
@@ -106,7 +131,7 @@ def _rows():
     raw_wrench = wrench.write(1, (1.0, 2.0, 3.0), (4.0, 5.0, 6.0))
     rows.append(('wrench read', {
         'wire': lambda: wrench.read(raw_wrench),
-        'rclpy': lambda: old.read_wrench_vector(deserialize_message(raw_wrench, WrenchStamped))}))
+        'rclpy': lambda: WrenchCodec.read_message(deserialize_message(raw_wrench, WrenchStamped))}))
 
     command, old_command = CommandCodec(7), old.CommandWriter(7)
     command_msg = Float64MultiArray()
@@ -120,13 +145,13 @@ def _rows():
     raw_command = command.write(1, tau)
     rows.append(('command read, 7 joints', {
         'wire': lambda: command.read(raw_command), 'messages.py': lambda: old.read_serialized_command(raw_command),
-        'rclpy': lambda: CommandCodec.read_message(deserialize_message(raw_command, Float64MultiArray))}))
+        'rclpy': lambda: command.read_message(deserialize_message(raw_command, Float64MultiArray))}))
 
     clock, old_clock = ClockCodec(), old.ClockWriter()
     rows.append(('clock write', {'wire': lambda: clock.write(1), 'messages.py': lambda: old_clock.fill(1)}))
     tick = clock.write(1)
     rows.append(('clock read', {'wire': lambda: clock.read(tick), 'messages.py': lambda: old.read_clock_ns(tick),
-                                'rclpy': lambda: ClockCodec.read_message(deserialize_message(tick, Clock))}))
+                                'rclpy': lambda: clock.read_message(deserialize_message(tick, Clock))}))
     return rows
 
 

@@ -29,7 +29,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from fc_impedance.core.errors import ConfigurationError
+from fc_impedance.core.errors import ConfigurationError, FcImpedanceError
 from fc_impedance.core.faults import (
     FAULT_INJECTOR_SPECS,
     FaultInjector,
@@ -116,6 +116,7 @@ class FaultInjectorNode(Node):
         hold = self.stream == 'joint_states' and params['lockstep_hold']
         self._hold_pub = self.create_publisher(Float64MultiArray, COMMAND_TOPIC, COMMAND_QOS) if hold else None
         self._hold_writer = CommandCodec(len(params['joint_names']), HOLD_STAMP_LABEL)
+        self._effort_reader = JointStateCodec(params['joint_names'])
         self._subscription = None
         self._last_hold_wall = -HOLD_RESEND_AFTER_S
         self.holds_published = 0
@@ -135,10 +136,10 @@ class FaultInjectorNode(Node):
 
     def _applied_effort(self, msg) -> tuple:
         """What the simulator reports it applied over the last period (the effort of our joints), else zeros."""
-        names = list(msg.name)
-        if len(msg.effort) == len(names) and all(name in names for name in self._params['joint_names']):
-            return tuple(msg.effort[names.index(name)] for name in self._params['joint_names'])
-        return (0.0,) * len(self._params['joint_names'])
+        try:
+            return self._effort_reader.read_effort_message(msg)
+        except FcImpedanceError:
+            return (0.0,) * len(self._params['joint_names'])
 
     def describe(self) -> str:
         config = self.injector.config

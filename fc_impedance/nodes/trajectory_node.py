@@ -35,7 +35,7 @@ from fc_impedance.nodes import CLOCK_TOPIC, REFERENCE_TOPIC, run_node
 from fc_impedance.nodes.diagnostics import OK, WARN, DiagnosticsPublisher
 from fc_impedance.nodes.qos import CLOCK_TRIGGER_QOS, REFERENCE_QOS
 from fc_impedance.nodes.ros_parameters import candidate_values, declare_specs, read_specs
-from fc_impedance.nodes.wire import ClockCodec, ReferenceCodec
+from fc_impedance.nodes.wire import ClockCodec, InvalidMessageError, ReferenceCodec
 
 #: On sim time, no /clock tick for this long (wall s) is reported (WARN).
 CLOCK_SILENCE_S = 2.0
@@ -50,6 +50,7 @@ class TrajectoryNode(Node):
         self._params = read_specs(self, TRAJECTORY_SPECS)
         self._reference = self._build(self._params)
         self._writer = ReferenceCodec(self._params['base_frame'])
+        self._clock_codec = ClockCodec()
         self._publisher = self.create_publisher(MultiDOFJointTrajectory, REFERENCE_TOPIC, REFERENCE_QOS)
         self.samples = 0
         self._on_sim_time = bool(self.get_parameter('use_sim_time').value)
@@ -120,9 +121,11 @@ class TrajectoryNode(Node):
             self.sample_log[ns] = position
 
     def _on_serialized_clock(self, raw: bytes) -> None:
-        ns = ClockCodec.read(raw)
-        if ns is not None:
-            self._on_clock(ns)
+        try:
+            ns = self._clock_codec.read(raw)
+        except InvalidMessageError:
+            return  # not a whole Clock: nothing to tick on
+        self._on_clock(ns)
 
     def _on_clock(self, ns: int) -> None:
         """Publish the samples up to t_k + lookahead periods that no earlier tick covered (one in steady state)."""

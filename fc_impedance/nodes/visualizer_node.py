@@ -165,6 +165,7 @@ class VisualizerNode(Node):
             self.destroy_node()
             raise
         self._joint_reader = JointStateCodec(joint_names)
+        self._reference_reader = ReferenceCodec()
         self._world_components = params['force_components'] == 'world'
         self._converter = MarkerConverter()
         self.publications = 0
@@ -239,7 +240,7 @@ class VisualizerNode(Node):
 
     def _take_reference(self, msg) -> None:
         try:
-            ns, _, position, *_ = ReferenceCodec.read_message(msg)
+            ns, _, position, *_ = self._reference_reader.read_message(msg)
         except FcImpedanceError as error:
             self.get_logger().warning(f'{REFERENCE_TOPIC}: {error}', throttle_duration_sec=5.0)
             return

@@ -114,6 +114,7 @@ class Collector(Node):
     def __init__(self, joint_names, context=None):
         super().__init__('graph_collector', context=context)
         self._states_codec = JointStateCodec(joint_names)
+        self._reference_reader = ReferenceCodec()
         self._joints = len(joint_names)
         self.states = {}       # ns -> (q..., dq..., effort...)
         self.references = {}   # ns -> x_d (3 floats)
@@ -138,13 +139,15 @@ class Collector(Node):
             self.states.clear()
             self.commands.clear()
         self._latest_state = ns
-        index = [list(msg.name).index(name) for name in self._states_codec.joint_names]
-        effort = tuple(msg.effort[i] for i in index) if len(msg.effort) == len(msg.name) else (0.0,) * self._joints
+        try:
+            effort = self._states_codec.read_effort_message(msg)
+        except FcImpedanceError:
+            effort = (0.0,) * self._joints
         self.states[ns] = (*q, *dq, *effort)
 
     def _on_reference(self, msg):
         try:
-            ns, _, position, *_ = ReferenceCodec.read_message(msg)
+            ns, _, position, *_ = self._reference_reader.read_message(msg)
         except FcImpedanceError:
             self.rejected += 1
             return

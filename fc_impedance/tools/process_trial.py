@@ -41,6 +41,7 @@ class TrialListener(Node):
     def __init__(self, joint_names, context, listen_states: bool = True):
         super().__init__('process_trial_listener', context=context)
         self._reader = JointStateCodec(joint_names)
+        self._reference_reader = ReferenceCodec()
         self.states, self.references, self.forces = {}, {}, {}
         self.arrivals = []  # (monotonic s, stamp ns) of each state, for rates over a window
         self.steps_seen = []  # (monotonic s, step) from the simulator's status
@@ -70,7 +71,7 @@ class TrialListener(Node):
             self.arrivals.append((time.monotonic(), ns))
 
     def _on_reference(self, msg):
-        ns, _, sample, *_ = ReferenceCodec.read_message(msg)
+        ns, _, sample, *_ = self._reference_reader.read_message(msg)
         self.references[ns] = sample[:2]
 
     def _on_wrench(self, msg):

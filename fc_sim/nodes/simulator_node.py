@@ -111,6 +111,7 @@ class SimulatorNode(Node):
         self._states = JointStateCodec(params['joint_names'])
         self._wrenches = WrenchCodec(params['base_frame'])
         self._clocks = ClockCodec()
+        self._commands = CommandCodec(len(params['joint_names']))
         self._status = DiagnosticStatus(name=self.get_fully_qualified_name(), hardware_id='fc_sim')
         self._wall_clock = Clock(clock_type=ClockType.STEADY_TIME)
         self._command_publishers_text = PublisherNames(self, COMMAND_TOPIC)
@@ -284,7 +285,7 @@ class SimulatorNode(Node):
     # ---- commands -------------------------------------------------------------------------------------------------
     def _on_command_bytes(self, raw: bytes) -> None:
         try:
-            data, tag = CommandCodec.read(raw)
+            data, tag = self._commands.read(raw)
         except FcImpedanceError as error:
             self._rejected(f'unreadable message on {COMMAND_TOPIC}: {error}')
             return
