@@ -318,7 +318,7 @@ class Supervisor:
                 and all(map(math.isfinite, values))):
             self._wrench_back = True
             if self.params['wrench.recover']:
-                self._log('info', f'the wrench is back (t = {ns / 1e9:.6f} s): hogan from the next step')
+                self._log('info', f'the wrench is back (t = {ns / 1e9:.6f} s): hogan again from its step')
         return self._try_step(wall) if self._state is not None else None
 
     def _start_wrench_fallback(self, ns: int, reason: str, wall: float) -> bool:
