@@ -8,7 +8,7 @@ package_name = 'fc_impedance'
 
 setup(
     name=package_name,
-    version='0.1.0',
+    version='0.2.0',
     # fc_impedance, fc_sim and their subpackages (each needs an __init__.py).
     # Explicit include so stray dirs (bench/, build/, ...) never get packaged.
     packages=find_packages(
