@@ -16,8 +16,8 @@ LAYERS = (
     ('tools', ('fc_impedance.tools',)),
 )
 #: What a core must not import: the ROS client library and the message packages.
-ROS_PACKAGES = ('rclpy', 'rosidl_runtime_py', 'rosidl_parser', 'rcl_interfaces', 'builtin_interfaces', 'std_msgs', 'std_srvs',
-                'sensor_msgs', 'geometry_msgs', 'trajectory_msgs', 'rosgraph_msgs', 'diagnostic_msgs',
+ROS_PACKAGES = ('rclpy', 'rosidl_runtime_py', 'rosidl_parser', 'rcl_interfaces', 'builtin_interfaces', 'std_msgs',
+                'std_srvs', 'sensor_msgs', 'geometry_msgs', 'trajectory_msgs', 'rosgraph_msgs', 'diagnostic_msgs',
                 'visualization_msgs', 'launch', 'launch_ros')
 
 

@@ -25,8 +25,8 @@ THIRD_PARTY = {
 }
 #: ROS packages imported as Python modules: their rosdep key is their package name; the PyPI wheels of
 #: ros-jazzy-rclpy and ros-jazzy-common-interfaces provide them in the venv.
-ROS_MODULES = ('rclpy', 'rosidl_parser', 'ament_index_python', 'builtin_interfaces', 'rcl_interfaces', 'std_msgs', 'std_srvs',
-               'sensor_msgs', 'geometry_msgs', 'trajectory_msgs', 'rosgraph_msgs', 'diagnostic_msgs',
+ROS_MODULES = ('rclpy', 'rosidl_parser', 'ament_index_python', 'builtin_interfaces', 'rcl_interfaces', 'std_msgs',
+               'std_srvs', 'sensor_msgs', 'geometry_msgs', 'trajectory_msgs', 'rosgraph_msgs', 'diagnostic_msgs',
                'visualization_msgs')
 #: Data packages the package reads at run time without importing them (the Panda's URDF).
 DATA = {'example-robot-data': 'python3-example-robot-data-pip'}
@@ -72,8 +72,8 @@ def test_every_import_of_the_package_is_declared_in_package_xml_and_pinned_in_re
     pins = requirements()
     unknown = imported_modules(['fc_impedance', 'fc_sim']) - set(THIRD_PARTY) - set(ROS_MODULES)
     assert not unknown, f'imports with no declared dependency: {sorted(unknown)} (add them to THIRD_PARTY)'
-    for module, (distribution, key) in {**THIRD_PARTY, **{'': item for item in DATA.items()}}.items():
-        assert key in exec_keys, f'package.xml lacks <exec_depend>{key}</exec_depend> ({module or distribution})'
+    for distribution, key in (*THIRD_PARTY.values(), *DATA.items()):
+        assert key in exec_keys, f'package.xml lacks <exec_depend>{key}</exec_depend> ({distribution})'
         assert distribution.lower() in pins, f'requirements.txt does not pin {distribution}'
     for module in ROS_MODULES:
         assert module in exec_keys, f'package.xml lacks <exec_depend>{module}</exec_depend>'

@@ -1,5 +1,5 @@
-"""The README's node, topic and parameter reference is what the nodes declare (so it cannot drift), and the tool
-that generates it rewrites only its own section."""
+"""docs/parameters.md, the node, topic and parameter reference, is what the nodes declare (so it cannot drift), and
+the tool that generates it rewrites only its own section."""
 
 from pathlib import Path
 
@@ -9,7 +9,7 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from fc_impedance.core.errors import FcImpedanceError
 from fc_impedance.tools import parameter_reference as reference
 
-README = Path(__file__).resolve().parents[1] / 'README.md'
+REFERENCE = Path(__file__).resolve().parents[1] / 'docs' / 'parameters.md'
 
 
 @pytest.fixture(scope='module')
@@ -18,9 +18,9 @@ def generated():
 
 
 @pytest.mark.ros
-def test_the_readme_reference_is_the_one_the_nodes_generate(generated):
-    assert reference.readme_section(README) == generated, (
-        f'README.md is out of date: run {reference.REGENERATE}')
+def test_the_documented_reference_is_the_one_the_nodes_generate(generated):
+    assert reference.document_section(REFERENCE) == generated, (
+        f'docs/parameters.md is out of date: run {reference.REGENERATE}')
 
 
 @pytest.mark.ros
@@ -56,11 +56,11 @@ def test_a_readme_without_the_markers_is_refused_with_what_to_add(tmp_path):
     path = tmp_path / 'README.md'
     path.write_text('# no markers\n')
     with pytest.raises(FcImpedanceError, match='parameter-reference:begin'):
-        reference.readme_section(path)
+        reference.document_section(path)
     assert reference.main(['--check', str(path)]) == 2  # one line on stderr, no node started
     path.write_text(f'{reference.END_MARKER}\n{reference.BEGIN_MARKER}\n')
     with pytest.raises(FcImpedanceError):
-        reference.split_readme(path.read_text())
+        reference.split_document(path.read_text())
 
 
 def test_values_and_ranges_are_written_as_in_a_parameter_file():

@@ -1,8 +1,9 @@
-"""The README's node, topic and parameter reference, generated from the nodes themselves so that it cannot drift.
+"""docs/parameters.md: the node, topic and parameter reference, generated from the nodes themselves so that it
+cannot drift.
 
-    python -m fc_impedance.tools.parameter_reference                    print the generated section
-    python -m fc_impedance.tools.parameter_reference --check README.md  exit 1 with a diff if README's section differs
-    python -m fc_impedance.tools.parameter_reference --write README.md  rewrite that section only
+    python -m fc_impedance.tools.parameter_reference                            print the generated section
+    python -m fc_impedance.tools.parameter_reference --check docs/parameters.md exit 1 with a diff if it differs
+    python -m fc_impedance.tools.parameter_reference --write docs/parameters.md rewrite that section only
 
 Each node class of NODES is instantiated in a private rclpy Context, with its default parameters (the recorder, which
 refuses to start without ``output``, gets a temporary bag directory; that parameter is listed as required), and what
@@ -11,7 +12,7 @@ description. The topic and service tables come from a second instantiation with 
 scenario file sets it), from the nodes' own publishers, subscriptions and services, with their QoS. The recorder is
 left out of those tables: it subscribes to whatever its ``topics`` parameter names.
 
-The section sits between BEGIN_MARKER and END_MARKER in the README; nothing outside them is touched.
+The section sits between BEGIN_MARKER and END_MARKER in the document; nothing outside them is touched.
 """
 
 import argparse
@@ -27,7 +28,7 @@ from fc_impedance.tools.cli import exits_cleanly
 
 BEGIN_MARKER = '<!-- parameter-reference:begin -->'
 END_MARKER = '<!-- parameter-reference:end -->'
-REGENERATE = 'python -m fc_impedance.tools.parameter_reference --write README.md'
+REGENERATE = 'python -m fc_impedance.tools.parameter_reference --write docs/parameters.md'
 
 #: Parameters rclpy declares on every node: not listed per node.
 BUILTIN_PARAMETERS = ('use_sim_time', 'start_type_description_service')
@@ -248,9 +249,9 @@ def generate(entries=NODES) -> str:
     return render(gather_parameters(entries), topics, services, entries)
 
 
-# ---- the README -------------------------------------------------------------------------------------------------
+# ---- the document -------------------------------------------------------------------------------------------------
 
-def split_readme(text: str, source='README'):
+def split_document(text: str, source='the document'):
     """(before, section, after): the text up to and including BEGIN_MARKER's line, between, and from END_MARKER."""
     begin, end = text.find(BEGIN_MARKER), text.find(END_MARKER)
     if begin < 0 or end < 0 or end < begin or text.count(BEGIN_MARKER) != 1 or text.count(END_MARKER) != 1:
@@ -261,13 +262,13 @@ def split_readme(text: str, source='README'):
     return text[:start], text[start:end], text[end:]
 
 
-def readme_section(path) -> str:
-    return split_readme(Path(path).read_text(encoding='utf-8'), str(path))[1]
+def document_section(path) -> str:
+    return split_document(Path(path).read_text(encoding='utf-8'), str(path))[1]
 
 
 def check(path, generated: str) -> int:
-    """0 if the README's section is ``generated``, else print a unified diff and return 1."""
-    current = readme_section(path)
+    """0 if the document's section is ``generated``, else print a unified diff and return 1."""
+    current = document_section(path)
     if current == generated:
         return 0
     diff = difflib.unified_diff(current.splitlines(keepends=True), generated.splitlines(keepends=True),
@@ -281,7 +282,7 @@ def write(path, generated: str) -> bool:
     """Put ``generated`` between the markers of ``path``; True if the file changed."""
     path = Path(path)
     text = path.read_text(encoding='utf-8')
-    before, current, after = split_readme(text, str(path))
+    before, current, after = split_document(text, str(path))
     if current == generated:
         return False
     path.write_text(before + generated + after, encoding='utf-8')
@@ -291,16 +292,16 @@ def write(path, generated: str) -> bool:
 @exits_cleanly
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog='python -m fc_impedance.tools.parameter_reference',
-                                     description='Generate the README reference of the nodes\' topics, services and '
+                                     description='Generate the reference of the nodes\' topics, services and '
                                                  'parameters from the nodes themselves.')
     group = parser.add_mutually_exclusive_group()
-    group.add_argument('--check', metavar='README', type=Path,
+    group.add_argument('--check', metavar='DOCUMENT', type=Path,
                        help='exit 1 with a diff if the section between the markers differs from the generated one')
-    group.add_argument('--write', metavar='README', type=Path, help='rewrite the section between the markers')
+    group.add_argument('--write', metavar='DOCUMENT', type=Path, help='rewrite the section between the markers')
     args = parser.parse_args(argv)
     path = args.check or args.write
     if path is not None:
-        readme_section(path)  # fail on a missing file or missing markers before starting any node
+        document_section(path)  # fail on a missing file or missing markers before starting any node
     generated = generate()
     if args.check:
         return check(args.check, generated)
