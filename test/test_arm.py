@@ -115,13 +115,23 @@ def test_dynamics_scalars_agree_with_numpy_interface(arm):
         np.testing.assert_allclose([g1, g2], arm.gravity_vector(q), rtol=1e-14)
 
 
-@pytest.mark.skipif(not hasattr(TwoLinkArm, 'plant_terms_scalars'), reason='no fused plant interface')
-def test_plant_terms_scalars_agree_with_separate_interfaces(arm):
-    for q, dq in random_states(15):
-        x, _, j11, j12, *_ = arm.kinematics_scalars(*q, *dq)
-        d11, d12, d22, cdq1, cdq2, g1, g2 = arm.dynamics_scalars(*q, *dq)
-        np.testing.assert_allclose(arm.plant_terms_scalars(*q, *dq),
-                                   [x, j11, j12, d11, d12, d22, cdq1 + g1, cdq2 + g2], rtol=1e-12, atol=1e-12)
+@pytest.mark.parametrize('damping', [0.0, 300.0])
+def test_the_plants_acceleration_against_the_wall_is_eq_7_with_the_walls_force(arm, damping):
+    """The closed-form plant's fused acceleration: D^-1 (tau - C q' - g - J^T F) of the numpy interface, with the
+    wall's force (the wall at x = 0.6, inside the reach of the random states, so some are in contact)."""
+    from fc_sim.core.contact import Wall
+    wall = Wall(0.6, 5.0e4, damping)
+    accel = arm.wall_acceleration_function(wall.position_x, wall.stiffness, wall.damping)
+    rng = np.random.default_rng(4)
+    touched = 0
+    for q, dq in random_states(7, count=60):
+        tau = rng.uniform(-20.0, 20.0, 2)
+        x = arm.forward_kinematics(q)
+        force = wall.force_scalars(x[0], (arm.jacobian(q) @ dq)[0])
+        touched += force > 0.0
+        np.testing.assert_allclose(accel(*q, *dq, *tau), arm.forward_dynamics(q, dq, tau, [force, 0.0]),
+                                   rtol=1e-9, atol=1e-9)
+    assert touched >= 3
 
 
 # ---- kinematics ------------------------------------------------------------------------------------------------

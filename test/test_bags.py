@@ -256,7 +256,7 @@ def test_timeseries_rows_follow_joint_state_stamps_and_the_answering_command(tmp
                 late = _command(command[k])
             elif k < steps - 1:  # the last state is not answered within the recording
                 put('/effort_controller/commands', _command(command[k]))
-    series = timeseries_from_bag(path, arm=arm, wall_position_x=0.95)
+    series = timeseries_from_bag(path, model=arm, wall_position_x=0.95)
     rows = steps - 1
     assert series.name == 'run' and series.mode == 'hogan' and series.wall_position_x == 0.95
     np.testing.assert_allclose(series.t, np.arange(rows) * 1e-3)

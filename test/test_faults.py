@@ -276,7 +276,7 @@ def test_wrench_failure_in_contact_falls_back_to_force_cancel(fault_free, failur
     assert controller.core.wrench_fallback_steps == len(series.t) + 1 - fallback_step  # and every step after
     assert abs(peak - peak_fc) <= 0.2 * peak_fc and deviation.max() < 0.2
     assert_safe_commands(series)
-    expected = 'no wrench on /wall/wrench' if failure == 'wrench lost' else 'non-finite wrench'
+    expected = 'no wrench for t = ' if failure == 'wrench lost' else 'non-finite wrench'
     assert expected in controller.core.wrench_fallback_reason and controller.health()[0] == DiagnosticStatus.WARN
 
 

@@ -174,7 +174,7 @@ def test_trajectory_shape_changes_live_and_bad_shapes_are_rejected(ros_nodes):
     assert node.set_parameters([Parameter('radius', value=0.1)])[0].successful
     assert node._reference.path.radius == 0.1  # noqa: SLF001
     result = node.set_parameters([Parameter('center', value=[0.8])])[0]
-    assert not result.successful and 'reference center' in result.reason
+    assert not result.successful and 'parameter center needs 2 or 3 values' in result.reason
     assert list(node.get_parameter('center').value) == [0.8, 1.0]
 
 

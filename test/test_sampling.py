@@ -203,3 +203,19 @@ def test_adaptive_check_uses_the_arm_inertia_not_m():
     assert not sampled_stability(impedance, 1e-3, law_inertia=[0.05, 0.6]).is_stable()
     paper = load_scenario(CONFIG / 'case2_adaptive.yaml').check_sampled_stability()
     assert paper.is_stable() and paper.spectral_radius < 0.97
+
+
+@pytest.mark.parametrize('spring', [0.0, 1.0, 3.3e5, 2.0e6])
+@pytest.mark.parametrize('period', [1e-4, 1e-3, 4e-3])
+def test_the_closed_form_hold_is_the_augmented_matrix_exponential(spring, period):
+    """(Φ, Γ) of e'' = u - k e with u held, against expm([[A, b], [0, 0]] T) (Van Loan): the check's discretisation."""
+    from scipy.linalg import expm
+
+    from fc_impedance.core.sampling import zero_order_hold
+    augmented = np.zeros((3, 3))
+    augmented[:2, :2] = [[0.0, 1.0], [-spring, 0.0]]
+    augmented[1, 2] = 1.0
+    exact = expm(augmented * period)
+    phi, gamma = zero_order_hold(spring, period)
+    np.testing.assert_allclose(phi, exact[:2, :2], rtol=1e-9, atol=1e-15)
+    np.testing.assert_allclose(gamma, exact[:2, 2:3], rtol=1e-9, atol=1e-18)

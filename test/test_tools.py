@@ -6,26 +6,14 @@ import subprocess
 import sys
 from pathlib import Path
 
-import numpy as np
 import pytest
 
-from fc_impedance.core.arm import TwoLinkArm
 from fc_impedance.core.timeseries import TimeSeries
 from fc_impedance.tools import reproduce
 
 CONFIG = Path(__file__).resolve().parents[1] / 'config'
 METRIC_KEYS = {'peak_contact_force_n', 'contact_duration_s', 'tracking_error_at_0p1s_m', 'free_space_rms_error_m',
                'max_abs_torque_nm'}
-
-
-def test_fused_plant_terms_equal_the_separate_model_terms():
-    arm = TwoLinkArm()
-    rng = np.random.default_rng(3)
-    for q1, q2, dq1, dq2 in rng.uniform([-3, 0.2, -4, -4], [3, 3.0, 4, 4], size=(50, 4)):
-        x, _, j11, j12, *_ = arm.kinematics_scalars(q1, q2, dq1, dq2)
-        d11, d12, d22, cdq1, cdq2, g1, g2 = arm.dynamics_scalars(q1, q2, dq1, dq2)
-        np.testing.assert_allclose(arm.plant_terms_scalars(q1, q2, dq1, dq2),
-                                   (x, j11, j12, d11, d12, d22, cdq1 + g1, cdq2 + g2), rtol=1e-12, atol=1e-12)
 
 
 def test_reproduce_writes_metrics_series_and_report(tmp_path, capsys):

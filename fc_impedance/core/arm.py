@@ -113,20 +113,35 @@ class TwoLinkArm:
         jdq_y = -l1 * s1 * dq1 * dq1 - l2 * s12 * w12 * w12
         return l1 * c1 + l2 * c12, l1 * s1 + l2 * s12, j11, j12, j21, j22, jdq_x, jdq_y
 
-    def plant_terms_scalars(self, q1, q2, dq1, dq2):
-        """(x, J11, J12, D11, D12, D22, (C q' + g)_1, (C q' + g)_2) in one pass: what the plant integrator needs
-        (the wall acts along x, so only J's first row enters J^T F). Shares the trigonometry of both
-        ``kinematics_scalars`` and ``dynamics_scalars``; the plant calls it four times per RK4 step."""
+    def wall_acceleration_function(self, wall_x: float, stiffness: float, damping: float):
+        """q'' = D^-1 (tau - C q' - g - J^T F) against the wall x = ``wall_x`` (F = [max(0, k d + c x'), 0] while the
+        tool is in), as one function of floats ``accel(q1, q2, dq1, dq2, tau1, tau2) -> (q1'', q2'')``: the closed-form
+        plant calls it 16 times a control period, so the trigonometry is shared and every constant is bound once."""
         l1, l2 = self.l1, self.l2
-        c1, s1 = math.cos(q1), math.sin(q1)
-        c12, s12 = math.cos(q1 + q2), math.sin(q1 + q2)
-        c2 = c1 * c12 + s1 * s12  # cos(q12 - q1)
-        s2 = c1 * s12 - s1 * c12
-        h = self._coupling * s2
-        g12 = self._g2 * c12
-        return (l1 * c1 + l2 * c12, -l1 * s1 - l2 * s12, -l2 * s12,
-                self._d11_const + self._d11_cos * c2, self._d12_const + self._coupling * c2, self._d22,
-                -h * dq2 * dq1 - h * (dq1 + dq2) * dq2 + self._g1 * c1 + g12, h * dq1 * dq1 + g12)
+        d11_const, d11_cos, d12_const, d22 = self._d11_const, self._d11_cos, self._d12_const, self._d22
+        coupling, g1_const, g2_const = self._coupling, self._g1, self._g2
+        cos, sin = math.cos, math.sin
+
+        def accel(q1, q2, dq1, dq2, tau1, tau2):
+            c1, s1 = cos(q1), sin(q1)
+            c12, s12 = cos(q1 + q2), sin(q1 + q2)
+            c2 = c1 * c12 + s1 * s12  # cos(q12 - q1)
+            s2 = c1 * s12 - s1 * c12
+            h = coupling * s2
+            g12 = g2_const * c12
+            j11, j12 = -l1 * s1 - l2 * s12, -l2 * s12
+            penetration = l1 * c1 + l2 * c12 - wall_x
+            force = 0.0
+            if penetration > 0.0:
+                force = stiffness * penetration + damping * (j11 * dq1 + j12 * dq2)
+                if not force > 0.0:
+                    force = 0.0  # the wall pushes, never pulls
+            r1 = tau1 - (-h * dq2 * dq1 - h * (dq1 + dq2) * dq2 + g1_const * c1 + g12) - j11 * force
+            r2 = tau2 - (h * dq1 * dq1 + g12) - j12 * force
+            d11, d12 = d11_const + d11_cos * c2, d12_const + coupling * c2
+            det = d11 * d22 - d12 * d12
+            return (d22 * r1 - d12 * r2) / det, (d11 * r2 - d12 * r1) / det
+        return accel
 
     # ---- numpy interface ----------------------------------------------------------------------------------------
     def forward_kinematics(self, q) -> np.ndarray:

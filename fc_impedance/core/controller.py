@@ -45,18 +45,20 @@ class ImpedanceController(Supervisor):
     """See the module docstring. ``params``: the resolved controller parameters (CONTROLLER_SPECS); ``model``: the
     controller's model of the arm (fc_impedance.core.model); ``sim_time``: stamps are the simulator's steps;
     ``log(level, text)``: where reports go ('info', 'warn', 'error'); ``describe_state_source()``: the state topic and
-    its publishers, for the second-source reports; ``check_stability`` False lets an offline study run gains the
-    sampled-stability check refuses (to see them diverge)."""
+    its publishers, for the second-source reports; ``name`` the node's (its services are ``name``/reset and
+    ``name``/reset_fault); ``check_stability`` False lets an offline study run gains the sampled-stability check
+    refuses (to see them diverge)."""
 
     def __init__(self, params: dict, model, *, sim_time: bool = True, log=None, describe_state_source=None,
-                 check_stability: bool = True):
+                 name: str = '/impedance_controller', check_stability: bool = True):
+        self.name = name
         self.model = model
         bound = model.contact_mass_bound()
         # The sampled-stability check's contact mass: the model's lightest over its workspace where it knows one, else
         # the target's own translational inertia (the laws divide by it).
         self._contact_mass = bound if bound is not None else float(min(params['impedance.inertia'][:3]))
         self._check_stability = check_stability
-        self.config = Configuration(params, model, self._contact_mass, check_stability)
+        self._adopt(Configuration(params, model, self._contact_mass, check_stability))
         self.sim_time = bool(sim_time)
         self._log = log or (lambda level, text: None)
         self._describe_source = describe_state_source or (lambda: 'the state topic')
@@ -134,6 +136,13 @@ class ImpedanceController(Supervisor):
     def period(self) -> float:
         return self.config.period
 
+    def _adopt(self, config: Configuration) -> None:
+        """Use ``config`` from now on (what the step reads every period is kept at hand)."""
+        self.config = config
+        self._rate, self._period, self._limiter = config.rate, config.period, config.limiter
+        self._max_advance = MAX_ADVANCE_PERIODS * config.period
+        self._steps_per_ns, self._ns_per_step = config.rate / 1e9, 1e9 / config.rate
+
     def check(self, params: dict) -> None:
         """Raise ConfigurationError (the reason) if ``params`` cannot be applied; change nothing."""
         Configuration(params, self.model, self._contact_mass, self._check_stability)
@@ -156,7 +165,7 @@ class ImpedanceController(Supervisor):
         fresh.limiter.previous = self.limiter.previous
         fresh.limiter.saturation_count = self.limiter.saturation_count
         old_mode, active = self.mode, self.active_mode
-        self.config = fresh
+        self._adopt(fresh)
         self._law = fresh.laws[params['mode']]
         if self.mode != old_mode:
             self._end_wrench_fallback('mode changed')
@@ -233,64 +242,73 @@ class ImpedanceController(Supervisor):
                 if entry is None:
                     return None  # wait for it; tick() falls back after wrench.timeout_s
                 frame, values = entry
-                if not all(map(math.isfinite, values)):
+                if not math.isfinite(sum(values)):
                     if not self._start_wrench_fallback(ns, f'non-finite wrench {list(values)} at t = '
                                                            f'{ns / 1e9:.6f} s', wall):
                         self._state = None
                         return None
                 else:
-                    wrench = self._in_base_frame(frame, values, state[1])
+                    wrench = self._in_base_frame(values, state[1]) if frame == self.model.tool_frame else values
             if self.wrench_fallback:
                 law = self.laws['force_cancel']
         return self._step(state, law, reference, wrench, wall)
 
-    def _in_base_frame(self, frame: str, values, q):
+    def _in_base_frame(self, values, q):
         """A wrench measured in the tool frame (an F/T sensor's own) turned into the base frame's axes."""
-        if frame != self.model.tool_frame:
-            return values
         rotation = self.model.tool_pose(np.asarray(q, dtype=float))[1]
         values = np.asarray(values, dtype=float)
         return np.concatenate([rotation @ values[:3], rotation @ values[3:]])
 
     def _step(self, state, law, reference, wrench, wall: float):
         ns, q, dq = state
-        t = stamp_time(ns, self.config.rate)
-        dt = self._step_dt(t, wall)
+        k = round(ns * self._steps_per_ns)  # stamp_time, inline: the step's time exactly as the runner's
+        t = k * self._period if round(k * self._ns_per_step) == ns else ns / 1e9
+        period = self._period
+        if self._last_ns is None:
+            dt = period
+        elif self._restart:
+            dt = self._restart_from(period)
+        else:
+            dt = t - self._last_t
+            if dt > 1.5 * period:
+                self._fell_behind(round(dt / period) - 1, t, wall)
+            elif abs(dt - period) < 1e-9 * period:
+                dt = period  # one step: exactly the runner's period, not t_k - t_k-1 rounded
         started = time.perf_counter_ns()
         try:
             if law.mode == 'adaptive':
                 self._track_weights(law)
-            tau = self.limiter.limit(law.torque(t, q, dq, reference, wrench), dt)
+            tau = self._limiter.limit(law.torque(t, q, dq, reference, wrench), dt)
         except FcImpedanceError as error:  # a non-finite torque (or a strict singularity): the safe command instead
             return self._law_failed(ns, error, state, wall)
-        law.advance(min(dt, MAX_ADVANCE_PERIODS * self.period))
+        law.advance(dt if dt < self._max_advance else self._max_advance)
         elapsed = (time.perf_counter_ns() - started) / 1000.0
         command = self._answer(ns, t, tau, 'control', law.mode, wall)
         if law is not self._law:
             self.wrench_fallback_steps += 1
         if self.estimate_wanted and not law.needs_wrench:
             command.estimate = self._estimate(law.mode, t, q, dq, reference)
-        self._note_step(law.near_singularity, elapsed, wall)
+        near = law.near_singularity
+        self.near_singularity = near
+        if near:
+            self.singular_steps += 1
+            self._last_singular_wall = wall
+        self.last_compute_us = elapsed
+        if elapsed > self.max_compute_us:
+            self.max_compute_us = elapsed
+        if self.error:
+            self.error = ''
         return command
 
-    def _step_dt(self, t: float, wall: float) -> float:
-        """Time since the last answer: one period at the start and after a stop (stale states, safe state)."""
-        period = self.period
-        if self._last_ns is None:
-            return period
-        if self._restart:
-            self._restart = False
-            if self._restart_limiter:
-                self._restart_limiter = False
-                self.limiter.reset()
-            self.config.estimator.reset()
-            return period
-        dt = t - self._last_t
-        if dt > 1.5 * period:
-            self._fell_behind(round(dt / period) - 1, t, wall)
-        elif abs(dt - period) < 1e-9 * period:
-            dt = period  # one step: exactly the runner's period, not t_k - t_k-1 rounded
-        return dt
+    def _restart_from(self, period: float) -> float:
+        """After a stop (stale states, the safe state): the laws integrate one period, the rate limit and the
+        estimate start over."""
+        self._restart = False
+        if self._restart_limiter:
+            self._restart_limiter = False
+            self._limiter.reset()
+        self.config.estimator.reset()
+        return period
 
     def _answer(self, ns: int, t: float, tau: tuple, kind: str, mode: str, wall: float) -> Command:
         self._last_answer_wall = wall
@@ -351,17 +369,6 @@ class ImpedanceController(Supervisor):
         peak = max(max(map(abs, column)) for column in law.weight_columns)
         if peak > self.peak_abs_weight:
             self.peak_abs_weight = peak
-
-    def _note_step(self, near_singularity: bool, elapsed_us: float, wall: float) -> None:
-        self.near_singularity = near_singularity
-        if near_singularity:
-            self.singular_steps += 1
-            self._last_singular_wall = wall
-        self.last_compute_us = elapsed_us
-        if elapsed_us > self.max_compute_us:
-            self.max_compute_us = elapsed_us
-        if self.error:
-            self.error = ''
 
     # ---- references -----------------------------------------------------------------------------------------------
     def make_reference(self, frame: str, position, quaternion, velocity, acceleration):

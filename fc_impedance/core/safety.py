@@ -42,20 +42,30 @@ class EffortLimiter:
     def limit(self, tau, dt: float) -> tuple:
         """The command to send (a tuple of floats) for the law's ``tau`` (any sequence of one value per joint);
         raises NonFiniteError if the law produced NaN/inf or the wrong number of values."""
-        values = tau.tolist() if hasattr(tau, 'tolist') else list(tau)
+        try:
+            values = tau.tolist()
+        except AttributeError:
+            values = list(tau)
         limits = self.limits
         if len(values) != len(limits):
             raise NonFiniteError(f'the law produced {len(values)} torques for {len(limits)} joints')
-        for value in values:
-            if not math.isfinite(value):
-                raise NonFiniteError(f'the control law produced a non-finite torque {values}; not sent')
-        out = [min(max(value, -limit), limit) for value, limit in zip(values, limits, strict=True)]
+        saturated = False
+        out = []
+        for value, limit in zip(values, limits, strict=True):
+            if not -limit <= value <= limit:  # out of range, or NaN
+                if not math.isfinite(value):
+                    raise NonFiniteError(f'the control law produced a non-finite torque {values}; not sent')
+                value = limit if value > 0.0 else -limit
+                saturated = True
+            out.append(value)
         previous = self.previous
         if self.max_rate > 0.0 and previous is not None:
             step = self.max_rate * dt
-            out = [min(max(value, before - step), before + step) for value, before in zip(out, previous, strict=True)]
+            rated = [min(max(value, before - step), before + step) for value, before in zip(out, previous, strict=True)]
+            saturated = saturated or rated != out
+            out = rated
         out = tuple(out)
-        self.saturated = out != tuple(values)
-        self.saturation_count += self.saturated
+        self.saturated = saturated
+        self.saturation_count += saturated
         self.previous = out
         return out

@@ -15,7 +15,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import expm
 
 from fc_impedance.core.errors import UnstableSamplingError
 
@@ -40,15 +39,24 @@ class SampledStability:
         return self.decay_rate >= min_decay_rate
 
 
+def zero_order_hold(spring: float, period: float):
+    """(Φ, Γ) of e'' = u - spring e over one period with u held: the exact discretisation, in closed form (the
+    oscillator's; a double integrator at spring 0). Equal to the augmented exponential expm([[A, b], [0, 0]] T)
+    (test_sampling.py), without the cost of scipy's expm for a 3 × 3 matrix."""
+    if spring > 0.0:
+        w = math.sqrt(spring)
+        c, s = math.cos(w * period), math.sin(w * period)
+        phi = np.array([[c, s / w], [-w * s, c]])
+        half = math.sin(0.5 * w * period)
+        gamma = np.array([[2.0 * half * half / spring], [s / w]])  # 1 - cos without its cancellation
+    else:
+        phi = np.array([[1.0, period], [0.0, 1.0]])
+        gamma = np.array([[0.5 * period * period], [period]])
+    return phi, gamma
+
+
 def _axis_radius(inertia, damping, stiffness, period, wall_stiffness, apparent_mass, force_gain, delay):
-    spring = wall_stiffness / apparent_mass
-    a_c = np.array([[0.0, 1.0], [-spring, 0.0]])
-    # Zero-order-hold discretisation through the augmented exponential [[A, b], [0, 0]].
-    augmented = np.zeros((3, 3))
-    augmented[:2, :2] = a_c
-    augmented[1, 2] = 1.0
-    phi_gamma = expm(augmented * period)
-    phi, gamma = phi_gamma[:2, :2], phi_gamma[:2, 2:3]
+    phi, gamma = zero_order_hold(wall_stiffness / apparent_mass, period)
     gain = np.array([[-stiffness / inertia + force_gain * wall_stiffness, -damping / inertia]])
     size = 2 * (delay + 1)
     closed = np.zeros((size, size))

@@ -159,9 +159,9 @@ class Supervisor:
             if ns < last:
                 self._reject_stamp_back(ns, last, wall)
                 return None
-        if self.sim_time and not on_grid(ns, self.config.rate):
-            self._second_source(f'stamp {ns / 1e9:.9f} s is off the {self.config.rate:g} Hz grid of the state '
-                                'source', wall)
+        if self.sim_time and round(round(ns * self._steps_per_ns) * self._ns_per_step) != ns:  # off the grid
+            self._second_source(f'stamp {ns / 1e9:.9f} s is off the {self._rate:g} Hz grid of the state source',
+                                wall)
             return None
         if clock_ns > 0 and ns - clock_ns > self.config.max_lead_ns:  # clock 0: no clock yet, nothing to compare
             self.reject_state('stamp_jump', f'joint state stamp {ns / 1e9:.6f} s is {(ns - clock_ns) / 1e9:.6g} s '
@@ -190,7 +190,7 @@ class Supervisor:
 
     def _reject_stamp_back(self, ns: int, last: int, wall: float) -> None:
         self.reject_state('stamp_back', f'joint state stamp {ns / 1e9:.6f} s is older than the last one answered '
-                                        f'({last / 1e9:.6f} s); a new episode needs the reset service', wall)
+                                        f'({last / 1e9:.6f} s); a new episode needs {self.name}/reset', wall)
 
     def reject_state(self, kind: str, reason: str, wall: float) -> None:
         """A joint state refused (``kind``: a key of REJECTION_KINDS): counted, reported once a second."""
@@ -237,7 +237,7 @@ class Supervisor:
 
     def _second_source_text(self, reason: str, fault: bool = False) -> str:
         text = f'second source of {", ".join(self.model.joint_names)} on {self._describe_source()}: {reason}'
-        return f'{text}: safe state ({self.params["safe_state"]}) until ~/reset_fault' if fault else text
+        return f'{text}: safe state ({self.params["safe_state"]}) until {self.name}/reset_fault' if fault else text
 
     # ---- latency --------------------------------------------------------------------------------------------------
     def _check_age(self, age_ns: int, ns: int) -> None:
@@ -269,7 +269,7 @@ class Supervisor:
             return
         if not self.fault:
             recover = self.params['latency.recover_steps']
-            until = f'{recover} young states in a row' if recover > 0 else '~/reset_fault'
+            until = f'{recover} young states in a row' if recover > 0 else f'{self.name}/reset_fault'
             self.fault = f"{reason}: safe state ({self.params['safe_state']}) until {until}"
             self._fault_kind = 'latency'
             self.fault_since_ns = ns
@@ -304,18 +304,20 @@ class Supervisor:
     def on_wrench(self, ns: int, frame: str, values, wall: float):
         """A measured wrench (force and moment, 6 values, or the force alone) in the base frame or the tool frame
         (''/no frame: the base frame). A non-finite one is kept: the step it belongs to falls back at once."""
-        if frame not in ('', self.model.base_frame, self.model.tool_frame):
+        if frame and frame not in (self.model.base_frame, self.model.tool_frame):
             self.reject_input('wrench', f'frame {frame!r} is neither the base frame {self.model.base_frame!r} nor '
                                         f'the tool frame {self.model.tool_frame!r}', wall)
             return None
-        values = tuple(values) + (0.0,) * (6 - len(values))
+        if len(values) != 6:
+            values = (*values, *(0.0,) * (6 - len(values)))
         self._wrench_seen = True
-        self._wrenches[ns] = (frame, values)
+        wrenches = self._wrenches
+        wrenches[ns] = (frame, values)
         self._wrench = (ns, frame, values)
-        if len(self._wrenches) > REFERENCE_BUFFER:
-            trim(self._wrenches)
+        if len(wrenches) > REFERENCE_BUFFER:
+            trim(wrenches)
         if (self.wrench_fallback and not self._wrench_back and ns > self.wrench_fallback_since_ns
-                and all(map(math.isfinite, values))):
+                and math.isfinite(sum(values))):
             self._wrench_back = True
             if self.params['wrench.recover']:
                 self._log('info', f'the wrench is back (t = {ns / 1e9:.6f} s): hogan again from its step')

@@ -82,7 +82,8 @@ class ImpedanceControllerNode(Node):
                                               JOINT_STATE_QOS, raw=True)
         self._state_publishers = PublisherNames(self, self._state_sub.topic_name)  # after remapping
         self.core = ImpedanceController(params, model, sim_time=self._on_sim_time, log=self._log,
-                                        describe_state_source=self._describe_state_source)
+                                        describe_state_source=self._describe_state_source,
+                                        name=self.get_fully_qualified_name())
         self._states = JointStateCodec(params['joint_names'], params['joint_states.allow_extra_joints'])
         self._references = ReferenceCodec(model.base_frame)
         self._commands = CommandCodec(model.dof)

@@ -39,6 +39,9 @@ class Plant(Protocol):
     def joint_state(self):
         """(q, q') as tuples of floats: what a loop reads every step."""
 
+    def sample(self):
+        """(q, q', F) as tuples of floats, F the force on the wall: the loop's reading of each step."""
+
     def holding_torque(self) -> np.ndarray:
         """The torque that holds the arm still against its weight, from the plant's own model (a real arm's
         controller holds it so when its commands stop)."""

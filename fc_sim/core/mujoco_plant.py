@@ -234,6 +234,11 @@ class MujocoPlant:
         """(q, q') as tuples of floats."""
         return tuple(self._qpos[self._qpos_index].tolist()), tuple(self._qvel[self._dof_index].tolist())
 
+    def sample(self):
+        """(q, q', F) as tuples of floats: what a loop reads each step (F: the force on the wall, base frame)."""
+        q, dq = self.joint_state()
+        return q, dq, tuple(self.contact_force().tolist())
+
     def holding_torque(self) -> np.ndarray:
         """What holds the arm against its own weight, as MuJoCo computes it (its bias forces: gravity, and the
         Coriolis terms of the motion)."""

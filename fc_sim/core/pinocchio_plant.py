@@ -78,6 +78,11 @@ class PinocchioPlant:
         """(q, q') as tuples of floats."""
         return tuple(self.position.tolist()), tuple(self.velocity.tolist())
 
+    def sample(self):
+        """(q, q', F) as tuples of floats: what a loop reads each step (F: the force on the wall, base frame)."""
+        q, dq = self.joint_state()
+        return q, dq, tuple(self.contact_force().tolist())
+
     def holding_torque(self) -> np.ndarray:
         """g(q) of the plant's own model: what holds the arm still against gravity."""
         return self.robot.gravity_torque(self.position)

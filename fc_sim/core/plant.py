@@ -29,7 +29,7 @@ class ArmPlant:
         if isinstance(substeps, bool) or not isinstance(substeps, int) or substeps < 1:
             raise ConfigurationError(f'physics substeps must be an integer >= 1, got {substeps!r}')
         self.arm = arm
-        self.wall = wall
+        self.set_wall(wall)
         self.joint_names = arm.joint_names
         self.substeps = substeps
         self.max_joint_speed = max_joint_speed
@@ -56,6 +56,12 @@ class ArmPlant:
         """(q, q') as tuples of floats."""
         return (self.q1, self.q2), (self.dq1, self.dq2)
 
+    def sample(self):
+        """(q, q', F) as tuples of floats: what a loop reads each step (F: the force on the wall, base frame)."""
+        q1, q2, dq1, dq2 = self.q1, self.q2, self.dq1, self.dq2
+        x, _, j11, j12, *_ = self.arm.kinematics_scalars(q1, q2, dq1, dq2)
+        return (q1, q2), (dq1, dq2), (self.wall.force_scalars(x, j11 * dq1 + j12 * dq2), 0.0, 0.0)
+
     def contact_wrench_scalars(self):
         """(Fx, Fy) the arm exerts on the wall at the current state."""
         x, _, j11, j12, *_ = self.arm.kinematics_scalars(self.q1, self.q2, self.dq1, self.dq2)
@@ -77,17 +83,11 @@ class ArmPlant:
         """Raise ConfigurationError unless ``plane`` (a PlaneWall) is a wall this plant models (x = const, smooth)."""
         Wall.from_plane(plane)
 
-    def set_wall(self, plane) -> None:
-        """Another wall from the next step on (a live parameter change)."""
-        self.wall = Wall.from_plane(plane)
-
-    def _acceleration(self, q1, q2, dq1, dq2, tau1, tau2):
-        x, j11, j12, d11, d12, d22, bias1, bias2 = self.arm.plant_terms_scalars(q1, q2, dq1, dq2)
-        fx = self.wall.force_scalars(x, j11 * dq1 + j12 * dq2)
-        r1 = tau1 - bias1 - j11 * fx  # tau - C q' - g - J^T F with F = [fx, 0]
-        r2 = tau2 - bias2 - j12 * fx
-        det = d11 * d22 - d12 * d12
-        return (d22 * r1 - d12 * r2) / det, (d11 * r2 - d12 * r1) / det
+    def set_wall(self, wall) -> None:
+        """Another wall (a Wall, or a PlaneWall it can model) from the next step on (a live parameter change)."""
+        self.wall = wall if isinstance(wall, Wall) else Wall.from_plane(wall)
+        self._acceleration = self.arm.wall_acceleration_function(self.wall.position_x, self.wall.stiffness,
+                                                                 self.wall.damping)
 
     def step(self, torque, dt: float) -> None:
         """Advance by dt with the torque (tau1, tau2) held, in ``substeps`` RK4 steps; DivergenceError on runaway."""

@@ -31,16 +31,13 @@ def run_scenario(scenario, progress=None, substeps: int | None = None, plant=Non
     task = controller.laws['force_cancel'].task
     linear = min(task.dimension, 3)
     adaptive_law = controller.laws['adaptive'] if controller.mode == 'adaptive' else None
-    t_all = np.empty(steps)
-    q_all, dq_all, tau_all = (np.empty((steps, joints)) for _ in range(3))
-    xd_all, f_all = (np.empty((steps, linear)) for _ in range(2))
+    rows = []  # per step: t, q, q', the command, x_d and F (one tuple: cheaper than six array rows)
     weights = np.empty((steps, adaptive_law.basis.terms, task.dimension)) if adaptive_law is not None else None
     report_every = max(1, steps // 20)
     make_reference, update = controller.make_reference, controller.update
     for k in range(steps):
         t = k * period
-        q, dq = plant.joint_state()
-        force = plant.contact_force()
+        q, dq, force = plant.sample()
         position, quaternion, velocity, acceleration = trajectory.sample_message(t)
         reference = make_reference(frame, position, quaternion, velocity, acceleration)
         if weights is not None:
@@ -49,13 +46,16 @@ def run_scenario(scenario, progress=None, substeps: int | None = None, plant=Non
         if command is None:
             raise ConfigurationError(f'the controller gave no command for step {k} (t = {t:.6f} s) with every input '
                                      'at hand')
-        t_all[k], q_all[k], dq_all[k], tau_all[k] = t, q, dq, command.efforts
-        xd_all[k], f_all[k] = position[:linear], force[:linear]
+        rows.append((t, *q, *dq, *command.efforts, *position[:linear], *force[:linear]))
         plant.step(command.efforts, period)
         if progress is not None and k % report_every == 0:
             progress(k / steps)
     if progress is not None:
         progress(1.0)
+    table = np.array(rows, dtype=float).reshape(steps, 1 + 3 * joints + 2 * linear)
+    t_all, q_all, dq_all, tau_all, xd_all, f_all = np.split(
+        table, np.cumsum([1, joints, joints, joints, linear]), axis=1)
+    t_all = t_all[:, 0].copy()
     x_all = scenario.plant_model().tool_positions(q_all)[:, :linear]
     h_hat = adaptive_estimates(adaptive_law, t_all, weights) if weights is not None else None
     wall = scenario.plane_wall()

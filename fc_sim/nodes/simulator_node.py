@@ -196,7 +196,7 @@ class SimulatorNode(Node):
         tick; not deferred in real time either: the controller's age check reads clock - stamp."""
         protocol, plant = self.protocol, self.plant
         ns = step_stamp_ns(protocol.k, protocol.rate)
-        (q, dq), force = plant.joint_state(), plant.contact_force().tolist()  # floats: the writers take no numpy
+        q, dq, force = plant.sample()
         applied = protocol.applied
         if self.series_log is not None:
             self.series_log[ns] = (*q, *dq, *applied, *force)
