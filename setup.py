@@ -51,6 +51,7 @@ setup(
             'fc-bringup = fc_impedance.tools.bringup:main',
             'fc-report = fc_impedance.tools.report:main',
             'fc-tune-inertia = fc_impedance.tools.tune_inertia:main',
+            'fc-sweep = fc_impedance.tools.sweep:main',
         ],
     },
 )

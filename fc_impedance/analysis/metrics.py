@@ -57,3 +57,33 @@ def free_space_torque_agreement(first: TimeSeries, second: TimeSeries) -> float:
     difference = np.abs(first.torque[:end] - second.torque[:end])
     scale = np.maximum(np.abs(first.torque[:end]), 1e-12)
     return float(np.max(difference / scale))
+
+
+def period_metrics(series: TimeSeries, period_s: float) -> list:
+    """One dict per whole period of the reference (1-based ``period``): peak contact force, free-space RMS error
+    (after FREE_SPACE_AFTER_S of the run and outside contact, as compute_metrics), largest tracking error and, for
+    adaptive runs, the largest |weight|. A drift shows as a trend over the periods that one run's totals hide."""
+    if not (period_s > 0.0 and np.isfinite(period_s)):
+        raise ValueError(f'period_metrics needs a period > 0 s, got {period_s!r}')
+    error = series.tracking_error
+    force = np.linalg.norm(series.wrench, axis=1)
+    in_contact = series.normal_force > 0.0
+    # Whole periods only: a sample at t belongs to period floor(t / T) (a hair of tolerance for t = k T in floats).
+    index = np.floor(series.t / period_s + 1e-9).astype(int)
+    whole = int(np.floor((series.t[-1] + _sample_period(series)) / period_s + 1e-9)) if len(series.t) else 0
+    periods = []
+    for k in range(whole):
+        rows = index == k
+        if not rows.any():
+            break
+        free = rows & ~in_contact & (series.t > FREE_SPACE_AFTER_S)
+        entry = {
+            'period': k + 1,
+            'peak_contact_force_n': float(np.max(force[rows])),
+            'free_space_rms_error_m': float(np.sqrt(np.mean(error[free] ** 2))) if free.any() else float('nan'),
+            'max_tracking_error_m': float(np.max(error[rows])),
+        }
+        if series.weights is not None:
+            entry['max_abs_weight'] = float(np.max(np.abs(series.weights[rows])))
+        periods.append(entry)
+    return periods

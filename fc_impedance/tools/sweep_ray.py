@@ -1,0 +1,170 @@
+"""The sweep's cases as Ray tasks: on a Ray started here (loopback only) or on an existing cluster.
+
+Local (no address): ``ray.init(num_cpus=N, include_dashboard=False, _node_ip_address='127.0.0.1')``. Ray on Linux
+replaces a loopback node address with the machine's outward one (services.resolve_ip_for_localhost) unless it runs
+as a single-machine instance, which RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0 selects (ray_constants.ENABLE_RAY_CLUSTER);
+with it, every Ray process binds and connects on 127.0.0.1, which ``start`` checks before any task runs. Usage
+statistics stay off (RAY_USAGE_STATS_ENABLED=0) and the cluster's token lives in this process's environment only
+(RAY_AUTH_TOKEN, nothing written to ~/.ray).
+
+A worker process that dies (killed, out of memory) has its task run again by Ray, up to TASK_RETRIES times;
+results are taken as they finish (ray.wait), not in submission order.
+"""
+
+import math
+import os
+import secrets
+import sys
+import time
+from pathlib import Path
+
+from fc_impedance.core.errors import ConfigurationError
+
+LOOPBACK = '127.0.0.1'
+#: Ray's default for tasks (worker deaths only; a case's own failure is a row, never an exception to retry).
+TASK_RETRIES = 3
+#: Tasks kept in flight per CPU of the cluster: enough to hide the round trip, few enough to stop quickly.
+IN_FLIGHT_PER_CPU = 2
+
+
+class RayUnavailableError(ConfigurationError):
+    """Ray cannot be started here, or the cluster named cannot be joined."""
+
+
+def _single_machine_environment() -> dict:
+    """Environment for a Ray that stays on this machine's loopback; returns the previous values to restore."""
+    wanted = {'RAY_USAGE_STATS_ENABLED': '0', 'RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER': '0'}
+    if 'RAY_AUTH_MODE' not in os.environ and 'RAY_AUTH_TOKEN' not in os.environ:
+        wanted.update(RAY_AUTH_MODE='token', RAY_AUTH_TOKEN=secrets.token_hex(32))
+    previous = {name: os.environ.get(name) for name in wanted}
+    os.environ.update(wanted)
+    constants = sys.modules.get('ray._private.ray_constants')
+    if constants is not None:  # Ray imported before the variable was set: the constant was read at import
+        previous['_constant'] = constants.ENABLE_RAY_CLUSTER
+        constants.ENABLE_RAY_CLUSTER = False
+    return previous
+
+
+def _restore_environment(previous: dict) -> None:
+    constant = previous.pop('_constant', None)
+    if constant is not None:
+        sys.modules['ray._private.ray_constants'].ENABLE_RAY_CLUSTER = constant
+    for name, value in previous.items():
+        if value is None:
+            os.environ.pop(name, None)
+        else:
+            os.environ[name] = value
+
+
+class RaySession:
+    """A Ray connection for one sweep: ``with RaySession(address, workers, temp_dir) as ray_session: ...``.
+
+    address None starts Ray here with ``workers`` CPUs (default: every core) and shuts it down at the end; 'auto',
+    'HOST:PORT' or 'ray://HOST:10001' join a running cluster (``workers`` then caps the tasks in flight)."""
+
+    def __init__(self, address: str | None = None, workers: int | None = None, temp_dir: Path | None = None):
+        if workers is not None and workers < 1:
+            raise RayUnavailableError(f'--workers must be >= 1, got {workers}')
+        self.address, self.workers, self.temp_dir = address, workers, temp_dir
+        self._previous = None
+        self.startup_s = math.nan
+
+    def __enter__(self):
+        start = time.perf_counter()
+        if self.address is None:
+            self._previous = _single_machine_environment()
+        else:
+            os.environ.setdefault('RAY_USAGE_STATS_ENABLED', '0')
+        try:
+            import ray
+        except ImportError:
+            self._restore()
+            raise RayUnavailableError('Ray is not installed: pip install -r requirements.txt (or use --serial)') \
+                from None
+        if ray.is_initialized():
+            self._restore()
+            raise RayUnavailableError('Ray is already initialised in this process: one sweep session at a time')
+        try:
+            if self.address is None:
+                context = ray.init(num_cpus=self.workers or os.cpu_count() or 1, include_dashboard=False,
+                                   _node_ip_address=LOOPBACK,
+                                   _temp_dir=None if self.temp_dir is None else str(self.temp_dir),
+                                   log_to_driver=False, logging_level='warning')
+                node, gcs = context.address_info['node_ip_address'], context.address_info['gcs_address']
+                if node != LOOPBACK or not gcs.startswith(f'{LOOPBACK}:'):
+                    raise RayUnavailableError(f'Ray started on {node} (GCS {gcs}), not on {LOOPBACK}: refusing to '
+                                              'run off the loopback interface')
+            else:
+                ray.init(address=self.address, log_to_driver=False, logging_level='warning')
+        except RayUnavailableError:
+            ray.shutdown()
+            self._restore()
+            raise
+        except (ConnectionError, RuntimeError, ValueError, TimeoutError) as error:
+            ray.shutdown()
+            self._restore()
+            where = 'start Ray on this machine' if self.address is None else f'join the Ray cluster at {self.address}'
+            raise RayUnavailableError(f'cannot {where}: {str(error).splitlines()[0] if str(error) else error!r}') \
+                from None
+        self.startup_s = time.perf_counter() - start
+        return self
+
+    def _restore(self):
+        if self._previous is not None:
+            _restore_environment(self._previous)
+            self._previous = None
+
+    def __exit__(self, *exc):
+        import ray
+        ray.shutdown()
+        self._restore()
+        return False
+
+    def capacity(self) -> int:
+        """Tasks in flight: ``workers`` if given, else the cluster's CPUs."""
+        import ray
+        cpus = int(ray.cluster_resources().get('CPU', 1))
+        return max(1, min(cpus, self.workers) if self.workers else cpus)
+
+    def run(self, payloads, columns, on_row, in_flight: int | None = None) -> None:
+        """Run every payload as a task; ``on_row(row)`` as each one finishes (completion order).
+
+        A task whose worker died more than TASK_RETRIES times gives an ``error`` row. Ctrl-C (KeyboardInterrupt)
+        cancels the tasks not yet finished and is raised again."""
+        import ray
+
+        from fc_impedance.tools.sweep_case import empty_row
+
+        task = ray.remote(num_cpus=1, max_retries=TASK_RETRIES, retry_exceptions=False)(_run_case_task)
+        columns_ref = ray.put(list(columns))
+        limit = in_flight or IN_FLIGHT_PER_CPU * self.capacity()
+        queue = list(payloads)[::-1]
+        pending = {}
+        try:
+            while queue or pending:
+                while queue and len(pending) < limit:
+                    payload = queue.pop()
+                    ref = task.options(name=f"fc-sweep case {payload['index']}").remote(payload, columns_ref)
+                    pending[ref] = payload
+                ready, _ = ray.wait(list(pending), num_returns=1, timeout=1.0)
+                if ready:
+                    ready, _ = ray.wait(list(pending), num_returns=len(pending), timeout=0)
+                for ref in ready:
+                    payload = pending.pop(ref)
+                    try:
+                        row = ray.get(ref)
+                    except ray.exceptions.RayError as error:
+                        row = empty_row(payload, columns)
+                        row.update(status='error', message=f'{type(error).__name__}: '
+                                                           f'{str(error).splitlines()[0] if str(error) else ""}')
+                    on_row(row)
+        except BaseException:
+            for ref in pending:
+                ray.cancel(ref, force=True)
+            raise
+
+
+def _run_case_task(payload, columns):
+    """Body of the Ray task (a module-level function: workers import it by name)."""
+    from fc_impedance.tools.sweep_case import run_case
+    return run_case(payload, columns)
