@@ -24,22 +24,22 @@ METRICS = (('peak_contact_force_n', 'peak contact force (N)', 1.0),
            ('free_space_rms_error_m', 'free-space RMS error (mm)', 1e3),
            ('settling_time_s', 'settling time (s)', 1.0),
            ('max_abs_weight', 'largest |w|', 1.0))
-#: Outcome classes of the stability figure: the sampled check's verdict against what the run did.
-OUTCOMES = (('stable, ran to the end', '#4c9a2a'), ('unstable, diverged', '#7b3294'),
-            ('stable, but diverged', '#d7191c'), ('unstable, but ran to the end', '#fdae61'),
+#: Outcome classes of the stability figure: the sampled check's verdict against the run (simulated_stable: ran to
+#: its end without chattering, fc_impedance.tools.sweep_case.torque_roughness).
+OUTCOMES = (('both stable', '#4c9a2a'), ('both unstable', '#7b3294'),
+            ('check stable, run unstable', '#d7191c'), ('check unstable, run stable', '#fdae61'),
             ('refused / not run', '#bdbdbd'))
 #: Per-period figures draw one line per case up to this many cases (beyond it: the median and the range).
 PERIOD_LINES = 16
 
 
 def outcome_class(row) -> int:
-    """Index into OUTCOMES of one row (the verdict of the sampled check against the run's status)."""
-    if row['status'] not in ('ok', 'diverged') or row['sampled_stable'] is None:
+    """Index into OUTCOMES of one row (the verdict of the sampled check against the run's outcome)."""
+    if row['status'] not in ('ok', 'diverged') or row['sampled_stable'] is None or row['simulated_stable'] is None:
         return 4
-    ran = row['status'] == 'ok'
     if row['sampled_stable']:
-        return 0 if ran else 2
-    return 3 if ran else 1
+        return 0 if row['simulated_stable'] else 2
+    return 3 if row['simulated_stable'] else 1
 
 
 def _finite(values):

@@ -15,6 +15,7 @@ import traceback
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
 import yaml
 
 from fc_impedance.core.errors import DivergenceError, FcImpedanceError, UnstableSamplingError
@@ -22,6 +23,7 @@ from fc_impedance.tools.sweep_spec import code_version
 
 #: A row's status: ok (run to its end), diverged (DivergenceError), unstable (refused by the sampled-stability check,
 #: not run), refused (the scenario loader or the stability check refused the configuration), error (a bug).
+#: simulated_stable: ran to its end with a smooth command (torque_roughness below ROUGH_LIMIT).
 STATUSES = ('ok', 'diverged', 'unstable', 'refused', 'error')
 #: Fixed columns of every row (name, kind); kinds: int, float, str, bool.
 META_COLUMNS = [('case_index', 'int'), ('case_hash', 'str'), ('scenario', 'str'), ('status', 'str'),
@@ -34,7 +36,7 @@ METRIC_COLUMNS = [('sampled_stable', 'bool'), ('spectral_radius', 'float'), ('de
                   ('settling_time_s', 'float'), ('tracking_error_at_0p1s_m', 'float'),
                   ('max_contact_deviation_m', 'float'), ('contact_duration_s', 'float'),
                   ('first_contact_s', 'float'), ('max_abs_torque_nm', 'float'), ('max_abs_weight', 'float'),
-                  ('divergence_time_s', 'float')]
+                  ('divergence_time_s', 'float'), ('torque_roughness', 'float'), ('simulated_stable', 'bool')]
 PERIOD_KEYS = ('peak_contact_force_n', 'free_space_rms_error_m', 'max_tracking_error_m', 'max_abs_weight')
 TAIL_COLUMNS = [('code_version', 'str'), ('runtime_s', 'float'), ('worker', 'str')]
 #: Columns that differ between two runs of the same case (the rest must be equal value for value).
@@ -42,6 +44,8 @@ RUN_COLUMNS = ('runtime_s', 'worker')
 #: Simulator parameters the target impedance's prediction does not use (the plant's own physics): a prediction is
 #: reused across cases that differ only in these.
 PLANT_ONLY = ('engine', 'joint_armature', 'joint_damping', 'joint_friction', 'physics_substeps', 'max_joint_speed')
+#: torque_roughness above this: the run chattered (the gap between the two classes is three decades wide).
+ROUGH_LIMIT = 0.1
 _DIVERGED_AT = re.compile(r'diverged at t = ([-+0-9.eE]+) s')
 _PREDICTIONS = {}
 
@@ -125,6 +129,21 @@ def predicted_peak_for(scenario):
     return _PREDICTIONS[key]
 
 
+def torque_roughness(series) -> float:
+    """mean |second difference of the command| / mean |command| after the start-up transient (dimensionless).
+
+    A sampled loop that the check calls unstable need not diverge: against a wall that only pushes, the growing
+    contact mode is capped by losing contact, and the arm chatters on the wall with a command that alternates from
+    one period to the next (about 1 here). A stable run's command is smooth (below 1e-3 on the paper's arm, stiff
+    walls and impacts included)."""
+    from fc_impedance.analysis.metrics import FREE_SPACE_AFTER_S
+    torque = series.torque[series.t > FREE_SPACE_AFTER_S]
+    if len(torque) < 3:
+        return math.nan
+    level = float(np.mean(np.abs(torque)))
+    return float(np.mean(np.abs(np.diff(torque, 2, axis=0)))) / level if level > 0.0 else 0.0
+
+
 def empty_row(payload, columns) -> dict:
     row = {name: None for name, _ in columns}
     row.update({'case_index': payload['index'], 'case_hash': payload['case_hash'], 'scenario': payload['scenario'],
@@ -163,10 +182,12 @@ def run_case(payload, columns) -> dict:
             series = run_scenario(scenario)
         except DivergenceError as error:
             found = _DIVERGED_AT.search(str(error))
-            row.update(status='diverged', message=str(error).splitlines()[0],
+            row.update(status='diverged', message=str(error).splitlines()[0], simulated_stable=False,
                        divergence_time_s=float(found.group(1)) if found else math.nan)
             return row
         metrics = compute_metrics(series)
+        row['torque_roughness'] = torque_roughness(series)
+        row['simulated_stable'] = row['torque_roughness'] < ROUGH_LIMIT
         row.update({name: metrics.get(name) for name, _ in METRIC_COLUMNS if name in metrics})
         row['max_abs_torque_nm'] = max(metrics['max_abs_torque_nm'])
         predicted = row['predicted_peak_contact_force_n']
