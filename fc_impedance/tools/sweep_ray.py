@@ -4,13 +4,14 @@ Local (no address): ``ray.init(num_cpus=N, include_dashboard=False, _node_ip_add
 replaces a loopback node address with the machine's outward one (services.resolve_ip_for_localhost) unless it runs
 as a single-machine instance, which RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0 selects (ray_constants.ENABLE_RAY_CLUSTER);
 with it, every Ray process binds and connects on 127.0.0.1, which ``start`` checks before any task runs. Usage
-statistics stay off (RAY_USAGE_STATS_ENABLED=0) and the cluster's token lives in this process's environment only
-(RAY_AUTH_TOKEN, nothing written to ~/.ray).
+statistics stay off (RAY_USAGE_STATS_ENABLED=0), and the token Ray's authentication needs lives in this process's
+environment only (RAY_AUTH_TOKEN, passed on to the Ray processes it starts; nothing written to ~/.ray).
 
 A worker process that dies (killed, out of memory) has its task run again by Ray, up to TASK_RETRIES times;
 results are taken as they finish (ray.wait), not in submission order.
 """
 
+import logging
 import math
 import os
 import secrets
@@ -31,12 +32,17 @@ class RayUnavailableError(ConfigurationError):
     """Ray cannot be started here, or the cluster named cannot be joined."""
 
 
+#: The local cluster's token, one per process: Ray's token loader keeps the first one it reads.
+_PROCESS_TOKEN = secrets.token_hex(32)
+
+
 def _single_machine_environment() -> dict:
     """Environment for a Ray that stays on this machine's loopback; returns the previous values to restore."""
     wanted = {'RAY_USAGE_STATS_ENABLED': '0', 'RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER': '0'}
     if 'RAY_AUTH_MODE' not in os.environ and 'RAY_AUTH_TOKEN' not in os.environ:
-        wanted.update(RAY_AUTH_MODE='token', RAY_AUTH_TOKEN=secrets.token_hex(32))
-    previous = {name: os.environ.get(name) for name in wanted}
+        # Ray then turns token mode on itself (and refreshes its own configuration, also when imported earlier)
+        wanted['RAY_AUTH_TOKEN'] = _PROCESS_TOKEN
+    previous = {name: os.environ.get(name) for name in (*wanted, 'RAY_AUTH_MODE')}
     os.environ.update(wanted)
     constants = sys.modules.get('ray._private.ray_constants')
     if constants is not None:  # Ray imported before the variable was set: the constant was read at import
@@ -84,6 +90,8 @@ class RaySession:
         if ray.is_initialized():
             self._restore()
             raise RayUnavailableError('Ray is already initialised in this process: one sweep session at a time')
+        # Ray says, as a warning, that it turned token authentication on: that is the intended set-up here.
+        logging.getLogger('ray._private.authentication.authentication_token_setup').setLevel(logging.ERROR)
         try:
             if self.address is None:
                 context = ray.init(num_cpus=self.workers or os.cpu_count() or 1, include_dashboard=False,
@@ -130,7 +138,9 @@ class RaySession:
         """Run every payload as a task; ``on_row(row)`` as each one finishes (completion order).
 
         A task whose worker died more than TASK_RETRIES times gives an ``error`` row. Ctrl-C (KeyboardInterrupt)
-        cancels the tasks not yet finished and is raised again."""
+        returns at once; the tasks in flight are left to end with the session (its shutdown, or the driver's exit
+        on a cluster): ray.cancel(force=True) racing a task that completes aborts the driver in Ray 2.60
+        (task_manager.cc: "Tried to complete task that was not pending")."""
         import ray
 
         from fc_impedance.tools.sweep_case import empty_row
@@ -140,28 +150,23 @@ class RaySession:
         limit = in_flight or IN_FLIGHT_PER_CPU * self.capacity()
         queue = list(payloads)[::-1]
         pending = {}
-        try:
-            while queue or pending:
-                while queue and len(pending) < limit:
-                    payload = queue.pop()
-                    ref = task.options(name=f"fc-sweep case {payload['index']}").remote(payload, columns_ref)
-                    pending[ref] = payload
-                ready, _ = ray.wait(list(pending), num_returns=1, timeout=1.0)
-                if ready:
-                    ready, _ = ray.wait(list(pending), num_returns=len(pending), timeout=0)
-                for ref in ready:
-                    payload = pending.pop(ref)
-                    try:
-                        row = ray.get(ref)
-                    except ray.exceptions.RayError as error:
-                        row = empty_row(payload, columns)
-                        row.update(status='error', message=f'{type(error).__name__}: '
-                                                           f'{str(error).splitlines()[0] if str(error) else ""}')
-                    on_row(row)
-        except BaseException:
-            for ref in pending:
-                ray.cancel(ref, force=True)
-            raise
+        while queue or pending:
+            while queue and len(pending) < limit:
+                payload = queue.pop()
+                ref = task.options(name=f"fc-sweep case {payload['index']}").remote(payload, columns_ref)
+                pending[ref] = payload
+            ready, _ = ray.wait(list(pending), num_returns=1, timeout=1.0)
+            if ready:
+                ready, _ = ray.wait(list(pending), num_returns=len(pending), timeout=0)
+            for ref in ready:
+                payload = pending.pop(ref)
+                try:
+                    row = ray.get(ref)
+                except ray.exceptions.RayError as error:
+                    row = empty_row(payload, columns)
+                    row.update(status='error', message=f'{type(error).__name__}: '
+                                                       f'{str(error).splitlines()[0] if str(error) else ""}')
+                on_row(row)
 
 
 def _run_case_task(payload, columns):
