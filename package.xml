@@ -28,8 +28,11 @@
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <!-- fc-sweep's progress bar -->
+  <exec_depend>python3-tqdm</exec_depend>
   <!-- rosbags and mcap (recorder, bag reader) and urdf_parser_py (tests) have no rosdep keys on every platform:
-       they come from pip, pinned in requirements.txt. -->
+       they come from pip, pinned in requirements.txt. So do ray and pyarrow (fc-sweep: tasks, the Parquet table):
+       rosdistro's rosdep/python.yaml has no key for either, not even a pip one. -->
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>urdfdom_py</test_depend>
