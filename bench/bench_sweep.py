@@ -61,6 +61,7 @@ def driver_cost_per_row(folder: Path, rows_count: int = 200) -> float:
     execute(spec, folder / 'driver_out', serial=True, progress=False, say=lambda _: None)
     template = RowStore(folder / 'driver_out', columns).earlier_rows()[0]
     store = RowStore(folder / 'driver_cost', columns)
+    store.open()
     flush_s, sweep_table.FLUSH_S = sweep_table.FLUSH_S, 0.0
     try:
         start = time.perf_counter()

@@ -47,7 +47,13 @@ def _finite(values):
 
 
 def _label(value) -> str:
-    return f'{value:.3g}' if isinstance(value, float) else str(value)
+    """Short tick and table text: 0.15, 613, 63096, 6.31e+05."""
+    if not isinstance(value, float) or not math.isfinite(value):
+        return str(value)
+    magnitude = abs(value)
+    if 100.0 <= magnitude < 1e5:
+        return f'{value:.0f}'
+    return f'{value:.3g}' if magnitude == 0.0 or 1e-2 <= magnitude < 100.0 else f'{value:.2e}'
 
 
 def _grid(rows, dims, column):
@@ -71,7 +77,7 @@ def _axes_ticks(axes, dims):
     (x_name, x_values, _), (y_name, y_values, _) = dims
     for values, set_ticks, set_labels in ((x_values, axes.set_xticks, axes.set_xticklabels),
                                           (y_values, axes.set_yticks, axes.set_yticklabels)):
-        step = max(1, math.ceil(len(values) / 8))
+        step = max(1, math.ceil(len(values) / 6))
         ticks = list(range(0, len(values), step))
         set_ticks(ticks)
         set_labels([_label(values[k]) for k in ticks], fontsize=7)
@@ -112,7 +118,7 @@ def heatmaps(groups, dims, out: Path) -> list:
             grid, _ = _grid(rows, dims, column)
             return axes.imshow(grid * factor, origin='lower', aspect='auto', cmap='viridis',
                                interpolation='nearest')
-        paths.append(_panels(groups, dims, draw, label, out / f'{column}.png'))
+        paths.append(_panels(groups, dims, draw, f'{label}; blank: not run or no value', out / f'{column}.png'))
     if any(row['sampled_stable'] is not None for rows in groups.values() for row in rows):
         colors = ListedColormap([color for _, color in OUTCOMES])
         norm = BoundaryNorm(np.arange(len(OUTCOMES) + 1) - 0.5, len(OUTCOMES))

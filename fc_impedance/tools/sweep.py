@@ -14,6 +14,7 @@ import sys
 import tempfile
 import time
 from collections import Counter
+from contextlib import ExitStack
 from pathlib import Path
 
 from fc_impedance.tools.cli import UsageError, exits_cleanly
@@ -70,57 +71,55 @@ def execute(spec, out: Path, address=None, workers=None, serial=False, progress=
             temp_dir: Path | None = None, session=None) -> dict:
     """Run the SPEC's unfinished cases into ``out``; returns a summary dict (the table included).
 
-    ``session``: a RaySession already open (tests share one); else one is opened here unless ``serial``."""
+    ``session``: a RaySession already open (tests share one); else one is opened here unless ``serial`` (before
+    anything is written: a cluster that cannot be joined leaves ``out`` as it was)."""
     columns = row_columns(spec)
     store = RowStore(out, columns)
     order = {case.case_hash: case.index for case in spec.cases}
     finished = store.finished(order)
     todo = [case.payload(spec) for case in spec.cases if case.case_hash not in finished]
-    out.mkdir(parents=True, exist_ok=True)
-    if spec.path != (out / 'spec.yaml').resolve():
-        shutil.copyfile(spec.path, out / 'spec.yaml')
-    backend = 'serial' if serial else ('Ray at ' + address if address else 'Ray on this machine')
-    say(f'fc-sweep: {spec.name}: {len(spec.cases)} case(s), {len(finished)} finished earlier, {len(todo)} to run '
-        f'({backend})')
-    bar = Progress(len(todo), enabled=progress)
-    start = time.perf_counter()
     summary = {'cases': len(spec.cases), 'skipped': len(finished), 'to_run': len(todo), 'ran': 0,
                'startup_s': 0.0, 'complete': False}
+    with ExitStack() as stack:
+        if not serial and todo and session is None:
+            from fc_impedance.tools.sweep_ray import RaySession
+            if address is None and temp_dir is None:  # Ray's sockets and logs, removed with the session
+                temp_dir = Path(tempfile.mkdtemp(prefix='fc-sweep-ray-'))
+                stack.callback(shutil.rmtree, temp_dir, ignore_errors=True)
+            session = stack.enter_context(RaySession(address, workers, None if address else temp_dir))
+            summary['startup_s'] = session.startup_s
+            workers = None  # the session's own: CPUs here, or the cap on a cluster
+        store.open()
+        if spec.path != (out / 'spec.yaml').resolve():
+            shutil.copyfile(spec.path, out / 'spec.yaml')
+        backend = 'serial' if serial else ('Ray at ' + address if address else 'Ray on this machine')
+        say(f'fc-sweep: {spec.name}: {len(spec.cases)} case(s), {len(finished)} finished earlier, {len(todo)} to '
+            f'run ({backend})')
+        bar = Progress(len(todo), enabled=progress)
+        start = time.perf_counter()
 
-    def on_row(row):
-        store.add(row)
-        bar.update(row)
-        summary['ran'] += 1
+        def on_row(row):
+            store.add(row)
+            bar.update(row)
+            summary['ran'] += 1
 
-    try:
-        if serial:
-            for payload in todo:
-                on_row(run_case(payload, columns))
-        elif todo:
-            if session is not None:
+        try:
+            if serial:
+                for payload in todo:
+                    on_row(run_case(payload, columns))
+            elif todo:
                 session.run(todo, columns, on_row, in_flight=workers)
-            else:
-                from fc_impedance.tools.sweep_ray import RaySession
-                own_temp = temp_dir is None
-                folder = Path(tempfile.mkdtemp(prefix='fc-sweep-ray-')) if own_temp else temp_dir
-                try:
-                    with RaySession(address, workers, None if address else folder) as opened:
-                        summary['startup_s'] = opened.startup_s
-                        opened.run(todo, columns, on_row)
-                finally:
-                    if own_temp:
-                        shutil.rmtree(folder, ignore_errors=True)
-        summary['complete'] = True
-    finally:
-        bar.close()
-        summary['wall_s'] = time.perf_counter() - start
-        table = store.fold(order)
-        summary['table'] = table
-        summary['stale'] = store.stale_count
-        summary['statuses'] = Counter(table.column('status').to_pylist())
-        if not summary['complete']:
-            say(f"fc-sweep: interrupted: {table.num_rows} of {len(spec.cases)} case(s) kept in {out}; the same "
-                'command runs the rest')
+            summary['complete'] = True
+        except KeyboardInterrupt:
+            say(f"fc-sweep: interrupted after {summary['ran']} of {len(todo)} case(s); what finished is kept in "
+                f'{out}, and the same command runs the rest')
+            raise
+        finally:
+            bar.close()
+            summary['wall_s'] = time.perf_counter() - start
+            table = store.fold(order)
+            summary.update(table=table, stale=store.stale_count,
+                           statuses=Counter(table.column('status').to_pylist()))
     return summary
 
 

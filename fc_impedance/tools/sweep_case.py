@@ -44,7 +44,7 @@ RUN_COLUMNS = ('runtime_s', 'worker')
 #: Simulator parameters the target impedance's prediction does not use (the plant's own physics): a prediction is
 #: reused across cases that differ only in these.
 PLANT_ONLY = ('engine', 'joint_armature', 'joint_damping', 'joint_friction', 'physics_substeps', 'max_joint_speed')
-#: torque_roughness above this: the run chattered (the gap between the two classes is three decades wide).
+#: torque_roughness above this: the run chattered (a geometric middle of the gap torque_roughness shows).
 ROUGH_LIMIT = 0.1
 _DIVERGED_AT = re.compile(r'diverged at t = ([-+0-9.eE]+) s')
 _PREDICTIONS = {}
@@ -134,8 +134,8 @@ def torque_roughness(series) -> float:
 
     A sampled loop that the check calls unstable need not diverge: against a wall that only pushes, the growing
     contact mode is capped by losing contact, and the arm chatters on the wall with a command that alternates from
-    one period to the next (about 1 here). A stable run's command is smooth (below 1e-3 on the paper's arm, stiff
-    walls and impacts included)."""
+    one period to the next. Over sweeps/stability_map.yaml's 512 cases: every run the check calls stable at most
+    2.7e-3 (stiff walls and impacts included), every chattering run at least 2.2."""
     from fc_impedance.analysis.metrics import FREE_SPACE_AFTER_S
     torque = series.torque[series.t > FREE_SPACE_AFTER_S]
     if len(torque) < 3:

@@ -147,7 +147,9 @@ class RaySession:
 
         task = ray.remote(num_cpus=1, max_retries=TASK_RETRIES, retry_exceptions=False)(_run_case_task)
         columns_ref = ray.put(list(columns))
-        limit = in_flight or IN_FLIGHT_PER_CPU * self.capacity()
+        if in_flight is None:  # on a cluster, --workers is the most cases at once; else a queue per CPU
+            in_flight = self.workers if self.address and self.workers else IN_FLIGHT_PER_CPU * self.capacity()
+        limit = in_flight
         queue = list(payloads)[::-1]
         pending = {}
         while queue or pending:

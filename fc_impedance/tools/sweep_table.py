@@ -57,9 +57,12 @@ class RowStore:
         self.stale_count = 0
         self.pending = []
         self.last_flush = time.monotonic()
+        self._next_part = 1 + max((int(p.stem.split('-')[1]) for p in self.parts.glob('part-*.parquet')), default=0)
+
+    def open(self) -> None:
+        """Create the folders (reading what is there needs none)."""
         self.out.mkdir(parents=True, exist_ok=True)
         self.parts.mkdir(exist_ok=True)
-        self._next_part = 1 + max((int(p.stem.split('-')[1]) for p in self.parts.glob('part-*.parquet')), default=0)
 
     def earlier_rows(self) -> list:
         """Every row on disk (rows kept aside, the folded table, then the parts: later ones last)."""
