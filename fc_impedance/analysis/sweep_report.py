@@ -164,7 +164,23 @@ def lines(groups, dim, out: Path) -> list:
     return paths
 
 
-def period_figures(rows, periods: int, names, out: Path) -> list:
+LINE_STYLES = ('-', '--', ':', '-.')
+
+
+def _curve_style(row, dims) -> dict:
+    """A case's line: colour from its value of the first swept dimension, dash from the second."""
+    if not dims:
+        return {}
+    style = {}
+    name, values, _ = dims[0]
+    if row.get(name) in values:
+        style['color'] = plt.get_cmap('viridis')(values.index(row[name]) / max(1, len(values) - 1))
+    if len(dims) > 1 and row.get(dims[1][0]) in dims[1][1]:
+        style['linestyle'] = LINE_STYLES[dims[1][1].index(row[dims[1][0]]) % len(LINE_STYLES)]
+    return style
+
+
+def period_figures(rows, periods: int, dims, names, out: Path) -> list:
     """Per-period peak force, free-space RMS and largest |w| against the period number."""
     paths = []
     for key, label, factor in (('peak_contact_force_n', 'peak contact force (N)', 1.0),
@@ -179,7 +195,8 @@ def period_figures(rows, periods: int, names, out: Path) -> list:
         k = np.arange(1, periods + 1)
         if len(curves) <= PERIOD_LINES:
             for row, values in curves:
-                axes.plot(k, values, 'o-', markersize=3, linewidth=1.0,
+                style = {'linestyle': '-', **_curve_style(row, dims)}
+                axes.plot(k, values, marker='o', markersize=3, linewidth=1.2, **style,
                           label=', '.join(f'{n.rsplit(".", 1)[-1]}={_label(row.get(n))}' for n in names))
             axes.legend(fontsize=6, ncol=2)
         else:
@@ -237,7 +254,7 @@ def write_sweep_report(spec, table, out: Path) -> Path:
     elif rows and len(dims) == 1:
         paths += lines(groups, dims[0], figures)
     if rows and spec.periods and spec.periods > 1:
-        paths += period_figures(rows, spec.periods, [d[0] for d in dims] or spec.varied_names, figures)
+        paths += period_figures(rows, spec.periods, dims, [d[0] for d in dims] or spec.varied_names, figures)
     counts = Counter(row['status'] for row in rows)
     text = [f'# Sweep {spec.name}', '']
     if spec.description:

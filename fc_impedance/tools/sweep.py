@@ -131,10 +131,11 @@ def main(argv=None) -> int:
     table = summary['table']
     statuses = ', '.join(f'{status} {summary["statuses"][status]}' for status in STATUSES
                          if summary['statuses'][status])
-    running = summary['wall_s'] - summary['startup_s']
-    rate = f", {60.0 * summary['ran'] / running:.1f} cases/min" if summary['ran'] and running > 0 else ''
+    rate = f", {60.0 * summary['ran'] / summary['wall_s']:.1f} cases/min" if summary['ran'] and summary['wall_s'] \
+        else ''
+    start = f", after {summary['startup_s']:.1f} s to start Ray" if summary['startup_s'] else ''
     print(f"fc-sweep: {table.num_rows} row(s) in {args.out / 'rows.parquet'} and rows.csv ({statuses}); ran "
-          f"{summary['ran']} in {summary['wall_s']:.1f} s (Ray start {summary['startup_s']:.1f} s){rate}")
+          f"{summary['ran']} in {summary['wall_s']:.1f} s{rate}{start}")
     if summary['stale']:
         print(f"fc-sweep: {summary['stale']} row(s) of other cases or code kept aside in stale_rows.jsonl")
     if not args.no_figures:
