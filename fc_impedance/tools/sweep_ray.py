@@ -94,7 +94,7 @@ class RaySession:
         logging.getLogger('ray._private.authentication.authentication_token_setup').setLevel(logging.ERROR)
         try:
             if self.address is None:
-                context = ray.init(num_cpus=self.workers or os.cpu_count() or 1, include_dashboard=False,
+                context = ray.init(num_cpus=self.workers or len(os.sched_getaffinity(0)), include_dashboard=False,
                                    _node_ip_address=LOOPBACK,
                                    _temp_dir=None if self.temp_dir is None else str(self.temp_dir),
                                    log_to_driver=False, logging_level='warning')
