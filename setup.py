@@ -19,6 +19,7 @@ setup(
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
         ('share/' + package_name + '/config', sorted(glob('config/*.yaml'))),
+        ('share/' + package_name + '/sweeps', sorted(glob('sweeps/*.yaml'))),
         ('share/' + package_name + '/urdf', sorted(glob('urdf/*.urdf'))),
         ('share/' + package_name + '/rviz', sorted(glob('rviz/*.rviz'))),
         ('share/' + package_name + '/launch', sorted(glob('launch/*.launch.py'))),

@@ -150,6 +150,24 @@ def test_case_hash_follows_the_parameters_and_the_code(tmp_path, monkeypatch):
     assert not set(first) & {case.case_hash for case in load_sweep_spec(path).cases}
 
 
+def test_code_version_follows_the_numbers_sources_not_the_figures(tmp_path, monkeypatch):
+    import fc_impedance.tools.sweep_spec as sweep_spec
+    for folder in ('fc_impedance', 'fc_sim'):
+        shutil.copytree(ROOT / folder, tmp_path / folder, ignore=shutil.ignore_patterns('__pycache__'))
+    monkeypatch.setattr(sweep_spec, 'SOURCE_ROOT', tmp_path)
+
+    def version():
+        monkeypatch.setattr(sweep_spec, '_CODE_VERSION', None)
+        return sweep_spec.code_version()
+    first = version()
+    with (tmp_path / 'fc_impedance' / 'analysis' / 'sweep_report.py').open('a') as stream:
+        stream.write('# a figure changed\n')
+    assert version() == first
+    with (tmp_path / 'fc_sim' / 'core' / 'plant.py').open('a') as stream:
+        stream.write('# the plant changed\n')
+    assert version() != first
+
+
 @pytest.mark.parametrize('change, message', [
     ({'vary': {'simulator.wall.stifness': {'values': [1.0]}}}, "unknown parameter 'wall.stifness' for node "
                                                                'simulator (did you mean wall.stiffness'),
