@@ -344,10 +344,14 @@ def ray_session(tmp_path_factory):
     assert token_file.exists() == had_token  # the cluster's token stayed in this process's environment
 
 
-def test_ray_stays_on_loopback(ray_session):
+def test_ray_stays_on_loopback_with_workers_at_normal_priority(ray_session):
     import psutil
     import ray
-    assert ray.get_runtime_context().get_node_id()
+
+    @ray.remote
+    def niceness():
+        return os.nice(0)
+    assert ray.get([niceness.remote() for _ in range(2)]) == [0, 0]  # Ray's own default would be 15
     addresses = set()
     for child in [psutil.Process(), *psutil.Process().children(recursive=True)]:
         try:

@@ -3,9 +3,10 @@
 Local (no address): ``ray.init(num_cpus=N, include_dashboard=False, _node_ip_address='127.0.0.1')``. Ray on Linux
 replaces a loopback node address with the machine's outward one (services.resolve_ip_for_localhost) unless it runs
 as a single-machine instance, which RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0 selects (ray_constants.ENABLE_RAY_CLUSTER);
-with it, every Ray process binds and connects on 127.0.0.1, which ``start`` checks before any task runs. Usage
-statistics stay off (RAY_USAGE_STATS_ENABLED=0), and the token Ray's authentication needs lives in this process's
-environment only (RAY_AUTH_TOKEN, passed on to the Ray processes it starts; nothing written to ~/.ray).
+with it, every Ray process binds and connects on 127.0.0.1, which the session checks before any task runs. Usage
+statistics stay off (RAY_USAGE_STATS_ENABLED=0); the workers run at the driver's priority (RAY_worker_niceness=0:
+Ray's default of 15 starves them behind any other load); the token Ray's authentication needs lives in this
+process's environment only (RAY_AUTH_TOKEN, passed on to the Ray processes it starts; nothing written to ~/.ray).
 
 A worker process that dies (killed, out of memory) has its task run again by Ray, up to TASK_RETRIES times;
 results are taken as they finish (ray.wait), not in submission order.
@@ -26,6 +27,8 @@ LOOPBACK = '127.0.0.1'
 TASK_RETRIES = 3
 #: Tasks kept in flight per CPU of the cluster: enough to hide the round trip, few enough to stop quickly.
 IN_FLIGHT_PER_CPU = 2
+#: Niceness of the local Ray's workers (Ray's own default is 15).
+WORKER_NICENESS = 0
 
 
 class RayUnavailableError(ConfigurationError):
@@ -38,7 +41,10 @@ _PROCESS_TOKEN = secrets.token_hex(32)
 
 def _single_machine_environment() -> dict:
     """Environment for a Ray that stays on this machine's loopback; returns the previous values to restore."""
-    wanted = {'RAY_USAGE_STATS_ENABLED': '0', 'RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER': '0'}
+    wanted = {'RAY_USAGE_STATS_ENABLED': '0', 'RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER': '0',
+              # Ray runs its workers at nice 15, below everything else on the machine; a sweep's cases compete
+              # like the serial loop's (and fc-reproduce's workers) unless the environment says otherwise.
+              'RAY_worker_niceness': os.environ.get('RAY_worker_niceness', str(WORKER_NICENESS))}
     if 'RAY_AUTH_MODE' not in os.environ and 'RAY_AUTH_TOKEN' not in os.environ:
         # Ray then turns token mode on itself (and refreshes its own configuration, also when imported earlier)
         wanted['RAY_AUTH_TOKEN'] = _PROCESS_TOKEN
