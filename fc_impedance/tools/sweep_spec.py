@@ -461,8 +461,7 @@ def expand_cases(spec: SweepSpec) -> list:
 def _apply(case: Case, parameter: Parameter, value, entries, where):
     """Set ``parameter`` to ``value`` in the case's sections (a scalar into a list parameter fills its entries)."""
     if parameter.is_list and not isinstance(value, list):
-        node = parameter.specs[0][0]
-        current = list(_resolved(case, node, where)[parameter.parameter])
+        current = list(_current_value(case, parameter))
         indices = entries if entries is not None else range(len(current))
         if max(indices) >= len(current):
             raise SweepSpecError(f'{where}: {parameter.name} has {len(current)} entries, entries names '
@@ -487,6 +486,17 @@ def _apply(case: Case, parameter: Parameter, value, entries, where):
             case.sections.append([parameter.node, section])
     section[parameter.parameter] = value
     return value
+
+
+def _current_value(case: Case, parameter: Parameter):
+    """The value a node receives before the SPEC's (its own section's, /**'s, or the table's default), found the
+    way ParameterFile.values_for finds it; the check happens when the case is resolved."""
+    node = parameter.specs[0][0]
+    value = parameter.spec.default
+    for key, flat in case.sections:
+        if (key in ('**', '*') or key.split('/')[-1] == node) and parameter.parameter in flat:
+            value = flat[parameter.parameter]
+    return value if isinstance(value, list) else [value]
 
 
 def _resolved(case: Case, node: str, where) -> dict:
