@@ -327,6 +327,7 @@ def test_a_killed_serial_sweep_resumes_from_its_parts(tmp_path):
     assert 1 <= kept < 4
     summary = sweep.execute(load_sweep_spec(spec_path), out, serial=True, progress=False, say=lambda _: None)
     assert summary['skipped'] == kept and summary['ran'] == 4 - kept
+    assert not (out / '.cases').exists()  # the killed run's case file went with the next run's scratch folder
     assert summary['table'].column('status').to_pylist() == ['ok'] * 4
 
 
@@ -388,7 +389,13 @@ def _case_processes():
     return found
 
 
+def _case_folders():
+    import tempfile
+    return set(Path(tempfile.gettempdir()).glob('fc-sweep-case-*'))
+
+
 def test_a_killed_worker_is_retried_and_the_sweep_completes(tmp_path, ray_session):
+    before = _case_folders()
     spec = load_sweep_spec(write_spec(tmp_path, {**FOUR_CASES, 'set': {'simulator.duration_s': 6.0,
                                                                        'simulator.physics_substeps': 8}}))
     killed = {}
@@ -412,6 +419,7 @@ def test_a_killed_worker_is_retried_and_the_sweep_completes(tmp_path, ray_sessio
     assert rows[index]['worker'].rsplit(':', 1)[1] != str(pid)  # the killed case ran again, in another worker
     serial = [run_case(case.payload(spec), row_columns(spec)) for case in spec.cases[index:index + 1]]
     same_rows(rows[index:index + 1], serial)
+    assert _case_folders() == before  # the killed worker's case file was in the session's scratch folder
 
 
 def test_an_interrupted_ray_sweep_keeps_its_rows_and_resumes(tmp_path, ray_session):

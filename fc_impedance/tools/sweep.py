@@ -72,7 +72,9 @@ def execute(spec, out: Path, address=None, workers=None, serial=False, progress=
     """Run the SPEC's unfinished cases into ``out``; returns a summary dict (the table included).
 
     ``session``: a RaySession already open (tests share one); else one is opened here unless ``serial`` (before
-    anything is written: a cluster that cannot be joined leaves ``out`` as it was)."""
+    anything is written: a cluster that cannot be joined leaves ``out`` as it was). The cases' own files go to a
+    scratch folder on this machine that goes when the sweep ends (Ray's temp folder when Ray runs here, DIR/.cases
+    when serial)."""
     columns = row_columns(spec)
     store = RowStore(out, columns)
     order = {case.case_hash: case.index for case in spec.cases}
@@ -90,6 +92,16 @@ def execute(spec, out: Path, address=None, workers=None, serial=False, progress=
             summary['startup_s'] = session.startup_s
             workers = None  # the session's own: CPUs here, or the cap on a cluster
         store.open()
+        scratch = None
+        if session is not None and session.address is None and session.temp_dir is not None:
+            scratch = Path(session.temp_dir) / 'cases'
+        elif serial and todo:  # in DIR: what a killed run leaves there, the next one removes
+            scratch = out / '.cases'
+            shutil.rmtree(scratch, ignore_errors=True)
+            stack.callback(shutil.rmtree, scratch, ignore_errors=True)
+        if scratch is not None:
+            scratch.mkdir(parents=True, exist_ok=True)
+            todo = [{**payload, 'scratch': str(scratch)} for payload in todo]
         if spec.path != (out / 'spec.yaml').resolve():
             shutil.copyfile(spec.path, out / 'spec.yaml')
         backend = 'serial' if serial else ('Ray at ' + address if address else 'Ray on this machine')

@@ -94,7 +94,11 @@ def load_case(payload):
     from fc_sim.core.scenario import load_scenario
     base_folder = Path(payload['base_folder'])
     document = case_document(absolute_descriptions(payload['sections'], base_folder))
-    with tempfile.TemporaryDirectory(prefix='fc-sweep-') as folder:
+    # Under the sweep's scratch folder when this machine has it (the driver removes it, so a worker killed while it
+    # loads a case leaves nothing behind); else the system's temp folder.
+    scratch = payload.get('scratch')
+    with tempfile.TemporaryDirectory(prefix='fc-sweep-case-', dir=scratch if scratch and os.path.isdir(scratch)
+                                     else None) as folder:
         path = Path(folder) / f"{payload['scenario']}.yaml"
         path.write_text(yaml.safe_dump(document, sort_keys=False))
         try:
