@@ -337,12 +337,16 @@ def ray_session(tmp_path_factory):
     pytest.importorskip('ray')
     from fc_impedance.tools.sweep_ray import RaySession
     folder = tmp_path_factory.mktemp('ray')
+    had_variable = 'RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER' in os.environ
     token_file = Path.home() / '.ray' / 'auth_token'
     had_token = token_file.exists()
+    sigterm = signal.getsignal(signal.SIGTERM)
     with RaySession(workers=2, temp_dir=folder) as session:
         yield session
     shutil.rmtree(folder, ignore_errors=True)
     assert token_file.exists() == had_token  # the cluster's token stayed in this process's environment
+    assert signal.getsignal(signal.SIGTERM) is sigterm  # ray.init's handler went with the session
+    assert 'RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER' not in os.environ or had_variable
 
 
 def test_ray_stays_on_loopback_with_workers_at_normal_priority(ray_session):

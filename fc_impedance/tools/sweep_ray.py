@@ -16,7 +16,9 @@ import logging
 import math
 import os
 import secrets
+import signal
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -79,10 +81,14 @@ class RaySession:
             raise RayUnavailableError(f'--workers must be >= 1, got {workers}')
         self.address, self.workers, self.temp_dir = address, workers, temp_dir
         self._previous = None
+        self._sigterm = None
         self.startup_s = math.nan
 
     def __enter__(self):
         start = time.perf_counter()
+        # ray.init replaces the process's SIGTERM handler (sys.exit); the caller's comes back with the session.
+        self._sigterm = signal.getsignal(signal.SIGTERM) if threading.current_thread() is threading.main_thread() \
+            else None
         if self.address is None:
             self._previous = _single_machine_environment()
         else:
@@ -124,6 +130,9 @@ class RaySession:
         return self
 
     def _restore(self):
+        if self._sigterm is not None:
+            signal.signal(signal.SIGTERM, self._sigterm)
+            self._sigterm = None
         if self._previous is not None:
             _restore_environment(self._previous)
             self._previous = None
