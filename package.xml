@@ -43,6 +43,10 @@
   <exec_depend>python3-lz4-pip</exec_depend>
   <exec_depend>python3-zstandard-pip</exec_depend>
   <exec_depend>python3-example-robot-data-pip</exec_depend>
+  <!-- fc-sweep: cases as Ray tasks, the table in Parquet (keys in rosdep/fc_impedance.yaml), its progress bar. -->
+  <exec_depend>python3-ray-pip</exec_depend>
+  <exec_depend>python3-pyarrow-pip</exec_depend>
+  <exec_depend>python3-tqdm</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
   <test_depend>urdfdom_py</test_depend>

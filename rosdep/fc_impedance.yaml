@@ -31,3 +31,17 @@ python3-example-robot-data-pip:
   ubuntu:
     pip:
       packages: [example-robot-data]
+python3-ray-pip:
+  debian:
+    pip:
+      packages: [ray]
+  ubuntu:
+    pip:
+      packages: [ray]
+python3-pyarrow-pip:
+  debian:
+    pip:
+      packages: [pyarrow]
+  ubuntu:
+    pip:
+      packages: [pyarrow]

@@ -22,6 +22,9 @@ THIRD_PARTY = {
     'mcap': ('mcap', 'python3-mcap-pip'),
     'lz4': ('lz4', 'python3-lz4-pip'),
     'zstandard': ('zstandard', 'python3-zstandard-pip'),
+    'ray': ('ray', 'python3-ray-pip'),
+    'pyarrow': ('pyarrow', 'python3-pyarrow-pip'),
+    'tqdm': ('tqdm', 'python3-tqdm'),
 }
 #: ROS packages imported as Python modules: their rosdep key is their package name; the PyPI wheels of
 #: ros-jazzy-rclpy and ros-jazzy-common-interfaces provide them in the venv.
