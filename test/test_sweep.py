@@ -21,7 +21,7 @@ import pytest
 import yaml
 
 from fc_impedance.analysis.metrics import compute_metrics, period_metrics
-from fc_impedance.analysis.timeseries import TimeSeries
+from fc_impedance.core.timeseries import TimeSeries
 from fc_impedance.tools import sweep
 from fc_impedance.tools.sweep_case import RUN_COLUMNS, load_case, row_columns, run_case, torque_roughness
 from fc_impedance.tools.sweep_spec import SweepSpecError, load_sweep_spec

@@ -57,7 +57,7 @@ DISTRIBUTIONS = ('uniform', 'loguniform', 'normal', 'choice')
 #: Files whose content decides a case's numbers: a change in any of them makes finished rows stale for resume (a
 #: module that a case's numbers come to depend on belongs here; figures and reports do not).
 CODE_FOLDERS = ('fc_impedance/core', 'fc_sim/core')
-CODE_FILES = ('fc_impedance/analysis/metrics.py', 'fc_impedance/analysis/timeseries.py',
+CODE_FILES = ('fc_impedance/analysis/metrics.py',
               'fc_impedance/analysis/contact_prediction.py', 'fc_impedance/analysis/inertia_tuning.py',
               'fc_impedance/tools/reproduce.py', 'fc_impedance/tools/sweep_spec.py',
               'fc_impedance/tools/sweep_case.py')
