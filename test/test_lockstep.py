@@ -161,3 +161,28 @@ def test_reset_goes_back_to_waiting_and_drops_commands_for_a_moment():
     p.reset(10.0)
     assert p.phase == WAITING and p.k == 0 and not p.paired
     assert p.supervise(10.05, 1, 1, acked) == '' and p.supervise(10.2, 1, 1, acked) == 'publish'
+
+
+def test_the_health_says_the_worst_condition_first():
+    from fc_sim.core.lockstep import ERROR, OK, REPORT_MEMORY_S, WARN
+    p = started(protocol())
+    assert p.health(1.0)[:2] == (OK, 'running')
+    p.judge_command((1.0,), answer(1), 1.0, acked, 1)
+    assert p.health(1.0)[0] == WARN and 'rejected' in p.health(1.0)[1]
+    p.judge_command((1.0, 2.0), answer(9), 1.5, acked, 1)
+    level, message, values = p.health(1.5, '2 publisher(s): /a, /b')
+    assert level == WARN and 'foreign' in message and values['last_foreign_command'].endswith('/a, /b')
+    assert p.health(1.5 + REPORT_MEMORY_S)[0] == OK
+    p.fail('the plant diverged')
+    assert p.health(10.0)[:2] == (ERROR, 'failed: the plant diverged')
+    realtime = protocol(timing='realtime')
+    assert realtime.health(0.0)[2]['ticks'] == 0
+
+
+@pytest.mark.parametrize('kind', ['hold', 'position', 'zero'])
+def test_the_fallback_holds_the_plant_against_its_own_gravity(kind):
+    p = protocol(command_fallback=kind, command_fallback_damping=2.0, command_fallback_stiffness=50.0)
+    tau = p.fallback_torque((0.1, 1.6), (0.5, -1.0), (4.0, 1.0), posture=(0.0, 1.5))
+    expected = {'hold': (4.0 - 1.0, 1.0 + 2.0), 'position': (4.0 - 1.0 - 5.0, 1.0 + 2.0 - 5.0), 'zero': (0.0, 0.0)}
+    assert tau == pytest.approx(expected[kind])
+    assert kind.split()[0] in p.fallback_text()

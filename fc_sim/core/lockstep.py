@@ -28,6 +28,8 @@ is stale, and the plant then gets ``command_fallback`` (reported once per timeou
 import math
 from collections import deque
 
+import numpy as np
+
 from fc_impedance.core.stamps import step_stamp_ns
 
 #: Re-send period of step 0 during the start-up handshake (wall s).
@@ -40,6 +42,10 @@ START_ACK_TIMEOUT_S = 5.0
 RESET_QUIET_S = 0.1
 #: Latency samples kept (the most recent; real time).
 LATENCY_SAMPLES = 100_000
+#: How long a foreign command or a rejection keeps the health at WARN (ERROR for a foreign one in real time), wall s.
+REPORT_MEMORY_S = 2.0
+#: Health levels (the node maps them onto diagnostic_msgs/DiagnosticStatus).
+OK, WARN, ERROR = 'ok', 'warn', 'error'
 
 WAITING, HANDSHAKE, RUNNING, FINISHED, FAILED = 'waiting', 'handshake', 'running', 'finished', 'failed'
 
@@ -99,6 +105,7 @@ class StepProtocol:
         self.foreign_commands = 0
         self.stale_commands = 0
         self.last_foreign = None       # (tag, pending stamp) of the last foreign command
+        self.last_reject_wall = self.last_foreign_wall = -math.inf
         self.started_wall = self.finished_wall = None
         self.started = self.ticks_from_now = False
 
@@ -106,6 +113,14 @@ class StepProtocol:
     @property
     def done(self) -> bool:
         return self.phase in (FINISHED, FAILED)
+
+    @property
+    def finished(self) -> bool:
+        return self.phase == FINISHED
+
+    @property
+    def failed(self) -> bool:
+        return self.phase == FAILED
 
     @property
     def steps_on_commands(self) -> bool:
@@ -225,10 +240,10 @@ class StepProtocol:
         wall-clock timer starts with it)."""
         self.started = self.ticks_from_now = False
         if len(data) != self.joints:
-            return self._reject(f'{len(data)} values on /effort_controller/commands (need {self.joints}, joint order '
-                                'of joint_names)')
+            return self.reject(f'{len(data)} values on /effort_controller/commands (need {self.joints}, joint order '
+                               'of joint_names)', now)
         if not math.isfinite(sum(data)):
-            return self._reject(f'non-finite effort {list(data)} on /effort_controller/commands')
+            return self.reject(f'non-finite effort {list(data)} on /effort_controller/commands', now)
         if self.phase == HANDSHAKE and not self.step_zero_delivered(now, step_zero_acked):
             self.gated_command = (data, tag)
             return 'gate'
@@ -237,6 +252,7 @@ class StepProtocol:
             if tag is None or tag[1] > expected:
                 self.foreign_commands += 1
                 self.last_foreign = (tag, expected)
+                self.last_foreign_wall = now
                 return 'foreign'
             kind, stamp = tag
             if self.steps_on_commands and ((stamp <= self.last_answer_ns) if kind == 'answer' else
@@ -260,9 +276,11 @@ class StepProtocol:
             return 'apply'
         return 'store'
 
-    def _reject(self, reason: str) -> str:
+    def reject(self, reason: str, now: float) -> str:
+        """A command refused (malformed, or bytes nothing can read): counted, remembered for the health."""
         self.rejected_commands += 1
         self.last_rejection = reason
+        self.last_reject_wall = now
         return 'reject'
 
     def store(self, data: tuple, now: float, now_ns: int) -> bool:
@@ -303,6 +321,79 @@ class StepProtocol:
         self.command_time = now  # real time: the held command is not stale
         held, self.held = self.held, None
         return held
+
+    # ---- when the commands stop (real time) ------------------------------------------------------------------------
+    def fallback_text(self) -> str:
+        kind = self.params['command_fallback']
+        if kind == 'zero':
+            return 'zero (no torque, on request)'
+        text = (f"{kind} (the plant's gravity minus {self.params['command_fallback_damping']:g} N m s/rad of joint "
+                'damping')
+        if kind == 'position':
+            text += f", a {self.params['command_fallback_stiffness']:g} N m/rad spring to the posture at the timeout"
+        return text + ')'
+
+    def fallback_torque(self, q, dq, holding, posture) -> tuple:
+        """What a real arm's controller does when its commands stop: hold it against its own gravity (``holding``,
+        the plant's), damped, and with ``position`` also sprung to ``posture`` (where the commands stopped)."""
+        params = self.params
+        if params['command_fallback'] == 'zero':
+            return (0.0,) * self.joints
+        tau = np.asarray(holding, dtype=float) - params['command_fallback_damping'] * np.asarray(dq, dtype=float)
+        if params['command_fallback'] == 'position':
+            tau = tau - params['command_fallback_stiffness'] * (np.asarray(q) - np.asarray(posture))
+        return tuple(tau.tolist())
+
+    # ---- status ---------------------------------------------------------------------------------------------------
+    def foreign_text(self, publishers: str) -> str:
+        """The last foreign command ('' before any), with the command topic's ``publishers`` as the graph names them."""
+        if self.last_foreign is None:
+            return ''
+        tag, expected = self.last_foreign
+        what = ('a command without the step tag while paired with a controller that tags them' if tag is None
+                else f'a command for t = {tag[1] / 1e9:.6g} s, a step not yet published (now {expected / 1e9:.6g} s)')
+        return f'{what}; /effort_controller/commands has {publishers}'
+
+    def status_values(self, now: float, publishers: str = '') -> dict:
+        values = {
+            'state': 'paused' if self.paused and not self.done else self.phase, 'timing': self.timing,
+            'step': self.k, 'sim_time_s': self.k * self.period, 'steps': self.steps, 'commands': self.commands,
+            'ignored_commands': self.ignored_commands, 'rejected_commands': self.rejected_commands,
+            'last_rejection': self.last_rejection, 'resends': self.resends, 'start_gate_waits': self.start_gate_waits,
+            'pending_resends': self.pending_resends, 'waiting_episodes': self.waiting_episodes,
+            'paired': self.paired, 'foreign_commands': self.foreign_commands, 'stale_commands': self.stale_commands,
+            'last_foreign_command': self.foreign_text(publishers),
+        }
+        if self.timing == 'realtime':
+            values.update(ticks=self.ticks, missed_cycles=self.missed_cycles, command_timeouts=self.command_timeouts,
+                          in_command_timeout=self.in_timeout)
+            if self.done:  # percentiles sort every sample: only once, at the end
+                latency = self.latency_stats_us()
+                values.update(latency_p50_us=round(latency['p50'], 1), latency_p99_us=round(latency['p99'], 1),
+                              latency_max_us=round(latency['max'], 1))
+        if self.started_wall is not None:
+            end = self.finished_wall if self.finished_wall is not None else now
+            values['steps_per_s'] = round(self.k / max(end - self.started_wall, 1e-9), 1)
+        return values
+
+    def health(self, now: float, publishers: str = ''):
+        """(level, message, values): the worst current condition first."""
+        if self.phase == FAILED:
+            level, message = ERROR, f'failed: {self.error}'
+        elif self.in_timeout:
+            level, message = WARN, (f'no command since step {self.timeout_since_k}: fallback {self.fallback_text()} '
+                                    'active')
+        elif self.pending_resends and self.phase == RUNNING:
+            level, message = WARN, (f'waiting for the command of step {self.k} (t = {self.k * self.period:.6g} s): '
+                                    f're-sent {self.pending_resends} time(s)')
+        elif now - self.last_foreign_wall < REPORT_MEMORY_S:
+            level = WARN if self.lockstep else ERROR  # real time: another node is trying to command the arm
+            message = f'{self.foreign_commands} foreign command(s) ignored; last: {self.foreign_text(publishers)}'
+        elif now - self.last_reject_wall < REPORT_MEMORY_S:
+            level, message = WARN, f'{self.rejected_commands} command(s) rejected; last: {self.last_rejection}'
+        else:
+            level, message = OK, 'paused' if self.paused and not self.done else self.phase
+        return level, message, self.status_values(now, publishers)
 
     # ---- statistics -----------------------------------------------------------------------------------------------
     def latency_stats_us(self) -> dict:

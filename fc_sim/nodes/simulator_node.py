@@ -13,7 +13,6 @@ faster than ``max_joint_speed``) stops the run with a DivergenceError naming the
 waits for the subscribers' acknowledgements and exits when ``exit_when_finished``.
 """
 
-import math
 import time
 
 import numpy as np
@@ -47,15 +46,16 @@ from fc_impedance.nodes.qos import (
 )
 from fc_impedance.nodes.ros_parameters import candidate_values, declare_specs, read_specs
 from fc_impedance.nodes.wire import ClockCodec, CommandCodec, JointStateCodec, WrenchCodec
+from fc_sim.core.lockstep import ERROR as PROTOCOL_ERROR
 from fc_sim.core.lockstep import FAILED, FINISHED, RUNNING, StepProtocol
+from fc_sim.core.lockstep import WARN as PROTOCOL_WARN
 from fc_sim.core.plants import plane_wall_from_parameters, plant_from_parameters
 from fc_sim.core.scenario import SIMULATOR_SPECS
 
 #: Period of the supervisor timer: matching, re-sends, timeouts, status (wall s).
 SUPERVISOR_PERIOD_S = 0.02
 STATUS_PERIOD_S = 0.5
-#: How long a foreign command or a rejection keeps the health at WARN (ERROR for a foreign one in real time).
-REPORT_MEMORY_S = 2.0
+LEVELS = {PROTOCOL_ERROR: ERROR, PROTOCOL_WARN: WARN}
 
 
 def _from_protocol(name: str, doc: str):
@@ -78,6 +78,10 @@ class SimulatorNode(Node):
     command_timeouts = _from_protocol('command_timeouts', 'Real time: episodes of stale commands.')
     started_wall = _from_protocol('started_wall', 'Monotonic time of the first command.')
     finished_wall = _from_protocol('finished_wall', 'Monotonic time the run finished.')
+    steps = _from_protocol('steps', 'Steps of the scenario (0: unlimited).')
+    finished = _from_protocol('finished', 'The run reached its duration.')
+    failed = _from_protocol('failed', 'The run failed (``error`` says why).')
+    done = _from_protocol('done', 'Finished or failed.')
 
     def __init__(self, node_name: str = 'simulator', **kwargs):
         super().__init__(node_name, **kwargs)
@@ -134,7 +138,6 @@ class SimulatorNode(Node):
         else:
             self.protocol.reset(now, quiet)
         self._last_status = 0.0
-        self._last_reject_wall = self._last_foreign_wall = -math.inf
         self._timeout_posture = None
         #: Completed (with the phase) when the run is finished or failed: spin_until_future_complete on it.
         self.done_future = Future()
@@ -142,22 +145,6 @@ class SimulatorNode(Node):
             self.series_log = {}
 
     # ---- what the bring-up, tests and the executable read ----------------------------------------------------------
-    @property
-    def steps(self) -> int:
-        return self.protocol.steps
-
-    @property
-    def finished(self) -> bool:
-        return self.phase == FINISHED
-
-    @property
-    def failed(self) -> bool:
-        return self.phase == FAILED
-
-    @property
-    def done(self) -> bool:
-        return self.protocol.done
-
     @property
     def should_exit(self) -> bool:
         return self.done and self._params['exit_when_finished']
@@ -212,7 +199,7 @@ class SimulatorNode(Node):
         try:
             self.plant.step(tau, self._period)
         except FcImpedanceError as error:  # DivergenceError
-            cause = (f'no command since step {protocol.timeout_since_k} (fallback {self._fallback_text()}): '
+            cause = (f'no command since step {protocol.timeout_since_k} (fallback {protocol.fallback_text()}): '
                      if protocol.in_timeout else '')  # name the cause: the controller went silent, not the gains
             self._fail(f'{cause}{error}')
             return
@@ -256,38 +243,22 @@ class SimulatorNode(Node):
             self._timeout_posture = tuple(self.plant.joint_state()[0])
             self._logger.error(
                 f"no command on {COMMAND_TOPIC} since step {protocol.k} (t = {protocol.k * self._period:.6g} s; "
-                f"timeout {self._params['command_timeout_s']:g} s): fallback {self._fallback_text()} active until "
+                f"timeout {self._params['command_timeout_s']:g} s): fallback {protocol.fallback_text()} active until "
                 'commands return')
             self.publish_status()
-        self._advance(protocol.command if action == 'command' else self._fallback_torque())
-
-    def _fallback_text(self) -> str:
-        kind = self._params['command_fallback']
-        if kind == 'zero':
-            return 'zero (no torque, on request)'
-        damping = self._params['command_fallback_damping']
-        text = f"{kind} (the plant's gravity minus {damping:g} N m s/rad of joint damping"
-        if kind == 'position':
-            text += f", a {self._params['command_fallback_stiffness']:g} N m/rad spring to the posture at the timeout"
-        return text + ')'
-
-    def _fallback_torque(self) -> tuple:
-        """What a real arm's controller does when its commands stop: hold it against its own gravity, damped."""
-        params = self._params
-        if params['command_fallback'] == 'zero':
-            return (0.0,) * self.protocol.joints
-        q, dq = (np.asarray(values) for values in self.plant.joint_state())
-        tau = self.plant.holding_torque() - params['command_fallback_damping'] * dq
-        if params['command_fallback'] == 'position':
-            tau = tau - params['command_fallback_stiffness'] * (q - np.asarray(self._timeout_posture))
-        return tuple(float(v) for v in tau)
+        if action == 'command':
+            self._advance(protocol.command)
+            return
+        q, dq = self.plant.joint_state()
+        self._advance(protocol.fallback_torque(q, dq, self.plant.holding_torque(), self._timeout_posture))
 
     # ---- commands -------------------------------------------------------------------------------------------------
     def _on_command_bytes(self, raw: bytes) -> None:
         try:
             data, tag = self._commands.read(raw)
         except FcImpedanceError as error:
-            self._rejected(f'unreadable message on {COMMAND_TOPIC}: {error}')
+            self.protocol.reject(f'unreadable message on {COMMAND_TOPIC}: {error}', time.monotonic())
+            self._rejected(self.protocol.last_rejection)
             return
         self._on_command(data, tag)
 
@@ -316,15 +287,13 @@ class SimulatorNode(Node):
             self._foreign(now)
 
     def _rejected(self, reason: str) -> None:
-        self._last_reject_wall = time.monotonic()
-        if self._throttles['reject'].ready(self._last_reject_wall):
+        if self._throttles['reject'].ready(time.monotonic()):
             then = (f'still waiting for the command of step {self.k}' if self.protocol.steps_on_commands
                     else 'holding the last one')
             self._logger.warning(f'rejected command ({self.protocol.rejected_commands} in all): {reason}; {then}')
 
     def _foreign(self, now: float) -> None:
         """A command from another publisher than the paired controller: counted, reported, never applied."""
-        self._last_foreign_wall = now
         if not self._throttles['foreign'].ready(now):
             return
         if self.protocol.lockstep:
@@ -337,12 +306,7 @@ class SimulatorNode(Node):
     @property
     def last_foreign(self) -> str:
         """The last foreign command and the topic's publishers ('' before any), for the log and the status."""
-        if self.protocol.last_foreign is None:
-            return ''
-        tag, expected = self.protocol.last_foreign
-        what = ('a command without the step tag while paired with a controller that tags them' if tag is None
-                else f'a command for t = {tag[1] / 1e9:.6g} s, a step not yet published (now {expected / 1e9:.6g} s)')
-        return f'{what}; {COMMAND_TOPIC} has {self._command_publishers_text.describe()}'
+        return self.protocol.foreign_text(self._command_publishers_text.describe())
 
     def _step_zero_acked(self) -> bool:
         """Every matched subscriber acknowledged what was published (step 0, during the handshake)."""
@@ -402,49 +366,12 @@ class SimulatorNode(Node):
 
     # ---- status ---------------------------------------------------------------------------------------------------
     def status_values(self) -> dict:
-        protocol = self.protocol
-        values = {
-            'state': 'paused' if protocol.paused and not protocol.done else protocol.phase, 'timing': self.timing,
-            'step': protocol.k, 'sim_time_s': protocol.k * self._period, 'steps': protocol.steps,
-            'commands': protocol.commands, 'ignored_commands': protocol.ignored_commands,
-            'rejected_commands': protocol.rejected_commands, 'last_rejection': protocol.last_rejection,
-            'resends': protocol.resends, 'start_gate_waits': protocol.start_gate_waits,
-            'pending_resends': protocol.pending_resends, 'waiting_episodes': protocol.waiting_episodes,
-            'paired': protocol.paired, 'foreign_commands': protocol.foreign_commands,
-            'stale_commands': protocol.stale_commands, 'last_foreign_command': self.last_foreign,
-        }
-        if self.timing == 'realtime':
-            values.update(ticks=protocol.ticks, missed_cycles=protocol.missed_cycles,
-                          command_timeouts=protocol.command_timeouts, in_command_timeout=protocol.in_timeout)
-            if protocol.done:  # percentiles sort every sample: only once, at the end
-                latency = protocol.latency_stats_us()
-                values.update(latency_p50_us=round(latency['p50'], 1), latency_p99_us=round(latency['p99'], 1),
-                              latency_max_us=round(latency['max'], 1))
-        if protocol.started_wall is not None:
-            end = protocol.finished_wall if protocol.finished_wall is not None else time.monotonic()
-            values['steps_per_s'] = round(protocol.k / max(end - protocol.started_wall, 1e-9), 1)
-        return values
+        return self.protocol.status_values(time.monotonic(), self._command_publishers_text.describe())
 
     def health(self):
         """(level, message, values) of the simulator (~/status and /diagnostics)."""
-        protocol, now = self.protocol, time.monotonic()
-        if self.failed:
-            level, message = ERROR, f'failed: {protocol.error}'
-        elif protocol.in_timeout:
-            level, message = WARN, (f'no command since step {protocol.timeout_since_k}: fallback '
-                                    f'{self._fallback_text()} active')
-        elif protocol.pending_resends and protocol.phase == RUNNING:
-            level, message = WARN, (f'waiting for the command of step {protocol.k} (t = '
-                                    f'{protocol.k * self._period:.6g} s): re-sent {protocol.pending_resends} time(s)')
-        elif now - self._last_foreign_wall < REPORT_MEMORY_S:
-            level = WARN if protocol.lockstep else ERROR  # real time: another node is trying to command the arm
-            message = f'{protocol.foreign_commands} foreign command(s) ignored; last: {self.last_foreign}'
-        elif now - self._last_reject_wall < REPORT_MEMORY_S:
-            level, message = WARN, (f'{protocol.rejected_commands} command(s) rejected; last: '
-                                    f'{protocol.last_rejection}')
-        else:
-            level, message = OK, 'paused' if protocol.paused and not protocol.done else protocol.phase
-        return level, message, self.status_values()
+        level, message, values = self.protocol.health(time.monotonic(), self._command_publishers_text.describe())
+        return LEVELS.get(level, OK), message, values
 
     def publish_status(self) -> None:
         status = self._status
