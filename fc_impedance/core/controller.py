@@ -26,6 +26,7 @@ import numpy as np
 
 from fc_impedance.core.configuration import Configuration, estimator_mode
 from fc_impedance.core.errors import FcImpedanceError
+from fc_impedance.core.reference import IDENTITY_ROTATION, PoseSample
 from fc_impedance.core.stamps import stamp_time
 from fc_impedance.core.supervision import (
     HEALTH_MEMORY_S,
@@ -375,7 +376,6 @@ class ImpedanceController(Supervisor):
         """The PoseSample of one reference message (the same conversion offline): position, velocity, acceleration
         in the base frame, the orientation as the quaternion (x, y, z, w) turned into a matrix (once per
         orientation held). FcImpedanceError for a foreign frame or a value that is not finite."""
-        from fc_impedance.core.reference import IDENTITY_ROTATION, PoseSample
         if frame not in ('', self.model.base_frame):
             raise FcImpedanceError(f"reference in frame {frame!r}; this controller's base_frame is "
                                    f'{self.model.base_frame!r}')
