@@ -1,5 +1,6 @@
-"""Any arm from its URDF (issue 9): the Pinocchio model against the paper's closed form and against the mathematics,
-the task-space laws against the 2-link laws and their closed loops, the builtin n-joint plant, bad input."""
+"""Any arm from its URDF: the Pinocchio model against the paper's closed form and against the mathematics,
+the task-space laws against the 2-link laws (their closed loops: test_task_math.py), the builtin n-joint plant,
+bad input."""
 
 import numpy as np
 import pinocchio as pin
@@ -61,7 +62,7 @@ def test_joint_order_follows_the_joints_parameter_not_the_tree(paper_robot):
 
 
 def test_panda_model_properties(panda):
-    """D symmetric positive definite, D' - 2C skew-symmetric, J and J' q' against finite differences."""
+    """D symmetric positive definite, D' - 2C skew-symmetric (J and J' q', every row: test_task_math.py)."""
     rng = np.random.default_rng(3)
     model, data = panda.model, panda.data
     for _ in range(10):
@@ -78,12 +79,6 @@ def test_panda_model_properties(panda):
         np.testing.assert_allclose(skew, -skew.T, atol=1e-6)
         gravity_free = state.nonlinear_effects - panda.gravity_torque(q)
         np.testing.assert_allclose(gravity_free, coriolis @ dq, atol=1e-9)
-        position = lambda qq: panda.tool_pose(qq)[0]  # noqa: E731
-        numeric = np.column_stack([(position(q + step * e) - position(q - step * e)) / (2 * step) for e in np.eye(7)])
-        np.testing.assert_allclose(state.jacobian[:3], numeric, atol=1e-7)
-        velocity = lambda qq, rate=dq: panda.state(qq, rate, dynamics=False).jacobian[:3] @ rate  # noqa: E731
-        acceleration = (velocity(q + step * dq) - velocity(q - step * dq)) / (2 * step)
-        np.testing.assert_allclose(state.jacobian_dot_velocity[:3], acceleration, atol=1e-6)
 
 
 @pytest.mark.parametrize('two_link, task_law', [(HoganLaw, TaskHoganLaw), (ForceCancelLaw, TaskForceCancelLaw)])
@@ -98,37 +93,6 @@ def test_task_laws_equal_the_two_link_laws(paper_robot, two_link, task_law):
         actual = generic.torque(0.2, q, dq, PoseSample(np.r_[p, 0.0], np.r_[v, 0.0], np.r_[a, 0.0]),
                                 np.r_[100.0 * f, 0.0])
         np.testing.assert_allclose(actual, expected, rtol=1e-12, atol=1e-10)
-
-
-@pytest.mark.parametrize('task_name', ['position', 'pose'])
-def test_panda_closed_loops_are_the_target_impedance(panda, task_name):
-    """Forward dynamics of the commanded torque: force-cancel gives e'' = a - Λ^-1 F (eq. 13), Hogan e'' = a - M^-1 F
-    (eq. 9), for any null-space posture torque (it does not reach the task)."""
-    task = TaskSpace(task_name)
-    size = task.dimension
-    impedance = TargetImpedance(np.linspace(0.5, 1.0, size), np.full(size, 60.0), np.full(size, 900.0))
-    rng = np.random.default_rng(5)
-    q = PANDA_Q0 + rng.normal(scale=0.2, size=7)
-    dq = rng.normal(scale=0.5, size=7)
-    position, rotation = panda.tool_pose(PANDA_Q0)
-    reference = PoseSample(position + 0.01, np.array([0.05, 0.0, -0.02]), np.array([0.1, 0.2, 0.0]), rotation)
-    # A moment at the tool acts outside a position task's coordinates: the position task gets a pure force.
-    wrench = np.r_[rng.normal(scale=20.0, size=3), rng.normal(scale=1.0, size=3) if size == 6 else np.zeros(3)]
-    state = panda.state(q, dq)
-    jacobian = state.jacobian[task.rows]
-    error, rate = task.errors(state.position, state.rotation, jacobian @ dq, reference)
-    target = task.desired(reference)[1] - impedance.inertia_inv @ (impedance.damping @ rate
-                                                                   + impedance.stiffness @ error)
-    mobility = jacobian @ np.linalg.solve(state.mass_matrix, jacobian.T)
-    force = task.wrench_rows(wrench)
-    for law_class, expected in ((TaskForceCancelLaw, target - mobility @ force),
-                                (TaskHoganLaw, target - impedance.inertia_inv @ force)):
-        law = law_class(panda, task, impedance, posture=PostureImpedance(25.0, 3.0, tuple(PANDA_Q0 + 0.3)))
-        tau = law.torque(0.0, q, dq, reference, wrench)
-        external = state.jacobian.T @ wrench  # the arm pushes on the environment: tau - J^T F
-        qdd = panda.forward_dynamics(q, dq, tau - external)
-        task_acceleration = jacobian @ qdd + state.jacobian_dot_velocity[task.rows]
-        np.testing.assert_allclose(task_acceleration, expected, rtol=1e-8, atol=1e-8)
 
 
 def test_builtin_plant_for_the_papers_urdf_equals_the_closed_form_plant(paper_robot):

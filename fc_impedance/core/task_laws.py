@@ -11,7 +11,7 @@ target acceleration a = x_d'' - M^-1 (B e' + K e) and a posture torque tau_0 = -
 N^T is the dynamically consistent null-space projector (it leaves the task acceleration alone: J D^-1 N^T = 0). The
 adaptive law has no model, so its posture torque goes through the kinematic projector N_k^T = I - J^T (J J^T)^-1 J;
 what that leaks into the task is part of the h(t) the law learns. For n = k (the paper's arm in ``planar_xy``) both
-projectors vanish and the laws are the paper's exactly: test/test_task_laws.py checks them against the closed-form
+projectors vanish and the laws are the paper's exactly: test/test_robot.py checks them against the closed-form
 2-link laws of fc_impedance.core.laws.
 
 Closed loops: Hogan  M e'' + B e' + K e = -F  (eq. 9); force-cancel  M e'' + B e' + K e = -M Λ^-1 F  (eq. 13).
