@@ -1,15 +1,16 @@
 """The numbers a reader of the paper checks, computed the same way for every source of a TimeSeries.
 
-Keys (design.md § 3, SI units, plain floats): peak_contact_force_n, peak_tangential_force_n, contact_duration_s,
+Keys (SI units, plain floats): peak_contact_force_n, peak_tangential_force_n, contact_duration_s,
 tracking_error_at_0p1s_m, settling_time_s, free_space_rms_error_m (after 0.2 s, outside contact),
-max_abs_torque_nm (per joint) and, for adaptive runs, max_abs_weight.
+max_abs_torque_nm (per joint), for adaptive runs max_abs_weight and, for runs that carry the tool's orientation
+error (the pose task), max_orientation_error_rad: the largest |log(R R_d^T)|.
 """
 
 import numpy as np
 
 from fc_impedance.analysis.timeseries import TimeSeries
 
-#: Free-space RMS error is taken after this time, past the start-up transient (design.md § 3).
+#: Free-space RMS error is taken after this time, past the start-up transient.
 FREE_SPACE_AFTER_S = 0.2
 #: The start-up transient has settled once the error stays below this (10 % of the paper's 5 cm initial error).
 SETTLING_BAND_M = 0.005
@@ -47,6 +48,8 @@ def compute_metrics(series: TimeSeries) -> dict:
     }
     if series.weights is not None:
         metrics['max_abs_weight'] = float(np.max(np.abs(series.weights)))
+    if series.orientation_error is not None and len(series.t):
+        metrics['max_orientation_error_rad'] = float(np.max(np.linalg.norm(series.orientation_error, axis=1)))
     return metrics
 
 

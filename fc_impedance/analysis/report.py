@@ -178,11 +178,11 @@ _CAPTIONS = {
 _UNITS = {
     'mode': '', 'samples': '', 'max_abs_torque_nm': 'N m', 'max_abs_weight': 'N',
 }
-_SUFFIX_UNITS = (('_nm', 'N m'), ('_n', 'N'), ('_s', 's'), ('_m', 'm'), ('_hz', 'Hz'))
+_SUFFIX_UNITS = (('_nm', 'N m'), ('_n', 'N'), ('_s', 's'), ('_m', 'm'), ('_hz', 'Hz'), ('_rad', 'rad'))
 _KEY_ORDER = (
     'mode', 'samples', 'duration_s', 'peak_contact_force_n', 'peak_tangential_force_n', 'contact_duration_s',
     'first_contact_s', 'tracking_error_at_0p1s_m', 'settling_time_s', 'free_space_rms_error_m',
-    'max_contact_deviation_m', 'max_abs_torque_nm', 'max_abs_weight',
+    'max_contact_deviation_m', 'max_abs_torque_nm', 'max_abs_weight', 'max_orientation_error_rad',
 )
 
 

@@ -10,7 +10,9 @@ class TimeSeries:
     """One row per control sample. Shapes: (N,) or (N, 2); ``weights`` (N, beta, 2) for adaptive runs.
 
     t (s), q (rad), dq (rad/s), x and x_d end-effector and reference position (m), wrench the force of the arm on
-    the wall [Fx, Fy] (N), torque the command applied over [t_k, t_k+1) (N m), h_hat the adaptive estimate (N).
+    the wall [Fx, Fy] (N), torque the command applied over [t_k, t_k+1) (N m), h_hat the adaptive estimate (N),
+    orientation_error (N, 3) the tool's log(R R_d^T) (rad, base-frame axes; runs of the pose task, else None): the
+    task coordinates x and x_d leave out the orientation, which a force at the tool can still turn.
     """
 
     name: str
@@ -27,6 +29,7 @@ class TimeSeries:
     wall_position_x: float = float('nan')
     #: Unit normal of the wall in the coordinates of ``wrench`` (the paper's wall: +x).
     wall_normal: tuple = (1.0, 0.0)
+    orientation_error: np.ndarray | None = None
 
     @property
     def normal_force(self) -> np.ndarray:

@@ -6,6 +6,7 @@ it, the law's own state is advanced by T, and the plant integrates [t_k, t_k + T
 """
 
 import numpy as np
+import pinocchio as pin
 
 from fc_impedance.analysis.timeseries import TimeSeries
 from fc_impedance.core.laws import AdaptiveLaw
@@ -73,12 +74,15 @@ def run_with_plant(scenario: Scenario, plant, progress=None) -> TimeSeries:
         reference = scenario.pose_reference()
         linear = 2 if law.task.name == 'planar_xy' else 3
         robot = law.robot
+        # The tool's true orientation (the plant's model, as the wall force is the plant's) against R_d.
+        truth = scenario.plant_robot() if law.task.has_orientation else None
 
         def command(t, q, dq, force):
             sample = reference.sample_pose(t)
             position = robot.tool_pose(q)[0]
             tau = limiter.limit_array(law.torque(t, q, dq, sample, force), period)
-            return tau, position[:linear], sample.position[:linear]
+            turned = None if truth is None else pin.log3(truth.tool_pose(q)[1] @ sample.rotation.T)
+            return tau, position[:linear], sample.position[:linear], turned
         columns = law.task.dimension
     else:  # the paper's closed-form law against another engine
         law = scenario.law()
@@ -91,14 +95,16 @@ def run_with_plant(scenario: Scenario, plant, progress=None) -> TimeSeries:
             ref = planar.sample_scalars(t)
             tau = two_link_limiter.limit(*law.torque_scalars(t, q[0], q[1], dq[0], dq[1], ref, force[0], force[1]),
                                          period)
-            return np.array(tau), arm.forward_kinematics(q), np.array(ref[:2])
+            return np.array(tau), arm.forward_kinematics(q), np.array(ref[:2]), None
         columns = 2
+        truth = None
     adaptive = law.mode == 'adaptive'
     joints = len(plant.joint_names)
     t_all = np.empty(steps)
     q_all, dq_all, tau_all = (np.empty((steps, joints)) for _ in range(3))
     x_all, xd_all, f_all = (np.empty((steps, linear)) for _ in range(3))
     weights = np.empty((steps, law.basis.terms, columns)) if adaptive else None
+    orientation_all = np.empty((steps, 3)) if truth is not None else None
     report_every = max(1, steps // 20)
     for k in range(steps):
         t = k * period
@@ -106,10 +112,12 @@ def run_with_plant(scenario: Scenario, plant, progress=None) -> TimeSeries:
         force = plant.contact_force()
         if adaptive:
             weights[k] = law.weights
-        tau, x, x_d = command(t, q, dq, force)
+        tau, x, x_d, turned = command(t, q, dq, force)
         law.advance(period)
         t_all[k], q_all[k], dq_all[k], tau_all[k] = t, q, dq, tau
         x_all[k], xd_all[k], f_all[k] = x, x_d, force[:linear]
+        if turned is not None:
+            orientation_all[k] = turned
         plant.step(tau, period)
         if progress is not None and k % report_every == 0:
             progress(k / steps)
@@ -118,7 +126,7 @@ def run_with_plant(scenario: Scenario, plant, progress=None) -> TimeSeries:
     h_hat = adaptive_estimates(law, t_all, weights) if adaptive else None
     return TimeSeries(scenario.name, law.mode, t_all, q_all, dq_all, x_all, xd_all, f_all, tau_all, h_hat, weights,
                       wall.point[0] if np.allclose(wall.normal, (1.0, 0.0, 0.0)) else float('nan'),
-                      wall_normal=tuple(wall.normal[:linear]))
+                      wall_normal=tuple(wall.normal[:linear]), orientation_error=orientation_all)
 
 
 def adaptive_estimates(law, times, weights) -> np.ndarray:
