@@ -181,6 +181,11 @@ CONTROLLER_SPECS = [
     ParameterSpec('task', 'planar_xy', 'task coordinates: planar_xy (the paper: x-y of the tool in the base frame), '
                   'position (3-D translation) or pose (translation and rotation vector)',
                   choices=('planar_xy', 'position', 'pose'), read_only=True),
+    ParameterSpec('force_cancel.coupling', 'full', 'task pose, force_cancel: full (eq. 12 as written; a force at '
+                  'the tool also turns it, through M Λ^-1 of eq. 13) or decoupled (the feedback through the '
+                  'block-diagonal Λ: at rest a force leaves the orientation alone and the translation as eq. 13; '
+                  'costs coupled free-space error modes, docs/task_space.md)', choices=('full', 'decoupled'),
+                  read_only=True),
     ParameterSpec('nullspace.stiffness', 10.0, 'arms with more joints than task coordinates: posture stiffness in the '
                   'null space of the task (N m/rad)', 0.0, 1e6),
     ParameterSpec('nullspace.damping', 2.0, 'null-space posture damping (N m s/rad)', 0.0, 1e6),
@@ -546,7 +551,7 @@ def task_law_from_parameters(params: dict, robot, mode: str | None = None):
     if mode == 'hogan':
         return TaskHoganLaw(robot, task, impedance, singularity, posture)
     if mode == 'force_cancel':
-        return TaskForceCancelLaw(robot, task, impedance, singularity, posture)
+        return TaskForceCancelLaw(robot, task, impedance, singularity, posture, params['force_cancel.coupling'])
     basis = FourierBasis(params['adaptive.basis_terms'], params['adaptive.basis_period_s'],
                          params['adaptive.basis_constant'])
     robustness = AdaptiveRobustness(params['adaptive.robustness'], params['adaptive.weight_bound'],

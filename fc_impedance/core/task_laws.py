@@ -16,6 +16,12 @@ projectors vanish and the laws are the paper's exactly: test/test_robot.py check
 
 Closed loops: Hogan  M e'' + B e' + K e = -F  (eq. 9); force-cancel  M e'' + B e' + K e = -M Λ^-1 F  (eq. 13).
 
+For the pose task Λ^-1 couples translation and rotation, so under eq. (13) a pure force at the tool also turns it
+(the Panda: 10° at 36 N). ``coupling='decoupled'`` sends the feedback through the block-diagonal Λ_bd (each block
+of Λ^-1 inverted alone): tau = J^T [Λ (x_d'' - J' q') - Λ_bd M^-1 (B e' + K e)] + n_e + N^T tau_0, closed loop
+Λ e'' + Λ_bd M^-1 (B e' + K e) = -F. At rest K e = -M Λ_bd^-1 F: no rotation from a pure force, the translation's
+statics those of eq. (13); the price is coupled free-space error modes (docs/task_space.md derives both).
+
 Near a singularity (manipulability w = sqrt(det J J^T) below the threshold) Λ is replaced by the damped
 (J D^-1 J^T + λ² I)^-1 with Nakamura's variable λ (as the 2-link law's damped inverse), so the torque stays finite.
 """
@@ -168,10 +174,42 @@ class TaskSpaceLaw:
         return self.task.wrench_rows(array)
 
 
+#: How the force-cancel law's feedback weights the task rows: 'full' (eq. 12 as written, Λ) or 'decoupled'
+#: (the block-diagonal Λ_bd of the pose task's translation and rotation rows).
+COUPLINGS = ('full', 'decoupled')
+#: The translation and rotation rows of the pose task.
+_BLOCKS = (slice(0, 3), slice(3, 6))
+
+
+def block_diagonal_inertia_times(inverse_inertia, vector) -> np.ndarray:
+    """Λ_bd v for the pose task: the translation and the rotation block of Λ^-1 (6 × 6) each inverted on its own
+    (a block of a positive definite matrix is positive definite, so each has a Cholesky factor). ``vector``: (6,)
+    or (6, m)."""
+    result = np.empty(np.shape(vector))
+    for rows in _BLOCKS:
+        factor, _ = lapack.dpotrf(inverse_inertia[rows, rows])
+        result[rows] = lapack.dpotrs(factor, vector[rows])[0]
+    return result
+
+
 class TaskForceCancelLaw(TaskSpaceLaw):
-    """Eq. (12) in task space: the model (D, C q' + g, J, J' q'), no force."""
+    """Eq. (12) in task space: the model (D, C q' + g, J, J' q'), no force; ``coupling`` 'decoupled' (pose task
+    only) sends the feedback through the block-diagonal Λ (module docstring)."""
 
     mode = 'force_cancel'
+
+    def __init__(self, robot: RobotModel, task: TaskSpace, impedance: TargetImpedance,
+                 singularity: SingularityDamping | None = SingularityDamping(),
+                 posture: PostureImpedance = PostureImpedance(), coupling: str = 'full'):
+        if coupling not in COUPLINGS:
+            raise ConfigurationError(f"force_cancel.coupling must be one of {', '.join(COUPLINGS)}, got {coupling!r}")
+        if coupling == 'decoupled' and not task.has_orientation:
+            raise ConfigurationError(f'force_cancel.coupling decoupled separates the translation and rotation rows '
+                                     f'of the task-space inertia; task {task.name!r} has no rotation rows: use task '
+                                     'pose, or coupling full')
+        self.coupling = coupling
+        self._decoupled = coupling == 'decoupled'
+        super().__init__(robot, task, impedance, singularity, posture)
 
     def _model_terms(self, q, dq, reference):
         """(τ of eq. 12, J, Cholesky factor of Λ^-1) at one sample."""
@@ -184,8 +222,10 @@ class TaskForceCancelLaw(TaskSpaceLaw):
             rows = self.task.rows
             jacobian, jdq = jacobian[rows], jdq[rows]
         error, error_rate, acceleration_desired = self.task.targets(position, rotation, jacobian @ dq, reference)
-        task_force = acceleration_desired - self._inertia_inv_damping @ error_rate \
-            - self._inertia_inv_stiffness @ error - jdq
+        feedback = -(self._inertia_inv_damping @ error_rate + self._inertia_inv_stiffness @ error)
+        task_force = acceleration_desired - jdq
+        if not self._decoupled:
+            task_force += feedback
         mobility_factor = mass_inverse @ jacobian.T           # D^-1 J^T (n × k)
         inverse_inertia = jacobian @ mobility_factor           # Λ^-1 = J D^-1 J^T
         damping, _ = self._damping(jacobian)
@@ -198,7 +238,10 @@ class TaskForceCancelLaw(TaskSpaceLaw):
         if posture is not None:
             task_force -= mobility_factor.T @ posture           # J D^-1 tau_0 (projected out)
             nonlinear += posture
-        torque = jacobian.T @ lapack.dpotrs(inertia_factor, task_force)[0]
+        force = lapack.dpotrs(inertia_factor, task_force)[0]
+        if self._decoupled:
+            force += block_diagonal_inertia_times(inverse_inertia, feedback)
+        torque = jacobian.T @ force
         torque += nonlinear
         return torque, jacobian, inertia_factor
 
@@ -208,10 +251,16 @@ class TaskForceCancelLaw(TaskSpaceLaw):
 
 
 class TaskHoganLaw(TaskForceCancelLaw):
-    """Eq. (10) in task space: adds J^T (I - Λ M^-1) F, so it needs the measured wrench."""
+    """Eq. (10) in task space: adds J^T (I - Λ M^-1) F, so it needs the measured wrench (always with the full Λ:
+    its closed loop, eq. 9, does not couple the rows)."""
 
     mode = 'hogan'
     needs_wrench = True
+
+    def __init__(self, robot: RobotModel, task: TaskSpace, impedance: TargetImpedance,
+                 singularity: SingularityDamping | None = SingularityDamping(),
+                 posture: PostureImpedance = PostureImpedance()):
+        super().__init__(robot, task, impedance, singularity, posture)
 
     def torque(self, t, q, dq, reference, wrench=None):
         force = self._task_wrench(wrench)

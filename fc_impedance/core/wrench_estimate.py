@@ -51,6 +51,7 @@ from fc_impedance.core.errors import ConfigurationError, SingularConfigurationEr
 from fc_impedance.core.impedance import TargetImpedance
 from fc_impedance.core.laws import check_mode
 from fc_impedance.core.reference import ReferenceSample
+from fc_impedance.core.task_laws import COUPLINGS, block_diagonal_inertia_times
 from fc_impedance.core.validation import as_vector, positive_float
 
 #: Default cutoff (Hz) of the first-order filter on the estimate: 3.2 ms of lag; noise on x' is amplified by
@@ -207,13 +208,18 @@ class TaskWrenchEstimator(_FilteredEstimate):
     wrench the arm exerts, base frame: [Fx, Fy] (planar_xy), [Fx, Fy, Fz] (position), [Fx, Fy, Fz, Tx, Ty, Tz]
     (pose; the moment about the tool origin). Sampling, pairing and filter as ContactWrenchEstimator (module
     docstring); x'' is the difference quotient of the task velocity J q' (the angular velocity for the orientation
-    rows, whose error rate the laws take it to be)."""
+    rows, whose error rate the laws take it to be). ``coupling``: the force-cancel law's (TaskForceCancelLaw); with
+    'decoupled' its loop is Λ (x'' - x_d'') = Λ_bd (a - x_d'') - F, so F = Λ (x_d'' - x'') + Λ_bd (a - x_d'')."""
 
     def __init__(self, robot, task, impedance: TargetImpedance, period: float,
-                 cutoff_hz: float | None = DEFAULT_CUTOFF_HZ, mode: str = 'force_cancel'):
+                 cutoff_hz: float | None = DEFAULT_CUTOFF_HZ, mode: str = 'force_cancel', coupling: str = 'full'):
         if impedance.dimension != task.dimension:
             raise ConfigurationError(f'the estimator needs a target impedance of {task.dimension} coordinates for '
                                      f'task {task.name!r}, got {impedance.dimension}')
+        if coupling not in COUPLINGS or (coupling == 'decoupled' and not task.has_orientation):
+            raise ConfigurationError(f'the estimator\'s coupling must be one of {", ".join(COUPLINGS)} (decoupled for '
+                                     f'task pose only), got {coupling!r} for task {task.name!r}')
+        self.coupling = coupling
         self.robot, self.task = robot, task
         super().__init__(period, cutoff_hz, mode)
         self.set_impedance(impedance)
@@ -223,7 +229,7 @@ class TaskWrenchEstimator(_FilteredEstimate):
         self.impedance = impedance
 
     def reset(self) -> None:
-        self._previous = None  # (t, task velocity, commanded acceleration, weight, is it Λ^-1's factor)
+        self._previous = None  # (t, task velocity, commanded acceleration, weight, is it Λ^-1's factor, correction)
         self._estimate = np.zeros(self.task.dimension)
         self._filtered = False
 
@@ -243,25 +249,33 @@ class TaskWrenchEstimator(_FilteredEstimate):
         impedance = self.impedance
         commanded = acceleration_desired - impedance.inertia_inv_damping @ rate \
             - impedance.inertia_inv_stiffness @ error
+        correction = None
         if self._eq13:  # the weight is Λ, kept as the Cholesky factor of Λ^-1 = J D^-1 J^T (applied by a solve)
-            weight, info = lapack.dpotrf(jacobian @ mass_inverse @ jacobian.T)
+            inverse_inertia = jacobian @ mass_inverse @ jacobian.T
+            weight, info = lapack.dpotrf(inverse_inertia)
             if info != 0:
                 raise SingularConfigurationError(f'the task-space inertia is singular at q = {q.tolist()}')
+            if self.coupling == 'decoupled' and self.mode == 'force_cancel':  # (Λ_bd - Λ) (a - x_d'')
+                feedback = commanded - acceleration_desired
+                correction = block_diagonal_inertia_times(inverse_inertia, feedback) \
+                    - lapack.dpotrs(weight, feedback)[0]
         else:
             weight = impedance.inertia
         previous = self._previous
         if previous is not None and t == previous[0]:
             return self.estimate  # the same sample again: nothing new
-        self._previous = (t, velocity, commanded, weight, self._eq13)
+        self._previous = (t, velocity, commanded, weight, self._eq13, correction)
         if previous is None:
             return self.estimate
-        t0, velocity0, commanded0, weight0, factored = previous
+        t0, velocity0, commanded0, weight0, factored, correction0 = previous
         dt = t - t0
         if not 0.0 < dt <= MAX_GAP_PERIODS * self.period:
             self._filtered = False
             return self.estimate
         deficit = commanded0 - (velocity - velocity0) / dt  # mean force over [t0, t], as the 2-link one
         raw = lapack.dpotrs(weight0, deficit)[0] if factored else weight0 @ deficit
+        if correction0 is not None:
+            raw = raw + correction0
         if not self._filtered:
             self._estimate = raw
             self._filtered = True

@@ -378,7 +378,8 @@ class ImpedanceControllerNode(Node):
         model_law = laws['force_cancel']
         estimator = TaskWrenchEstimator(self._robot, model_law.task, model_law.impedance, period,
                                         params['wrench_estimate.cutoff_hz'],
-                                        mode='force_cancel' if params['mode'] == 'hogan' else params['mode'])
+                                        mode='force_cancel' if params['mode'] == 'hogan' else params['mode'],
+                                        coupling=model_law.coupling)
         return laws, limiter, estimator
 
     def _impedance(self, params):
