@@ -1,13 +1,16 @@
 """The scenarios through the generic (URDF, n-joint) path: the paper's three equal the closed form to 1e-9, and the
-7-joint Panda's contact force equals what its target impedance predicts (eq. 9 / 13 generalised) within 3 %."""
+7-joint Panda's runs follow what their target impedance predicts (eq. 9 / 13 generalised): contact force, free-space
+error and the tool's orientation."""
 
 import math
+import tempfile
+from pathlib import Path
 
 import numpy as np
 import pytest
 from conftest import CONFIG
 
-from fc_impedance.analysis.contact_prediction import predict_peak_contact_force
+from fc_impedance.analysis.contact_prediction import predict_closed_loop, predict_peak_contact_force
 from fc_impedance.analysis.metrics import compute_metrics
 from fc_sim.core.runner import run_scenario
 from fc_sim.core.scenario import load_scenario
@@ -30,20 +33,99 @@ def test_papers_scenarios_through_the_urdf_path_equal_the_closed_form(name):
     assert worst < 1e-9
 
 
-@pytest.mark.parametrize('name', ['panda_wall_hogan', 'panda_wall_force_cancel'])
-def test_panda_contact_force_matches_the_target_impedance_prediction(name):
+#: The model-based Panda scenarios, each with the coupling of its force-cancel law ('' as in the file).
+PANDA_MODEL_BASED = [('panda_wall_hogan', ''), ('panda_wall_force_cancel', ''),
+                     ('panda_wall_force_cancel', 'decoupled'), ('panda_wall_position_hogan', ''),
+                     ('panda_wall_position_force_cancel', '')]
+
+
+def _panda_scenario(name, coupling=''):
     scenario = load_scenario(CONFIG / f'{name}.yaml')
+    if coupling:
+        scenario.controller['force_cancel.coupling'] = coupling
+    return scenario
+
+
+@pytest.mark.parametrize('name, coupling', PANDA_MODEL_BASED)
+def test_panda_runs_follow_their_target_closed_loop(name, coupling):
+    """Peak force, free-space RMS error and (pose task) largest orientation error of the run against the target
+    closed loop integrated on its own (contact_prediction: eq. 9 / 13, the decoupled loop, the null-space posture).
+    Measured: peaks within 0.01 %, free-space RMS within 1.7 % (position task, force-cancel; the others 0.5 %),
+    orientation within 2e-4 rad; an 11 % error in the law's Λ moves the free-space RMS from 0.26 to 1.4 mm, a
+    kinematic projector or a zeroed J' q' far more, so 3 % / 5 % bands catch them while leaving room for the 1 kHz
+    sampling the prediction does not model."""
+    scenario = _panda_scenario(name, coupling)
     series = run_scenario(scenario)
     metrics = compute_metrics(series)
-    predicted = predict_peak_contact_force(scenario)
+    predicted = predict_closed_loop(scenario)
     measured = metrics['peak_contact_force_n']
-    print(f'{name}: measured {measured:.3f} N, predicted {predicted:.3f} N ({measured / predicted - 1:+.3%}), '
-          f"free-space RMS error {metrics['free_space_rms_error_m'] * 1e3:.3f} mm")
+    rms, predicted_rms = metrics['free_space_rms_error_m'], predicted.free_space_rms_error_m
+    print(f'{name} {coupling}: measured {measured:.3f} N, predicted {predicted.peak_contact_force_n:.3f} N '
+          f'({measured / predicted.peak_contact_force_n - 1:+.3%}); free-space RMS error {rms * 1e3:.4f} mm, '
+          f'predicted {predicted_rms * 1e3:.4f} mm ({rms / predicted_rms - 1:+.2%})'
+          + (f"; max orientation error {np.degrees(metrics['max_orientation_error_rad']):.4f} deg, predicted "
+             f'{np.degrees(predicted.max_orientation_error_rad):.4f} deg' if series.orientation_error is not None
+             else ''))
     assert metrics['joint_count'] == 7
     assert metrics['peak_tangential_force_n'] < 1e-9  # smooth wall
-    assert measured == pytest.approx(predicted, rel=0.03)
+    assert measured == pytest.approx(predicted.peak_contact_force_n, rel=0.03)
+    assert rms == pytest.approx(predicted_rms, rel=0.05)
+    if scenario.controller['task'] == 'pose':
+        assert metrics['max_orientation_error_rad'] == pytest.approx(predicted.max_orientation_error_rad,
+                                                                     rel=0.01, abs=2e-4)
+    else:
+        assert series.orientation_error is None and 'max_orientation_error_rad' not in metrics
     limits = np.array([87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0])
     assert np.all(np.max(np.abs(series.torque), axis=0) < limits)  # the prediction holds only unsaturated
+
+
+def test_the_orientation_error_is_the_tools_rotation_from_the_plants_model():
+    """max_orientation_error_rad is the largest |log(R R_d^T)| of the tool, R from forward kinematics of the run's
+    q (scipy's rotation vector, not the runner's log3); it survives the npz round trip. Hogan's loop does not turn
+    the tool (eq. 9 has no moment from a pure force); force-cancel's does, through M Λ^-1 (docs/task_space.md)."""
+    from scipy.spatial.transform import Rotation
+
+    from fc_impedance.analysis.timeseries import TimeSeries
+
+    tilts = {}
+    for mode in ('hogan', 'force_cancel'):
+        scenario = load_scenario(CONFIG / f'panda_wall_{mode}.yaml')
+        series = run_scenario(scenario)
+        robot, held = scenario.plant_robot(), scenario.pose_reference().sample_pose(0.0).rotation
+        angles = [np.linalg.norm(Rotation.from_matrix(robot.tool_pose(q)[1] @ held.T).as_rotvec()) for q in series.q]
+        metrics = compute_metrics(series)
+        assert metrics['max_orientation_error_rad'] == pytest.approx(max(angles), rel=1e-9, abs=1e-12)
+        np.testing.assert_allclose(np.linalg.norm(series.orientation_error, axis=1), angles, rtol=0, atol=1e-12)
+        path = Path(tempfile.mkdtemp()) / 'series.npz'
+        series.save_npz(path)
+        loaded = TimeSeries.load_npz(path)
+        np.testing.assert_array_equal(loaded.orientation_error, series.orientation_error)
+        assert compute_metrics(loaded) == metrics
+        tilts[mode] = np.degrees(metrics['max_orientation_error_rad'])
+    print(f"largest tilt: Hogan {tilts['hogan']:.4f} deg, force-cancel {tilts['force_cancel']:.3f} deg")
+    assert tilts['hogan'] < 0.05 and 9.5 < tilts['force_cancel'] < 10.5  # measured 0.0065 and 10.08
+
+
+def test_decoupled_force_cancel_keeps_the_tool_upright_in_contact():
+    """The block-diagonal Λ in the feedback: the tool turns less than 1 degree while it touches the wall (10.1
+    full), the contact force stays what eq. (13)'s statics give (within 3.1 % of the full law's peak), and the
+    price is in free space: coupled error modes, the slowest 8 rad/s with damping ratio 0.26 at the start posture
+    (every mode of the full law has 0.95 or more), a free-space RMS error 2.3 times the full law's."""
+    runs = {}
+    for coupling in ('full', 'decoupled'):
+        series = run_scenario(_panda_scenario('panda_wall_force_cancel', coupling))
+        contact = series.normal_force > 0.0
+        tilt = np.linalg.norm(series.orientation_error, axis=1)
+        runs[coupling] = (compute_metrics(series), np.degrees(tilt[contact].max()),
+                          np.degrees(tilt[int(np.argmax(series.normal_force))]))
+    (full, full_contact, full_peak), (decoupled, contact_tilt, peak_tilt) = runs['full'], runs['decoupled']
+    print(f'tilt in contact: full {full_contact:.3f} deg (at the peak {full_peak:.3f}), decoupled {contact_tilt:.3f} '
+          f'deg (at the peak {peak_tilt:.4f}); peak {full["peak_contact_force_n"]:.3f} -> '
+          f'{decoupled["peak_contact_force_n"]:.3f} N; free-space RMS {full["free_space_rms_error_m"] * 1e3:.3f} -> '
+          f'{decoupled["free_space_rms_error_m"] * 1e3:.3f} mm')
+    assert full_contact > 9.5 and contact_tilt < 1.0 and peak_tilt < 0.1  # measured 10.08, 0.68, 0.018
+    assert decoupled['peak_contact_force_n'] == pytest.approx(full['peak_contact_force_n'], rel=0.04)
+    assert 1.5 < decoupled['free_space_rms_error_m'] / full['free_space_rms_error_m'] < 3.5  # measured 2.31
 
 
 def test_panda_force_cancel_presses_harder_than_hogan_as_in_the_paper():
@@ -54,12 +136,16 @@ def test_panda_force_cancel_presses_harder_than_hogan_as_in_the_paper():
 
 
 def test_panda_adaptive_runs_without_a_model_and_stays_bounded():
+    """The model-free law has no target closed loop to predict its free-space error (it is h - ĥ, the
+    approximation error), so its band is the value measured once, 27.78 mm, within 10 %: the law uses neither Λ nor
+    J' q', and a change of its gains or basis must move this band with it."""
     series = run_scenario(load_scenario(CONFIG / 'panda_wall_adaptive.yaml'))
     metrics = compute_metrics(series)
     print(f"panda_wall_adaptive: peak {metrics['peak_contact_force_n']:.2f} N, free-space RMS error "
-          f"{metrics['free_space_rms_error_m'] * 1e3:.2f} mm, max |w| {metrics['max_abs_weight']:.1f}")
+          f"{metrics['free_space_rms_error_m'] * 1e3:.2f} mm, max |w| {metrics['max_abs_weight']:.1f}, largest "
+          f"orientation error {np.degrees(metrics['max_orientation_error_rad']):.2f} deg")
     assert np.all(np.isfinite(series.torque)) and metrics['contact_duration_s'] > 0.5
-    assert metrics['free_space_rms_error_m'] < 0.05
+    assert metrics['free_space_rms_error_m'] == pytest.approx(0.02778, rel=0.10)
 
 
 @pytest.mark.parametrize('engine', ['builtin', 'mujoco'])
