@@ -42,6 +42,10 @@ class Plant(Protocol):
     def contact_point(self) -> np.ndarray:
         """The tool's contact point (m, 3-vector, base frame) at the current state."""
 
+    def contact_wrench(self) -> np.ndarray:
+        """[F; (c - o) × F] (N, N m, base frame): the force on the wall and its moment about the tool frame's origin
+        o (c the contact point, o + contact_offset in tool axes), the wrench a task law at the tool origin reads."""
+
     def step(self, torque, dt: float) -> None:
         """Advance by dt with ``torque`` (N m, one per commanded joint) held; raise DivergenceError on a
         non-finite or runaway state (the state is then left at its last finite value)."""

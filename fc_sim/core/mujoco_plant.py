@@ -97,6 +97,7 @@ class MujocoPlant:
         if offset.shape != (3,) or not np.all(np.isfinite(offset)):
             raise ConfigurationError(f'contact_offset must be 3 finite numbers (m, tool frame), got {contact_offset!r}')
         self.control_period = float(control_period)
+        self.contact_offset = offset
         self.substeps = substeps
         self.integrator = integrator
         self.max_joint_speed = float(max_joint_speed)
@@ -271,6 +272,14 @@ class MujocoPlant:
             on_geom2 = contact.frame.reshape(3, 3).T @ wrench[:3]
             force_world += on_geom2 if contact.geom[1] == self._wall_geom else -on_geom2
         return self._base_rotation.T @ force_world
+
+    def contact_wrench(self) -> np.ndarray:
+        """[F; (c - o) × F] (N, N m, base frame): the contact force and its moment about the tool origin, with the
+        lever c - o = R_tool contact_offset (the contact sphere's radius lies along the wall normal, so the moment
+        of a frictionless force does not depend on it)."""
+        force = self.contact_force()
+        lever = self._base_rotation.T @ (self.data.site_xmat[self._contact_site].reshape(3, 3) @ self.contact_offset)
+        return np.concatenate([force, np.cross(lever, force)])
 
     def step(self, torque, dt: float) -> None:
         """Hold ``torque`` for dt (which must be the control period) in ``substeps`` MuJoCo steps.

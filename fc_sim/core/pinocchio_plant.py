@@ -1,7 +1,8 @@
 """The builtin engine for any URDF: D q'' + C q' + g = tau - J_c^T F, Pinocchio's ABA, RK4 substeps, a plane wall.
 
 The contact point is the tool frame's origin plus ``contact_offset`` (tool-frame axes); J_c is its linear
-Jacobian and F the PlaneWall's force on the wall at that point (base frame). Between control samples the torque is
+Jacobian and F the PlaneWall's force on the wall at that point (base frame); about the tool origin F has the moment
+(R contact_offset) × F (``contact_wrench``). Between control samples the torque is
 held and the interval is integrated in ``substeps`` RK4 steps, as the paper's closed-form plant does
 (fc_sim/core/plant.py, which stays the fast path for the paper's arm; test/test_pinocchio_plant.py checks both agree).
 """
@@ -89,6 +90,13 @@ class PinocchioPlant:
     def contact_force(self) -> np.ndarray:
         force, _, _ = self._contact(self._q, self._dq)
         return self._world_to_base @ (force * self._normal)
+
+    def contact_wrench(self) -> np.ndarray:
+        force, point, _ = self._contact(self._q, self._dq)
+        force_world = force * self._normal
+        origin = pin.updateFramePlacement(self.robot.model, self.data, self.robot._tool_id).translation
+        return np.concatenate([self._world_to_base @ force_world,
+                               self._world_to_base @ np.cross(point - origin, force_world)])
 
     def contact_point(self) -> np.ndarray:
         _, point, _ = self._contact(self._q, self._dq)

@@ -109,7 +109,7 @@ def run_with_plant(scenario: Scenario, plant, progress=None) -> TimeSeries:
     for k in range(steps):
         t = k * period
         q, dq = plant.position, plant.velocity
-        force = plant.contact_force()
+        force = plant.contact_wrench()  # with a contact_offset the force has a moment about the tool origin
         if adaptive:
             weights[k] = law.weights
         tau, x, x_d, turned = command(t, q, dq, force)

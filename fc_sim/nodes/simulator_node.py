@@ -333,11 +333,12 @@ class SimulatorNode(Node):
         log = self.series_log
         if self._generic:
             # As floats once: the log and the three writers then take no numpy scalars.
-            q, dq, force = plant.position.tolist(), plant.velocity.tolist(), plant.contact_force().tolist()
+            q, dq, wrench = plant.position.tolist(), plant.velocity.tolist(), plant.contact_wrench().tolist()
+            force = wrench[:3]
             if log is not None:
                 log[ns] = (*q, *dq, *self._applied, *force)
             self._state_pub.publish(self._state_writer.fill(ns, q, dq, self._applied))
-            self._wrench_pub.publish(self._wrench_writer.fill(ns, force))
+            self._wrench_pub.publish(self._wrench_writer.fill(ns, force, wrench[3:]))  # the moment about the tool
         else:
             fx, fy = plant.contact_wrench_scalars()
             if log is not None:
