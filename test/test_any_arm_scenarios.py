@@ -104,6 +104,18 @@ def test_the_orientation_error_is_the_tools_rotation_from_the_plants_model():
         tilts[mode] = np.degrees(metrics['max_orientation_error_rad'])
     print(f"largest tilt: Hogan {tilts['hogan']:.4f} deg, force-cancel {tilts['force_cancel']:.3f} deg")
     assert tilts['hogan'] < 0.05 and 9.5 < tilts['force_cancel'] < 10.5  # measured 0.0065 and 10.08
+    # The derivation of docs/task_space.md: at the (slow) peak, eq. (13)'s rotation rows at rest give
+    # K_r e_r = -M_r (Λ^-1 [F; 0])_r, with Λ^-1 here from ABA's response to unit wrenches.
+    from test_task_math import inverse_task_inertia_from_aba, jacobian_from_poses
+    peak = int(np.argmax(series.normal_force))
+    q = series.q[peak]
+    mobility = inverse_task_inertia_from_aba(robot, q, jacobian_from_poses(robot, q))
+    impedance = scenario.task_law().impedance
+    compliance = np.diag(impedance.inertia)[3:] / np.diag(impedance.stiffness)[3:]  # M_r / K_r
+    at_rest = -compliance * (mobility[3:, :3] @ series.wrench[peak])
+    print(f'at the peak: tilt {np.degrees(series.orientation_error[peak]).round(3)} deg, eq. 13 at rest '
+          f'{np.degrees(at_rest).round(3)} deg')
+    np.testing.assert_allclose(series.orientation_error[peak], at_rest, rtol=0, atol=0.01 * np.linalg.norm(at_rest))
 
 
 def test_decoupled_force_cancel_keeps_the_tool_upright_in_contact():
