@@ -234,3 +234,24 @@ def test_the_pandas_sensorless_estimate_through_the_graph_is_the_offline_one():
           f'{worst:.2e} N; at the peak {at_peak:.3f} N against {series.wrench[peak, 0]:.3f} N')
     assert worst < 1e-6
     assert at_peak == pytest.approx(series.wrench[peak, 0], rel=0.01)
+
+
+@pytest.mark.parametrize('task, value, message', [
+    ('pose', 'diagonal', r'parameter force_cancel.coupling must be one of full, decoupled'),
+    ('position', 'decoupled', r"force_cancel.coupling decoupled separates the translation and rotation rows of the "
+                              r"task-space inertia; task 'position' has no rotation rows"),
+])
+def test_a_coupling_the_task_cannot_have_is_refused_at_load(tmp_path, task, value, message):
+    """Bad input: a coupling that is not one of the choices, or 'decoupled' for a task without rotation rows."""
+    import yaml
+
+    from fc_impedance.core.errors import ConfigurationError
+
+    name = 'panda_wall_force_cancel' if task == 'pose' else 'panda_wall_position_force_cancel'
+    document = yaml.safe_load((CONFIG / f'{name}.yaml').read_text())
+    document['impedance_controller']['ros__parameters']['force_cancel'] = {'coupling': value}
+    path = tmp_path / 'coupling.yaml'
+    path.write_text(yaml.safe_dump(document))
+    with pytest.raises(ConfigurationError, match=message) as caught:
+        load_scenario(path)
+    assert '\n' not in str(caught.value)
