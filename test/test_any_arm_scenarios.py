@@ -255,3 +255,31 @@ def test_a_coupling_the_task_cannot_have_is_refused_at_load(tmp_path, task, valu
     with pytest.raises(ConfigurationError, match=message) as caught:
         load_scenario(path)
     assert '\n' not in str(caught.value)
+
+
+@pytest.mark.ros
+def test_an_offset_contacts_moment_reaches_hogans_law_through_the_graph(tmp_path):
+    """With a contact_offset the simulator publishes the force's moment about the tool origin on /wall/wrench and
+    Hogan's law reads it: the run through the graph equals the offline runner's, contact included (2 s: the tool
+    touches the wall at 1.48 s). A simulator that publishes the force alone fails this by 5.5 N m."""
+    import yaml
+
+    from fc_impedance.tools.bringup import Graph
+
+    duration = 2.0
+    document = yaml.safe_load((CONFIG / 'panda_wall_hogan.yaml').read_text())
+    document['simulator']['ros__parameters']['contact_offset'] = [0.0, 0.04, 0.03]
+    path = tmp_path / 'panda_wall_hogan_offset.yaml'
+    path.write_text(yaml.safe_dump(document))
+    with Graph(path, duration=duration) as graph:
+        graph.run(timeout_sec=600)
+        through_graph = graph.time_series()
+    scenario = load_scenario(path)
+    scenario.simulator['duration_s'] = duration
+    offline = run_scenario(scenario)
+    touching = offline.normal_force > 0.0
+    print(f'offset contact through the graph: {touching.sum()} samples in contact, largest torque difference '
+          f'{np.abs(through_graph.torque - offline.torque).max():.2e} N m')
+    assert touching.sum() > 300
+    np.testing.assert_allclose(through_graph.torque, offline.torque, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(through_graph.wrench, offline.wrench, rtol=1e-9, atol=1e-9)
