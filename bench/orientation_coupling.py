@@ -7,6 +7,7 @@ The modes are the eigenvalues of [[0, I], [-P M^-1 K, -P M^-1 B]] with P = I (fu
 """
 
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -39,11 +40,26 @@ def slowest_mode(scenario, coupling):
     return slowest, float(np.min(-poles.real / np.abs(poles)))
 
 
+def torque_cost_us(scenario, states=200, passes=5) -> float:
+    """The law's torque() per call (µs), best of ``passes`` over ``states`` states near the start."""
+    law, sample = scenario.task_law(), scenario.pose_reference().sample_pose(0.5)
+    q0, _ = scenario.initial_state()
+    rng = np.random.default_rng(1)
+    pairs = [(q0 + rng.normal(scale=0.1, size=q0.size), rng.normal(scale=0.3, size=q0.size)) for _ in range(states)]
+    best = float('inf')
+    for _ in range(passes):
+        start = time.perf_counter_ns()
+        for q, dq in pairs:
+            law.torque(0.5, q, dq, sample)
+        best = min(best, (time.perf_counter_ns() - start) / states / 1e3)
+    return best
+
+
 def main(name='panda_wall_force_cancel'):
     print(f'{name}: force-cancel feedback coupling (builtin plant)')
     print('| coupling | peak N (predicted) | free-space RMS mm | tilt: largest / in contact / at the peak, deg | '
-          'slowest free-space mode, 1/s (damping ratio) |')
-    print('|---|---|---|---|---|')
+          'slowest free-space mode, 1/s (damping ratio) | torque() µs |')
+    print('|---|---|---|---|---|---|')
     for coupling in ('full', 'decoupled'):
         scenario = load_scenario(ROOT / 'config' / f'{name}.yaml')
         scenario.controller['force_cancel.coupling'] = coupling
@@ -57,7 +73,7 @@ def main(name='panda_wall_force_cancel'):
         largest = f'{tilt.max():.3f} (t = {series.t[np.argmax(tilt)]:.3f} s)'
         print(f"| {coupling} | {metrics['peak_contact_force_n']:.3f} ({predicted:.3f}) | "
               f"{metrics['free_space_rms_error_m'] * 1e3:.4f} | {largest} / {tilt[contact].max():.3f} / "
-              f'{tilt[peak]:.4f} | {pole.real:.2f} {pole.imag:+.2f}j ({ratio:.2f}) |')
+              f'{tilt[peak]:.4f} | {pole.real:.2f} {pole.imag:+.2f}j ({ratio:.2f}) | {torque_cost_us(scenario):.1f} |')
 
 
 if __name__ == '__main__':

@@ -222,10 +222,12 @@ class TaskForceCancelLaw(TaskSpaceLaw):
             rows = self.task.rows
             jacobian, jdq = jacobian[rows], jdq[rows]
         error, error_rate, acceleration_desired = self.task.targets(position, rotation, jacobian @ dq, reference)
-        feedback = -(self._inertia_inv_damping @ error_rate + self._inertia_inv_stiffness @ error)
-        task_force = acceleration_desired - jdq
-        if not self._decoupled:
-            task_force += feedback
+        if self._decoupled:  # the feedback goes through Λ_bd below, the feed-forward through Λ
+            feedback = -(self._inertia_inv_damping @ error_rate + self._inertia_inv_stiffness @ error)
+            task_force = acceleration_desired - jdq
+        else:
+            task_force = acceleration_desired - self._inertia_inv_damping @ error_rate \
+                - self._inertia_inv_stiffness @ error - jdq
         mobility_factor = mass_inverse @ jacobian.T           # D^-1 J^T (n × k)
         inverse_inertia = jacobian @ mobility_factor           # Λ^-1 = J D^-1 J^T
         damping, _ = self._damping(jacobian)
