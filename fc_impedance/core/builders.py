@@ -148,6 +148,10 @@ def law_from_parameters(params: dict, model, mode: str | None = None):
         adaptive = (basis, params['adaptive.gamma'], lyapunov_q_from_parameters(params, task.dimension),
                     initial_weights_from_parameters(params, task.axes), robustness)
     if isinstance(model, TwoLinkArm):
+        if params['force_cancel.coupling'] != 'full':
+            raise ConfigurationError(f"force_cancel.coupling {params['force_cancel.coupling']} separates the "
+                                     'translation and rotation rows of the task-space inertia; the 2-link arm has '
+                                     'no rotation rows: use coupling full')
         if mode == 'hogan':
             return HoganLaw(model, impedance, singularity, task)
         if mode == 'force_cancel':
@@ -160,7 +164,7 @@ def law_from_parameters(params: dict, model, mode: str | None = None):
     if mode == 'hogan':
         return TaskHoganLaw(model, task, impedance, singularity, posture)
     if mode == 'force_cancel':
-        return TaskForceCancelLaw(model, task, impedance, singularity, posture)
+        return TaskForceCancelLaw(model, task, impedance, singularity, posture, params['force_cancel.coupling'])
     return TaskAdaptiveLaw(model, task, impedance, *adaptive, singularity, posture)
 
 

@@ -57,7 +57,8 @@ class Configuration:
         if check_stability:
             require_sampled_stability(impedance, self.period, **self.stability_arguments(params['mode']))
         self.estimator = WrenchEstimator(model, self.laws['force_cancel'].task, impedance, self.period,
-                                         params['wrench_estimate.cutoff_hz'], mode=estimator_mode(params['mode']))
+                                         params['wrench_estimate.cutoff_hz'], mode=estimator_mode(params['mode']),
+                                         coupling=params['force_cancel.coupling'])
         self.latency = self._latency_bounds(params)
         self.max_lead_ns = round(max(params['joint_states.max_lead_s'], 2.0 * self.period) * 1e9)
 

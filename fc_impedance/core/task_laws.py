@@ -11,10 +11,16 @@ target acceleration a = x_d'' - M^-1 (B e' + K e) and a posture torque tau_0 = -
 N^T is the dynamically consistent null-space projector (it leaves the task acceleration alone: J D^-1 N^T = 0). The
 adaptive law has no model, so its posture torque goes through the kinematic projector N_k^T = I - J^T (J J^T)^-1 J;
 what that leaks into the task is part of the h(t) the law learns. For n = k (the paper's arm in ``planar_xy``) both
-projectors vanish and the laws are the paper's exactly: test/test_task_laws.py checks them against the closed-form
+projectors vanish and the laws are the paper's exactly: test/test_robot.py checks them against the closed-form
 2-link laws of fc_impedance.core.laws.
 
 Closed loops: Hogan  M e'' + B e' + K e = -F  (eq. 9); force-cancel  M e'' + B e' + K e = -M Λ^-1 F  (eq. 13).
+
+For the pose task Λ^-1 couples translation and rotation, so under eq. (13) a pure force at the tool also turns it
+(the Panda: 10° at 36 N). ``coupling='decoupled'`` sends the feedback through the block-diagonal Λ_bd (each block
+of Λ^-1 inverted alone): tau = J^T [Λ (x_d'' - J' q') - Λ_bd M^-1 (B e' + K e)] + n_e + N^T tau_0, closed loop
+Λ e'' + Λ_bd M^-1 (B e' + K e) = -F. At rest K e = -M Λ_bd^-1 F: no rotation from a pure force, the translation's
+statics those of eq. (13); the price is coupled free-space error modes (docs/task_space.md derives both).
 
 Near a singularity (manipulability w = sqrt(det J J^T) below the threshold) Λ is replaced by the damped
 (J D^-1 J^T + λ² I)^-1 with Nakamura's variable λ (as the 2-link law's damped inverse), so the torque stays finite.
@@ -30,7 +36,7 @@ from fc_impedance.core.errors import ConfigurationError, ShapeError, SingularCon
 from fc_impedance.core.impedance import TargetImpedance
 from fc_impedance.core.laws import AdaptiveRobustness, FourierBasis, SingularityDamping
 from fc_impedance.core.robot import RobotModel
-from fc_impedance.core.task_space import PoseSample, TaskSpace
+from fc_impedance.core.task_space import COUPLINGS, PoseSample, TaskSpace, block_diagonal_inertia_times
 from fc_impedance.core.validation import as_matrix, positive_float
 
 
@@ -169,9 +175,23 @@ class TaskSpaceLaw:
 
 
 class TaskForceCancelLaw(TaskSpaceLaw):
-    """Eq. (12) in task space: the model (D, C q' + g, J, J' q'), no force."""
+    """Eq. (12) in task space: the model (D, C q' + g, J, J' q'), no force; ``coupling`` 'decoupled' (pose task
+    only) sends the feedback through the block-diagonal Λ (module docstring)."""
 
     mode = 'force_cancel'
+
+    def __init__(self, robot: RobotModel, task: TaskSpace, impedance: TargetImpedance,
+                 singularity: SingularityDamping | None = SingularityDamping(),
+                 posture: PostureImpedance = PostureImpedance(), coupling: str = 'full'):
+        if coupling not in COUPLINGS:
+            raise ConfigurationError(f"force_cancel.coupling must be one of {', '.join(COUPLINGS)}, got {coupling!r}")
+        if coupling == 'decoupled' and not task.has_orientation:
+            raise ConfigurationError(f'force_cancel.coupling decoupled separates the translation and rotation rows '
+                                     f'of the task-space inertia; task {task.name!r} has no rotation rows: use task '
+                                     'pose, or coupling full')
+        self.coupling = coupling
+        self._decoupled = coupling == 'decoupled'
+        super().__init__(robot, task, impedance, singularity, posture)
 
     def _model_terms(self, q, dq, reference):
         """(τ of eq. 12, J, Cholesky factor of Λ^-1) at one sample."""
@@ -184,8 +204,12 @@ class TaskForceCancelLaw(TaskSpaceLaw):
             rows = self.task.rows
             jacobian, jdq = jacobian[rows], jdq[rows]
         error, error_rate, acceleration_desired = self.task.targets(position, rotation, jacobian @ dq, reference)
-        task_force = acceleration_desired - self._inertia_inv_damping @ error_rate \
-            - self._inertia_inv_stiffness @ error - jdq
+        if self._decoupled:  # the feedback goes through Λ_bd below, the feed-forward through Λ
+            feedback = -(self._inertia_inv_damping @ error_rate + self._inertia_inv_stiffness @ error)
+            task_force = acceleration_desired - jdq
+        else:
+            task_force = acceleration_desired - self._inertia_inv_damping @ error_rate \
+                - self._inertia_inv_stiffness @ error - jdq
         mobility_factor = mass_inverse @ jacobian.T           # D^-1 J^T (n × k)
         inverse_inertia = jacobian @ mobility_factor           # Λ^-1 = J D^-1 J^T
         damping, _ = self._damping(jacobian)
@@ -198,7 +222,10 @@ class TaskForceCancelLaw(TaskSpaceLaw):
         if posture is not None:
             task_force -= mobility_factor.T @ posture           # J D^-1 tau_0 (projected out)
             nonlinear += posture
-        torque = jacobian.T @ lapack.dpotrs(inertia_factor, task_force)[0]
+        force = lapack.dpotrs(inertia_factor, task_force)[0]
+        if self._decoupled:
+            force += block_diagonal_inertia_times(inverse_inertia, feedback)
+        torque = jacobian.T @ force
         torque += nonlinear
         return torque, jacobian, inertia_factor
 
@@ -208,10 +235,16 @@ class TaskForceCancelLaw(TaskSpaceLaw):
 
 
 class TaskHoganLaw(TaskForceCancelLaw):
-    """Eq. (10) in task space: adds J^T (I - Λ M^-1) F, so it needs the measured wrench."""
+    """Eq. (10) in task space: adds J^T (I - Λ M^-1) F, so it needs the measured wrench (always with the full Λ:
+    its closed loop, eq. 9, does not couple the rows)."""
 
     mode = 'hogan'
     needs_wrench = True
+
+    def __init__(self, robot: RobotModel, task: TaskSpace, impedance: TargetImpedance,
+                 singularity: SingularityDamping | None = SingularityDamping(),
+                 posture: PostureImpedance = PostureImpedance()):
+        super().__init__(robot, task, impedance, singularity, posture)
 
     def torque(self, t, q, dq, reference, wrench=None):
         force = self._task_wrench(wrench)

@@ -11,6 +11,7 @@ held still (R_d; zero angular velocity and acceleration); a task takes the rows 
 """
 
 import numpy as np
+from scipy.linalg import lapack
 
 from fc_impedance.core.errors import ConfigurationError
 from fc_impedance.core.reference import PoseSample  # noqa: F401 (the task's reference sample, defined with the paths)
@@ -92,3 +93,21 @@ def rotation_from_rpy(rpy) -> np.ndarray:
         return np.eye(3)
     import pinocchio
     return pinocchio.rpy.rpyToMatrix(*values)
+
+
+#: How the force-cancel law's feedback weights the task rows: 'full' (eq. 12 as written, Λ) or 'decoupled'
+#: (the block-diagonal Λ_bd of the pose task's translation and rotation rows).
+COUPLINGS = ('full', 'decoupled')
+#: The translation and rotation rows of the pose task.
+_BLOCKS = (slice(0, 3), slice(3, 6))
+
+
+def block_diagonal_inertia_times(inverse_inertia, vector) -> np.ndarray:
+    """Λ_bd v for the pose task: the translation and the rotation block of Λ^-1 (6 × 6) each inverted on its own
+    (a block of a positive definite matrix is positive definite, so each has a Cholesky factor). ``vector``: (6,)
+    or (6, m)."""
+    result = np.empty(np.shape(vector))
+    for rows in _BLOCKS:
+        factor, _ = lapack.dpotrf(inverse_inertia[rows, rows])
+        result[rows] = lapack.dpotrs(factor, vector[rows])[0]
+    return result

@@ -40,7 +40,7 @@ class Plant(Protocol):
         """(q, q') as tuples of floats: what a loop reads every step."""
 
     def sample(self):
-        """(q, q', F) as tuples of floats, F the force on the wall: the loop's reading of each step."""
+        """(q, q', W) as tuples of floats: the loop's reading of each step, W = ``contact_wrench`` (6 values)."""
 
     def holding_torque(self) -> np.ndarray:
         """The torque that holds the arm still against its weight, from the plant's own model (a real arm's
@@ -51,6 +51,10 @@ class Plant(Protocol):
 
     def contact_point(self) -> np.ndarray:
         """The tool's contact point (m, 3-vector, base frame) at the current state."""
+
+    def contact_wrench(self) -> np.ndarray:
+        """[F; (c - o) × F] (N, N m, base frame): the force on the wall and its moment about the tool frame's origin
+        o (c the contact point, o + contact_offset in tool axes), the wrench a task law at the tool origin reads."""
 
     def step(self, torque, dt: float) -> None:
         """Advance by dt with ``torque`` (N m, one per commanded joint) held; raise DivergenceError on a

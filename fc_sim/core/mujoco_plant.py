@@ -97,6 +97,7 @@ class MujocoPlant:
         if offset.shape != (3,) or not np.all(np.isfinite(offset)):
             raise ConfigurationError(f'contact_offset must be 3 finite numbers (m, tool frame), got {contact_offset!r}')
         self.control_period = float(control_period)
+        self.contact_offset = offset
         self.substeps = substeps
         self.integrator = integrator
         self.max_joint_speed = float(max_joint_speed)
@@ -235,9 +236,9 @@ class MujocoPlant:
         return tuple(self._qpos[self._qpos_index].tolist()), tuple(self._qvel[self._dof_index].tolist())
 
     def sample(self):
-        """(q, q', F) as tuples of floats: what a loop reads each step (F: the force on the wall, base frame)."""
+        """(q, q', W) as tuples of floats: what a loop reads each step (W: ``contact_wrench``, base frame)."""
         q, dq = self.joint_state()
-        return q, dq, tuple(self.contact_force().tolist())
+        return q, dq, tuple(self.contact_wrench().tolist())
 
     def holding_torque(self) -> np.ndarray:
         """What holds the arm against its own weight, as MuJoCo computes it (its bias forces: gravity, and the
@@ -294,6 +295,14 @@ class MujocoPlant:
             on_geom2 = contact.frame.reshape(3, 3).T @ wrench[:3]
             force_world += on_geom2 if contact.geom[1] == self._wall_geom else -on_geom2
         return self._base_rotation.T @ force_world
+
+    def contact_wrench(self) -> np.ndarray:
+        """[F; (c - o) × F] (N, N m, base frame): the contact force and its moment about the tool origin, with the
+        lever c - o = R_tool contact_offset (the contact sphere's radius lies along the wall normal, so the moment
+        of a frictionless force does not depend on it)."""
+        force = self.contact_force()
+        lever = self._base_rotation.T @ (self.data.site_xmat[self._contact_site].reshape(3, 3) @ self.contact_offset)
+        return np.concatenate([force, np.cross(lever, force)])
 
     def step(self, torque, dt: float) -> None:
         """Hold ``torque`` for dt (which must be the control period) in ``substeps`` MuJoCo steps.

@@ -57,10 +57,11 @@ class ArmPlant:
         return (self.q1, self.q2), (self.dq1, self.dq2)
 
     def sample(self):
-        """(q, q', F) as tuples of floats: what a loop reads each step (F: the force on the wall, base frame)."""
+        """(q, q', W) as tuples of floats: what a loop reads each step (W: the wrench on the wall, base frame; the
+        contact is at the tool point, so its moment about the tool is zero)."""
         q1, q2, dq1, dq2 = self.q1, self.q2, self.dq1, self.dq2
         x, _, j11, j12, *_ = self.arm.kinematics_scalars(q1, q2, dq1, dq2)
-        return (q1, q2), (dq1, dq2), (self.wall.force_scalars(x, j11 * dq1 + j12 * dq2), 0.0, 0.0)
+        return (q1, q2), (dq1, dq2), (self.wall.force_scalars(x, j11 * dq1 + j12 * dq2), 0.0, 0.0, 0.0, 0.0, 0.0)
 
     def contact_wrench_scalars(self):
         """(Fx, Fy) the arm exerts on the wall at the current state."""
@@ -70,6 +71,10 @@ class ArmPlant:
     def contact_force(self) -> np.ndarray:
         """Force (N, base frame) the arm exerts on the wall: along x only (a smooth wall x = const)."""
         return np.array([self.contact_wrench_scalars()[0], 0.0, 0.0])
+
+    def contact_wrench(self) -> np.ndarray:
+        """[F; 0] (N, N m, base frame): the contact is at the tool point, so the force has no moment about it."""
+        return np.array(self.sample()[2])
 
     def contact_point(self) -> np.ndarray:
         x, y = self.arm.kinematics_scalars(self.q1, self.q2, 0.0, 0.0)[:2]

@@ -56,12 +56,20 @@ def run_scenario(scenario, progress=None, substeps: int | None = None, plant=Non
     t_all, q_all, dq_all, tau_all, xd_all, f_all = np.split(
         table, np.cumsum([1, joints, joints, joints, linear]), axis=1)
     t_all = t_all[:, 0].copy()
-    x_all = scenario.plant_model().tool_positions(q_all)[:, :linear]
+    truth = scenario.plant_model()  # the tool as the plant moves it (the wall force is the plant's too)
+    x_all = truth.tool_positions(q_all)[:, :linear]
+    turned = orientation_errors(truth, q_all, trajectory.rotation) if task.has_orientation else None
     h_hat = adaptive_estimates(adaptive_law, t_all, weights) if weights is not None else None
     wall = scenario.plane_wall()
     return TimeSeries(scenario.name, controller.mode, t_all, q_all, dq_all, x_all, xd_all, f_all, tau_all, h_hat,
                       weights, wall.point[0] if np.allclose(wall.normal, (1.0, 0.0, 0.0)) else float('nan'),
-                      wall_normal=tuple(wall.normal[:linear]))
+                      wall_normal=tuple(wall.normal[:linear]), orientation_error=turned)
+
+
+def orientation_errors(model, q_all, rotation_desired) -> np.ndarray:
+    """log(R(q_k) R_d^T) (rad, base-frame axes) per sample: how far the tool turned from the held orientation."""
+    import pinocchio as pin  # only pose-task runs (a URDF model) carry an orientation
+    return np.array([pin.log3(model.tool_pose(q)[1] @ rotation_desired.T) for q in q_all])
 
 
 def adaptive_estimates(law, times, weights) -> np.ndarray:

@@ -183,12 +183,12 @@ class SimulatorNode(Node):
         tick; not deferred in real time either: the controller's age check reads clock - stamp."""
         protocol, plant = self.protocol, self.plant
         ns = step_stamp_ns(protocol.k, protocol.rate)
-        q, dq, force = plant.sample()
+        q, dq, wrench = plant.sample()
         applied = protocol.applied
         if self.series_log is not None:
-            self.series_log[ns] = (*q, *dq, *applied, *force)
+            self.series_log[ns] = (*q, *dq, *applied, *wrench[:3])
         self._state_pub.publish(self._states.write(ns, q, dq, applied))
-        self._wrench_pub.publish(self._wrenches.write(ns, force))
+        self._wrench_pub.publish(self._wrenches.write(ns, wrench[:3], wrench[3:]))  # the moment about the tool
         if self._clock_pub is not None:
             self._clock_pub.publish(self._clocks.write(ns))
         protocol.published(time.monotonic(), time.perf_counter_ns())
