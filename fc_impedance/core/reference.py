@@ -187,7 +187,10 @@ class CirclePath3D:
         a, b, va, vb, aa, ab = self._planar.sample_scalars(t)
         if self._scalars is None:
             self._scalars = (tuple(self.center.tolist()), tuple(self.u.tolist()), tuple(self.w.tolist()))
+            self._in_xy_plane = self._scalars[1:] == ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0))
         (c0, c1, c2), (u0, u1, u2), (w0, w1, w2) = self._scalars
+        if self._in_xy_plane:  # the paper's plane: the products by 1 and 0 change no value
+            return (c0 + a, c1 + b, c2), (va, vb, 0.0), (aa, ab, 0.0)
         return ((c0 + a * u0 + b * w0, c1 + a * u1 + b * w1, c2 + a * u2 + b * w2),
                 (va * u0 + vb * w0, va * u1 + vb * w1, va * u2 + vb * w2),
                 (aa * u0 + ab * w0, aa * u1 + ab * w1, aa * u2 + ab * w2))
