@@ -157,6 +157,14 @@ def test_kinematics_scalars_jdot_qdot_term(arm):
         np.testing.assert_allclose(arm.end_effector_velocity(q, dq), arm.jacobian(q) @ dq, rtol=1e-15)
 
 
+def test_the_tools_x_and_its_rate_are_the_kinematics_bit_for_bit(arm):
+    """tool_x_scalars (the wall's reading, every step) repeats kinematics_scalars' operations: the same floats, so
+    the contact force does not depend on which of the two computed it."""
+    for q, dq in random_states(9, count=200):
+        x, _, j11, j12, *_ = arm.kinematics_scalars(*q, *dq)
+        assert arm.tool_x_scalars(*q, *dq) == (x, j11 * dq[0] + j12 * dq[1])
+
+
 def test_initial_configuration_is_the_papers_start_point(paper_arm):
     np.testing.assert_allclose(paper_arm.forward_kinematics(PAPER_Q0), [0.80, 0.75], atol=1e-3)
 

@@ -292,10 +292,10 @@ def test_reset_starts_an_episode_at_t_0_with_the_laws_as_built():
 def test_a_law_that_fails_answers_with_the_safe_command_and_an_error_until_a_step_works():
     core = controller()
     law = core.laws['force_cancel']
-    original = law.torque
-    law.torque = lambda *args: np.array([math.nan, 0.0])
+    original = law.torque_values
+    law.torque_values = lambda *args: np.array([math.nan, 0.0])
     command = step(core, 0)
     assert command.kind == 'safe' and 'law failed' in core.error and core.health(0.0)[0] == ERROR
-    law.torque = original
+    law.torque_values = original
     assert step(core, 1).kind == 'control' and core.error == ''
     assert core.health(100.0)[0] == OK

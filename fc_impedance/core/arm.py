@@ -113,6 +113,13 @@ class TwoLinkArm:
         jdq_y = -l1 * s1 * dq1 * dq1 - l2 * s12 * w12 * w12
         return l1 * c1 + l2 * c12, l1 * s1 + l2 * s12, j11, j12, j21, j22, jdq_x, jdq_y
 
+    def tool_x_scalars(self, q1, q2, dq1, dq2):
+        """(x, x') of the tool as floats, the same operations as ``kinematics_scalars``: what a wall x = const
+        needs to know."""
+        l1, l2 = self.l1, self.l2
+        s12 = math.sin(q1 + q2)
+        return l1 * math.cos(q1) + l2 * math.cos(q1 + q2), (-l1 * math.sin(q1) - l2 * s12) * dq1 + (-l2 * s12) * dq2
+
     def wall_acceleration_function(self, wall_x: float, stiffness: float, damping: float):
         """q'' = D^-1 (tau - C q' - g - J^T F) against the wall x = ``wall_x`` (F = [max(0, k d + c x'), 0] while the
         tool is in), as one function of floats ``accel(q1, q2, dq1, dq2, tau1, tau2) -> (q1'', q2'')``: the closed-form

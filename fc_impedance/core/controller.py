@@ -279,7 +279,7 @@ class ImpedanceController(Supervisor):
         try:
             if law.mode == 'adaptive':
                 self._track_weights(law)
-            tau = self._limiter.limit(law.torque(t, q, dq, reference, wrench), dt)
+            tau = self._limiter.limit(law.torque_values(t, q, dq, reference, wrench), dt)
         except FcImpedanceError as error:  # a non-finite torque (or a strict singularity): the safe command instead
             return self._law_failed(ns, error, state, wall)
         law.advance(dt if dt < self._max_advance else self._max_advance)
@@ -376,13 +376,15 @@ class ImpedanceController(Supervisor):
         """The PoseSample of one reference message (the same conversion offline): position, velocity, acceleration
         in the base frame, the orientation as the quaternion (x, y, z, w) turned into a matrix (once per
         orientation held). FcImpedanceError for a foreign frame or a value that is not finite."""
-        if frame not in ('', self.model.base_frame):
+        if frame and frame != self.model.base_frame:
             raise FcImpedanceError(f"reference in frame {frame!r}; this controller's base_frame is "
                                    f'{self.model.base_frame!r}')
-        if not math.isfinite(sum(position) + sum(velocity) + sum(acceleration) + sum(quaternion)):
+        held, rotation = self._held_rotation
+        # The held quaternion passed the finiteness check (and NaN equals nothing): only a new one is checked.
+        if not math.isfinite(sum(position) + sum(velocity) + sum(acceleration)
+                             + (0.0 if quaternion == held else sum(quaternion))):
             raise FcImpedanceError(f'a reference value is not finite: position {list(position)}, quaternion '
                                    f'{list(quaternion)}, velocity {list(velocity)}, acceleration {list(acceleration)}')
-        held, rotation = self._held_rotation
         if quaternion != held:
             rotation = IDENTITY_ROTATION if tuple(quaternion) == (0.0, 0.0, 0.0, 1.0) else _rotation(quaternion)
             self._held_rotation = (quaternion, rotation)

@@ -129,6 +129,10 @@ class ControlLaw:
         """Joint torques (N m) at time t for state (q, q'), a reference sample (``PoseSample`` or anything with
         ``position``, ``velocity``, ``acceleration`` of at least the plane's two components) and the measured wrench
         (force of the arm on the environment, base frame; its first two components are the plane's)."""
+        return np.array(self.torque_values(t, q, dq, reference, wrench))
+
+    def torque_values(self, t: float, q, dq, reference, wrench=None) -> tuple:
+        """``torque`` as a tuple of floats: the controller's per-step call (no array to make and read back)."""
         try:
             q1, q2 = q
             dq1, dq2 = dq
@@ -146,7 +150,7 @@ class ControlLaw:
             if len(wrench) < 2:
                 raise ShapeError(f'the wrench needs at least the plane\'s [Fx, Fy], got {list(wrench)}')
             fx, fy = wrench[0], wrench[1]
-        return np.array(self.torque_scalars(t, q1, q2, dq1, dq2, ref, fx, fy))
+        return self.torque_scalars(t, q1, q2, dq1, dq2, ref, fx, fy)
 
     def torque_scalars(self, t, q1, q2, dq1, dq2, ref, fx, fy):
         """(tau1, tau2) from floats; ``ref`` is the 6-tuple of ``Reference.sample_scalars``."""

@@ -11,6 +11,8 @@ command message and a plant step take.
 
 import math
 
+import numpy as np
+
 from fc_impedance.core.errors import NonFiniteError
 from fc_impedance.core.validation import non_negative_float
 
@@ -40,32 +42,37 @@ class EffortLimiter:
         self.previous = None
 
     def limit(self, tau, dt: float) -> tuple:
-        """The command to send (a tuple of floats) for the law's ``tau`` (any sequence of one value per joint);
-        raises NonFiniteError if the law produced NaN/inf or the wrong number of values."""
-        try:
-            values = tau.tolist()
-        except AttributeError:
-            values = list(tau)
+        """The command to send (a tuple of floats) for the law's ``tau`` (a tuple, an array or any sequence of one
+        value per joint); raises NonFiniteError if the law produced NaN/inf or the wrong number of values."""
+        values = tau.tolist() if isinstance(tau, np.ndarray) else tau
         limits = self.limits
         if len(values) != len(limits):
             raise NonFiniteError(f'the law produced {len(values)} torques for {len(limits)} joints')
         saturated = False
-        out = []
-        for value, limit in zip(values, limits, strict=True):
-            if not -limit <= value <= limit:  # out of range, or NaN
-                if not math.isfinite(value):
-                    raise NonFiniteError(f'the control law produced a non-finite torque {values}; not sent')
-                value = limit if value > 0.0 else -limit
-                saturated = True
-            out.append(value)
+        for value, limit in zip(values, limits):
+            if not -limit <= value <= limit:  # out of range, or NaN: clip them all (rare)
+                out, saturated = self._clipped(values)
+                break
+        else:
+            out = tuple(values)
         previous = self.previous
         if self.max_rate > 0.0 and previous is not None:
             step = self.max_rate * dt
-            rated = [min(max(value, before - step), before + step) for value, before in zip(out, previous, strict=True)]
+            rated = tuple(min(max(value, before - step), before + step) for value, before in zip(out, previous))
             saturated = saturated or rated != out
             out = rated
-        out = tuple(out)
         self.saturated = saturated
         self.saturation_count += saturated
         self.previous = out
         return out
+
+    def _clipped(self, values) -> tuple:
+        """(each value clipped to its joint's limit, True); NonFiniteError for NaN/inf."""
+        out = []
+        for value, limit in zip(values, self.limits, strict=True):
+            if not -limit <= value <= limit:
+                if not math.isfinite(value):
+                    raise NonFiniteError(f'the control law produced a non-finite torque {list(values)}; not sent')
+                value = limit if value > 0.0 else -limit
+            out.append(value)
+        return tuple(out), True

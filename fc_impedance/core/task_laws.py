@@ -158,6 +158,10 @@ class TaskSpaceLaw:
         exerts on the environment at the tool origin, base frame, [Fx, Fy, Fz(, Tx, Ty, Tz)]; Hogan needs it."""
         raise NotImplementedError
 
+    def torque_values(self, t: float, q, dq, reference: PoseSample, wrench=None) -> np.ndarray:
+        """The controller's per-step call: ``torque`` (an array, which the effort limiter reads as it is)."""
+        return self.torque(t, q, dq, reference, wrench)
+
     def advance(self, dt: float) -> None:
         """Integrate the law's own state over dt (no-op for stateless laws)."""
 

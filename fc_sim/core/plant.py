@@ -60,8 +60,8 @@ class ArmPlant:
         """(q, q', W) as tuples of floats: what a loop reads each step (W: the wrench on the wall, base frame; the
         contact is at the tool point, so its moment about the tool is zero)."""
         q1, q2, dq1, dq2 = self.q1, self.q2, self.dq1, self.dq2
-        x, _, j11, j12, *_ = self.arm.kinematics_scalars(q1, q2, dq1, dq2)
-        return (q1, q2), (dq1, dq2), (self.wall.force_scalars(x, j11 * dq1 + j12 * dq2), 0.0, 0.0, 0.0, 0.0, 0.0)
+        return (q1, q2), (dq1, dq2), (self.wall.force_scalars(*self.arm.tool_x_scalars(q1, q2, dq1, dq2)), 0.0, 0.0,
+                                      0.0, 0.0, 0.0)
 
     def contact_wrench_scalars(self):
         """(Fx, Fy) the arm exerts on the wall at the current state."""

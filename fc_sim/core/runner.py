@@ -31,31 +31,34 @@ def run_scenario(scenario, progress=None, substeps: int | None = None, plant=Non
     task = controller.laws['force_cancel'].task
     linear = min(task.dimension, 3)
     adaptive_law = controller.laws['adaptive'] if controller.mode == 'adaptive' else None
-    rows = []  # per step: t, q, q', the command, x_d and F (one tuple: cheaper than six array rows)
+    rows = []  # per step: (t, q, q', the command, x_d, W), the tuples as read: tables are made once, after the loop
     weights = np.empty((steps, adaptive_law.basis.terms, task.dimension)) if adaptive_law is not None else None
     report_every = max(1, steps // 20)
     make_reference, update = controller.make_reference, controller.update
+    wants_wrench = controller.wants_wrench  # no mode switch offline
     for k in range(steps):
         t = k * period
-        q, dq, force = plant.sample()
+        q, dq, wrench = plant.sample()
         position, quaternion, velocity, acceleration = trajectory.sample_message(t)
         reference = make_reference(frame, position, quaternion, velocity, acceleration)
         if weights is not None:
             weights[k] = adaptive_law.weights  # the weights this command used
-        command = update(step_stamp_ns(k, rate), q, dq, reference, force if controller.wants_wrench else None)
+        command = update(step_stamp_ns(k, rate), q, dq, reference, wrench if wants_wrench else None)
         if command is None:
             raise ConfigurationError(f'the controller gave no command for step {k} (t = {t:.6f} s) with every input '
                                      'at hand')
-        rows.append((t, *q, *dq, *command.efforts, *position[:linear], *force[:linear]))
-        plant.step(command.efforts, period)
+        efforts = command.efforts
+        rows.append((t, q, dq, efforts, position, wrench))
+        plant.step(efforts, period)
         if progress is not None and k % report_every == 0:
             progress(k / steps)
     if progress is not None:
         progress(1.0)
-    table = np.array(rows, dtype=float).reshape(steps, 1 + 3 * joints + 2 * linear)
-    t_all, q_all, dq_all, tau_all, xd_all, f_all = np.split(
-        table, np.cumsum([1, joints, joints, joints, linear]), axis=1)
-    t_all = t_all[:, 0].copy()
+    widths = (1, joints, joints, joints, 3, 6)
+    t_all, q_all, dq_all, tau_all, xd_all, f_all = (
+        np.array(column, dtype=float).reshape(steps, width) for column, width in
+        zip(zip(*rows) if rows else [()] * len(widths), widths, strict=True))
+    t_all, xd_all, f_all = t_all[:, 0], xd_all[:, :linear], f_all[:, :linear]
     truth = scenario.plant_model()  # the tool as the plant moves it (the wall force is the plant's too)
     x_all = truth.tool_positions(q_all)[:, :linear]
     turned = orientation_errors(truth, q_all, trajectory.rotation) if task.has_orientation else None
