@@ -40,13 +40,14 @@ setup(
     extras_require={'test': ['pytest']},
     entry_points={
         'console_scripts': [
-            'simulator = fc_sim.nodes.simulator_node:main',
-            'impedance_controller = fc_impedance.nodes.controller_node:main',
-            'trajectory = fc_impedance.nodes.trajectory_node:main',
-            'recorder = fc_impedance.nodes.recorder_node:main',
-            'fault_injector = fc_impedance.nodes.fault_injector_node:main',
-            'description = fc_impedance.nodes.description_node:main',
-            'visualizer = fc_impedance.nodes.visualizer_node:main',
+            # The node executables take SIGINT and SIGTERM over before their heavy imports (fc_impedance.executables).
+            'simulator = fc_impedance.executables:simulator',
+            'impedance_controller = fc_impedance.executables:impedance_controller',
+            'trajectory = fc_impedance.executables:trajectory',
+            'recorder = fc_impedance.executables:recorder',
+            'fault_injector = fc_impedance.executables:fault_injector',
+            'description = fc_impedance.executables:description',
+            'visualizer = fc_impedance.executables:visualizer',
             'fc-reproduce = fc_impedance.tools.reproduce:main',
             'fc-bringup = fc_impedance.tools.bringup:main',
             'fc-report = fc_impedance.tools.report:main',

@@ -1,4 +1,4 @@
-"""The ROS 2 layer: thin nodes over the pure core (design.md § 3 is the contract).
+"""The ROS 2 layer: thin nodes over the pure core.
 
 This module holds what every node and the bring-up share: the topic names, the executor choice, the spin loop and
 ``run_node``, the one ``main()`` of every node executable.
@@ -13,12 +13,11 @@ wheels (timers included), burns a core and ignores SIGINT and context shutdown, 
 
 import argparse
 import gc
-import signal
 import sys
-import threading
 import time
 
 import rclpy
+from rclpy.duration import Duration
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.experimental.events_executor import EventsExecutor
@@ -27,6 +26,7 @@ from rclpy.utilities import remove_ros_args
 
 from fc_impedance.core.errors import FcImpedanceError
 from fc_impedance.core.parameters import ROS_BUILTIN_PARAMETERS, load_parameter_file
+from fc_impedance.stop import STOP, Stopped
 
 JOINT_STATES_TOPIC = '/joint_states'
 WRENCH_TOPIC = '/wall/wrench'
@@ -146,44 +146,6 @@ def params_files(args) -> list:
     return files
 
 
-class StopRequest:
-    """SIGINT and SIGTERM noted as a request to stop: the spin loop ends at its next turn, then the node is torn down
-    in order (executor, node, context) and the process exits 0.
-
-    Why not rclpy's own handlers: they shut the context down at once, under a running executor. A timer callback
-    then publishes on an invalid context ('[FATAL] Exception in timers callback'), spin_once of the EventsExecutor
-    raises 'RuntimeError: Unable to convert call argument', and the simulator's final wait_for_all_acked raises."""
-
-    SIGNALS = (signal.SIGINT, signal.SIGTERM)
-
-    def __init__(self):
-        self.signal_number = None
-
-    @property
-    def requested(self) -> bool:
-        return self.signal_number is not None
-
-    def _note(self, signal_number, _frame) -> None:
-        self.signal_number = signal_number
-
-    def ignore_from_now_on(self) -> None:
-        """The process is ending: further signals are ignored. A second one is common (ros2 launch forwards SIGINT
-        to a node that had it from the terminal's process group already), and Python's finalization puts Python-level
-        handlers back to SIG_DFL, so without this it would kill the exiting process (-2, -15). SIG_IGN it keeps."""
-        if threading.current_thread() is threading.main_thread():
-            for number in self.SIGNALS:
-                signal.signal(number, signal.SIG_IGN)
-
-    def install(self) -> 'StopRequest':
-        """Take over SIGINT and SIGTERM for the rest of the process (main thread only: elsewhere Python cannot, and
-        rclpy's defaults stay)."""
-        if threading.current_thread() is threading.main_thread():
-            for number in self.SIGNALS:
-                signal.signal(number, self._note)
-        return self
-
-
-
 def check_params_files(args) -> list:
     """Read each ``--params-file`` before rcl does: rcl's parser answers a missing file or a YAML error with a
     traceback. Returns the files as ``ParameterFile``; raises ConfigurationError with one line naming the file."""
@@ -217,7 +179,14 @@ def run_node(node_class, prog: str, description: str, args=None, *, keep_going=_
     was requested and ``keep_going(node)`` holds; ``at_end(node)`` runs after a loop that ended by itself (not by a
     signal); the exit code is ``exit_code(node)`` (default 0). Bad input (an option, a parameter file, a parameter
     value): one line on stderr naming ``prog``, exit 2. ``freeze_gc``: what start-up made is never scanned again,
-    which shortens the collections inside a real-time loop."""
+    which shortens the collections inside a real-time loop.
+
+    SIGINT and SIGTERM (fc_impedance.stop): until ``rclpy.init`` the process exits 0 at once; from there the loop,
+    the waits of start-up (``STOP.check``) and ``wait_for_acks`` end, and the node is torn down in order. rclpy's
+    own handlers stay out (SignalHandlerOptions.NO): they shut the context down at once, under a running executor,
+    and a timer callback then publishes on an invalid context ('[FATAL] Exception in timers callback'), spin_once of
+    the EventsExecutor raises 'RuntimeError: Unable to convert call argument', a final wait_for_all_acked raises."""
+    stop = STOP.install()  # already, from the entry point (fc_impedance.executables), unless called directly
     args = sys.argv if args is None else list(args)
     try:
         parameter_files = check_params_files(args)
@@ -228,13 +197,15 @@ def run_node(node_class, prog: str, description: str, args=None, *, keep_going=_
     except RuntimeError as error:  # rcl's argument parser (RCLInvalidROSArgsError): a malformed --ros-args
         print(f'{prog}: bad ROS arguments: {_first_line(error)}', file=sys.stderr, flush=True)
         return 2
-    stop = StopRequest().install()
+    stop.defer()
     try:
         try:
             rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
         except RuntimeError as error:  # rcl (RCLError): arguments it accepted above but cannot apply
             print(f'{prog}: cannot start ROS: {_first_line(error)}', file=sys.stderr, flush=True)
             return 2
+        if stop.requested:
+            return 0
         return _spin_node(node_class, prog, options, parameter_files, stop, keep_going, at_end, exit_code,
                           freeze_gc)
     finally:
@@ -257,8 +228,8 @@ def _spin_node(node_class, prog, options, parameter_files, stop, keep_going, at_
         spin_while(executor, lambda: not stop.requested and node.context.ok() and keep_going(node))
         if at_end is not None and not stop.requested and node.context.ok():
             at_end(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass  # a signal where the handler could not be installed, or a shutdown from elsewhere: a normal end
+    except (Stopped, KeyboardInterrupt, ExternalShutdownException):
+        pass  # a stop during a wait of start-up, a signal before the handlers, a shutdown from elsewhere: a normal end
     except (FcImpedanceError, ParameterException) as error:
         print(f'{prog}: {error}', file=sys.stderr, flush=True)
         return 2
@@ -267,4 +238,19 @@ def _spin_node(node_class, prog, options, parameter_files, stop, keep_going, at_
             executor.shutdown()
         if node is not None:
             node.destroy_node()
-    return 0 if exit_code is None else exit_code(node)
+    return 0 if exit_code is None or node is None else exit_code(node)
+
+
+def wait_for_acks(publishers, timeout_sec: float, stop=STOP, poll_sec: float = 0.05) -> bool:
+    """True once every publisher's samples are acknowledged by its matched subscribers, False after ``timeout_sec``
+    (wall) or at a stop request: ``wait_for_all_acked`` blocks in Fast DDS, where no signal handler runs, so it is
+    called in short slices and a signal ends the wait within ``poll_sec``."""
+    deadline = time.monotonic() + timeout_sec
+    pending = list(publishers)
+    while pending:
+        left = deadline - time.monotonic()
+        if stop.requested or left <= 0.0:
+            return False
+        pending = [publisher for publisher in pending
+                   if not publisher.wait_for_all_acked(Duration(seconds=min(poll_sec, left) / len(pending)))]
+    return True

@@ -133,6 +133,7 @@ from fc_impedance.nodes.qos import (
     create_subscription,
 )
 from fc_impedance.nodes.ros_parameters import candidate_values, declare_specs, read_specs
+from fc_impedance.stop import STOP
 
 #: Where robot_state_publisher (and the description node) publish the URDF, latched.
 ROBOT_DESCRIPTION_TOPIC = '/robot_description'
@@ -1194,6 +1195,7 @@ def robot_description_from_topic(timeout_s: float | None = None, context=None):
         executor.add_node(probe)
         deadline = time.monotonic() + timeout
         while not received and time.monotonic() < deadline and probe.context.ok():
+            STOP.check()  # a signal ends the wait (run_node: exit 0)
             executor.spin_once(timeout_sec=0.1)
         executor.shutdown()
         if not received:

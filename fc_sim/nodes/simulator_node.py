@@ -68,6 +68,7 @@ from fc_impedance.nodes import (
     LineThrottle,
     PublisherNames,
     run_node,
+    wait_for_acks,
 )
 from fc_impedance.nodes.diagnostics import ERROR, OK, WARN, DiagnosticsPublisher, key_values
 from fc_impedance.nodes.messages import (
@@ -664,11 +665,10 @@ class SimulatorNode(Node):
 
     def flush(self, timeout_sec: float = 2.0) -> bool:
         """Wait until the subscribers have acknowledged what was published (before the process exits)."""
-        timeout = Duration(seconds=timeout_sec)
         publishers = [self._state_pub, self._wrench_pub, self._status_pub]
         if self._clock_pub is not None:
             publishers.append(self._clock_pub)
-        return all([publisher.wait_for_all_acked(timeout) for publisher in publishers])
+        return wait_for_acks(publishers, timeout_sec)  # a signal ends the wait
 
     # ---- status ---------------------------------------------------------------------------------------------------
     def latency_stats_us(self) -> dict:

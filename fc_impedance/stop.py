@@ -1,0 +1,90 @@
+"""SIGINT and SIGTERM as a request to stop, for the node executables (standard library only, so that an executable can
+take the signals over before it imports rclpy, numpy and the message packages).
+
+Python's own SIGINT handler raises KeyboardInterrupt wherever the main thread is. During the imports, which take a
+second or more here, that is often inside a weakref callback of importlib's module locks: Python prints 'Exception
+ignored in ...', drops the exception, and the process goes on as if the signal had never come (measured: a
+controller still running 15 s after its SIGINT). SIGTERM's default ends the process with -15. A handler that raises
+nothing cannot be lost that way, so the handler here only acts in two defined ways:
+
+- before ROS is up (``defer`` not called yet) nothing exists that needs tearing down: the process exits 0 at once,
+  after flushing its output;
+- from ``defer`` on (just before ``rclpy.init``), the signal is noted; the loops and the waits of the nodes look at
+  ``requested`` (or call ``check``), end, and the node is torn down in order (executor, node, context).
+"""
+
+import os
+import signal
+import sys
+
+
+class Stopped(BaseException):  # noqa: N818 (an end, not an error: like SystemExit, no 'except Exception' takes it)
+    """Raised by ``StopRequest.check`` inside a long wait of start-up, so that the wait ends without a value; the
+    entry path (``run_node``) takes it as the normal end of the process."""
+
+
+def _exit_now() -> None:
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError, AttributeError):  # closed, a broken pipe, or no stream at all
+            pass
+    os._exit(0)
+
+
+def _set_handlers(handler) -> bool:
+    """SIGINT and SIGTERM to ``handler``; False off the main thread, where Python cannot (threading is not imported
+    for the check: it is 5 ms of the time before the handlers exist)."""
+    try:
+        for number in StopRequest.SIGNALS:
+            signal.signal(number, handler)
+    except ValueError:
+        return False
+    return True
+
+
+class StopRequest:
+    """The process's answer to SIGINT and SIGTERM (one per process: ``STOP``)."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self):
+        self.signal_number = None
+        self._at_once = True
+        self._installed = False
+
+    @property
+    def requested(self) -> bool:
+        return self.signal_number is not None
+
+    def _note(self, signal_number, _frame) -> None:
+        self.signal_number = signal_number
+        if self._at_once:
+            _exit_now()
+
+    def install(self) -> 'StopRequest':
+        """Take over SIGINT and SIGTERM for the rest of the process (main thread only: elsewhere Python cannot, and
+        the defaults stay). Installing twice changes nothing."""
+        if not self._installed:
+            self._installed = _set_handlers(self._note)
+        return self
+
+    def defer(self) -> 'StopRequest':
+        """From now on a signal is only noted: ROS is coming up, and what it builds is torn down in order."""
+        self._at_once = False
+        return self
+
+    def check(self) -> None:
+        """Raise Stopped if a stop was requested (for the waits of start-up that have no loop of their own)."""
+        if self.requested:
+            raise Stopped
+
+    def ignore_from_now_on(self) -> None:
+        """The process is ending: further signals are ignored. A second one is common (ros2 launch forwards SIGINT
+        to a node that had it from the terminal's process group already), and Python's finalization puts Python-level
+        handlers back to SIG_DFL, so without this it would kill the exiting process (-2, -15). SIG_IGN it keeps."""
+        _set_handlers(signal.SIG_IGN)
+
+
+#: The one StopRequest of the process: the entry points install it, ``run_node`` defers it and its loops read it.
+STOP = StopRequest()
