@@ -1,24 +1,37 @@
 """SIGINT and SIGTERM end every node executable with exit 0 and a quiet console (no traceback, no ERROR or FATAL),
-whatever the moment: during rclpy.init, while the node is built, during discovery, or with the lockstep loop running.
+whatever the moment: during the imports, rclpy.init, while the node is built, during discovery, or with the lockstep
+loop running.
 
 Each round starts the seven node executables together as one graph (the loop closes: the simulator steps, the
 controller commands, the recorder writes a bag) and interrupts each at its own random moment, with SIGINT or SIGTERM
-(alternating per node and round, so that each node gets both while the loop runs). In the first round the moments
-are drawn after each process's ``run_node`` took the signals over (its SIGTERM handler shows in /proc/PID/status):
-start-up, construction, discovery. In the others they are drawn after the simulator reported the loop running; in
-the last round each signal comes twice, 0-0.3 s apart, as a node under ``ros2 launch`` gets Ctrl-C (from the
-terminal's process group, then from launch).
-Before ``run_node`` the interpreter is still importing and Python's defaults apply (SIGINT: KeyboardInterrupt), which
-no code of the package can change.
+(alternating per node and round, so that each node gets both). In the first START_ROUNDS rounds the moments are drawn
+from the instant each process took the signals over (its SIGTERM handler shows in /proc/PID/status), which the entry
+point (fc_impedance.executables) does before the imports: the first second of a node is imports, then rclpy.init,
+construction and discovery. In the others they are drawn after the simulator reported the loop running; in the last
+round each signal comes twice, 0-0.3 s apart, as a node under ``ros2 launch`` gets Ctrl-C (from the terminal's
+process group, then from launch). The moments come from a seeded generator (SEED), so a failure can be replayed.
+Before the entry point runs, the interpreter is starting (site, the venv's .pth files, a re-exec by the ROS wheels'
+bootstrapper): no code of the package can act there (bench/bench_signal_window.py measures that window).
 
-The counts are printed (pytest -s); the test waits on conditions with deadlines and depends on no speed.
+A second test places the signal inside the imports by their progress rather than by time: with
+PYTHONPROFILEIMPORTTIME each finished import is a line on stderr, and the signal goes out at a seeded random one of
+the first IMPORT_LINES (a node imports about 800 modules after its entry point).
+
+The executables are started from console scripts written here as pip writes them for setup.py's entry points, so the
+test checks this checkout's entry path even when the venv was installed from another one.
+
+The requirement is an exit within 2 s of the signal; the test asserts EXIT_BOUND_S, five times that, so that a loaded
+machine does not fail it while a signal that is lost (a process still running seconds later) still does; the
+measured times are printed (pytest -s), beside the counts. Every wait is on a condition with a deadline.
 """
 
+import os
 import random
 import re
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -27,16 +40,39 @@ from conftest import CONFIG, DEADLINE_S
 
 pytestmark = pytest.mark.ros
 
-BIN = Path(sys.executable).parent
+ROOT = Path(__file__).resolve().parents[1]
 NODES = ('simulator', 'trajectory', 'impedance_controller', 'recorder', 'visualizer', 'description', 'fault_injector')
-ROUNDS = 3
-#: Longest random wait after a node took over the signals, or after the loop started running (s).
-LATEST_SIGNAL_S = 2.0
+START_ROUNDS = 3
+RUNNING_ROUNDS = 2
+SEED = 18
+#: Longest random wait after a node took over the signals (s): past the imports, rclpy.init and construction, which
+#: take 2-3 s here with seven processes starting at once on two cores.
+LATEST_START_SIGNAL_S = 3.5
+#: Longest random wait after the loop started running (s).
+LATEST_RUNNING_SIGNAL_S = 2.0
+#: Required: 2 s from the signal to the exit. Asserted with a margin for a loaded machine (see the module docstring).
+EXIT_BOUND_S = 10.0
+IMPORT_TRIES = 2
+IMPORT_LINES = 700
 BAD_OUTPUT = re.compile(r'Traceback|\[ERROR\]|\[FATAL\]|Exception')
 
 
+def _console_scripts(directory: Path) -> dict:
+    """name -> the script pip writes for each node's entry point in setup.py."""
+    setup = (ROOT / 'setup.py').read_text()
+    scripts = {}
+    for name in NODES:
+        module, function = re.search(rf"'{name} = ([\w.]+):(\w+)'", setup).groups()
+        path = directory / name
+        path.write_text(f'#!{sys.executable}\nimport sys\nfrom {module} import {function}\n'
+                        f"if __name__ == '__main__':\n    sys.exit({function}())\n")
+        path.chmod(0o755)
+        scripts[name] = path
+    return scripts
+
+
 def _handles_sigterm(pid: int) -> bool:
-    """True once the process catches SIGTERM (run_node installed its handlers), from /proc/PID/status SigCgt."""
+    """True once the process catches SIGTERM (the entry point installed its handlers), from /proc/PID/status."""
     try:
         status = Path(f'/proc/{pid}/status').read_text()
     except OSError:
@@ -45,9 +81,9 @@ def _handles_sigterm(pid: int) -> bool:
     return bool(caught & (1 << (signal.SIGTERM - 1)))
 
 
-def _start(name, tmp_path, round_index):
+def _start(script, name, tmp_path, round_index):
     log_path = tmp_path / f'{name}.{round_index}.log'
-    arguments = [str(BIN / name), '--ros-args', '--params-file', str(CONFIG / 'case1_hogan.yaml')]
+    arguments = [str(script), '--ros-args', '--params-file', str(CONFIG / 'case1_hogan.yaml')]
     if name == 'recorder':
         arguments += ['-p', f'recorder:output:={tmp_path / f"bag{round_index}"}']
     log = open(log_path, 'w')  # noqa: SIM115 (closed once the process has ended)
@@ -55,9 +91,33 @@ def _start(name, tmp_path, round_index):
     return process, log, log_path
 
 
-def _round(tmp_path, round_index, rng):
-    """One graph, each node interrupted at its own moment; returns [(name, signal, round, delay, code, bad lines)]."""
-    started = {name: _start(name, tmp_path, round_index) for name in NODES}
+class _ExitTimes:
+    """When each process ended (monotonic), from one thread per process blocked in ``wait``: the exit of a node
+    signalled early is timed while the others are still waiting for their moment."""
+
+    def __init__(self, processes: dict):
+        self.ended = {}
+        self._threads = {name: threading.Thread(target=self._watch, args=(name, process), daemon=True)
+                         for name, process in processes.items()}
+        for thread in self._threads.values():
+            thread.start()
+
+    def _watch(self, name, process) -> None:
+        process.wait()
+        self.ended[name] = time.monotonic()
+
+    def after_signals(self, signalled: dict) -> dict:
+        """name -> seconds from its (first) signal to its exit; None if still running EXIT_BOUND_S after it."""
+        for name, moment in signalled.items():
+            self._threads[name].join(timeout=max(0.0, moment + EXIT_BOUND_S - time.monotonic()))
+        return {name: self.ended[name] - signalled[name] if name in self.ended else None for name in signalled}
+
+
+def _round(scripts, tmp_path, round_index, rng):
+    """One graph, each node interrupted at its own moment; returns
+    [(name, signal, round, delay, code, seconds to exit or None, bad lines)]."""
+    started = {name: _start(scripts[name], name, tmp_path, round_index) for name in NODES}
+    exit_times = _ExitTimes({name: process for name, (process, _, _) in started.items()})
     signals = {name: signal.SIGINT if (index + round_index) % 2 == 0 else signal.SIGTERM
                for index, name in enumerate(NODES)}
     try:
@@ -67,30 +127,35 @@ def _round(tmp_path, round_index, rng):
             for name, (process, _, _) in started.items():
                 if name not in ready and (_handles_sigterm(process.pid) or process.poll() is not None):
                     ready[name] = time.monotonic()
-            time.sleep(0.01)  # polling /proc, not waiting for the nodes: the deadline above bounds it
+            time.sleep(0.001)  # polling /proc, not waiting for the nodes: the deadline above bounds it
         assert len(ready) == len(NODES), f'not started within {DEADLINE_S} s: {set(NODES) - set(ready)}'
-        if round_index > 0:  # from the moment the lockstep loop runs
+        if round_index >= START_ROUNDS:  # from the moment the lockstep loop runs
             simulator_log = started['simulator'][2]
             while ': running' not in simulator_log.read_text() and time.monotonic() < deadline:
                 time.sleep(0.01)
             assert ': running' in simulator_log.read_text(), simulator_log.read_text()
             ready = dict.fromkeys(NODES, time.monotonic())
-        moments = {name: ready[name] + rng.uniform(0.0, LATEST_SIGNAL_S) for name in NODES}
+        latest = LATEST_START_SIGNAL_S if round_index < START_ROUNDS else LATEST_RUNNING_SIGNAL_S
+        moments = {name: ready[name] + rng.uniform(0.0, latest) for name in NODES}
+        signalled = {}
+        twice = round_index == START_ROUNDS + RUNNING_ROUNDS - 1
         for name in sorted(NODES, key=moments.get):
             time.sleep(max(0.0, moments[name] - time.monotonic()))
             process = started[name][0]
             assert process.poll() is None, f'{name} ended by itself: {started[name][2].read_text()}'
             process.send_signal(signals[name])
-            if round_index == ROUNDS - 1:  # twice, as a node under ros2 launch gets it (the group, then launch)
+            signalled[name] = time.monotonic()
+            if twice:  # as a node under ros2 launch gets it (the group, then launch)
                 time.sleep(rng.uniform(0.0, 0.3))
                 if process.poll() is None:
                     process.send_signal(signals[name])
+        exits = exit_times.after_signals(signalled)
         results = []
         for name, (process, log, log_path) in started.items():
-            code = process.wait(timeout=DEADLINE_S)
+            code = process.poll()
             log.close()
             bad = [line for line in log_path.read_text().splitlines() if BAD_OUTPUT.search(line)]
-            results.append((name, signals[name], round_index, moments[name] - ready[name], code, bad))
+            results.append((name, signals[name], round_index, moments[name] - ready[name], code, exits[name], bad))
         return results
     finally:
         for process, log, _ in started.values():
@@ -101,21 +166,84 @@ def _round(tmp_path, round_index, rng):
 
 
 def _moment(result) -> str:
-    return f"+{result[3]:.2f} s {'running' if result[2] else 'start-up'}"
+    exit_text = 'not ended' if result[5] is None else f'exit after {result[5]:.2f} s'
+    return f"+{result[3]:.2f} s {'running' if result[2] >= START_ROUNDS else 'start-up'} ({exit_text})"
 
 
 def test_every_node_exits_0_quietly_on_sigint_and_sigterm_at_random_moments(tmp_path):
-    if not all((BIN / name).exists() for name in NODES):
-        pytest.skip(f'console scripts missing from {BIN}: run `make venv`')
-    rng = random.Random()  # a new draw of moments each run; the failures name the node, signal and moment
-    results = [result for index in range(ROUNDS) for result in _round(tmp_path, index, rng)]
-    clean = [r for r in results if r[4] == 0 and not r[5]]
+    scripts = _console_scripts(tmp_path)
+    rng = random.Random(SEED)
+    results = [result for index in range(START_ROUNDS + RUNNING_ROUNDS)
+               for result in _round(scripts, tmp_path, index, rng)]
+    clean = [r for r in results if r[4] == 0 and r[5] is not None and not r[6]]
     for name in NODES:
         for number in (signal.SIGINT, signal.SIGTERM):
             mine = [r for r in results if r[0] == name and r[1] == number]
             print(f'{name:20s} {number.name:7s} clean {sum(1 for r in mine if r in clean)} of {len(mine)}; '
                   f'at {", ".join(_moment(r) for r in mine)}')
-    print(f'all nodes: {len(clean)} of {len(results)} interrupts exited 0 with a quiet console')
-    failures = [f'{name} {number.name} in round {index} at +{delay:.2f} s: exit {code}; {bad[:3]}'
-                for name, number, index, delay, code, bad in results if code != 0 or bad]
+    ended = [r[5] for r in results if r[5] is not None]
+    print(f'all nodes: {len(clean)} of {len(results)} interrupts exited 0 with a quiet console; slowest exit '
+          f'{max(ended):.2f} s after its signal (required: 2 s)')
+    failures = [f'{name} {number.name} in round {index} at +{delay:.2f} s: exit {code}, '
+                f"{'still running' if seconds is None else f'{seconds:.2f} s'} after the signal; {bad[:3]}"
+                for name, number, index, delay, code, seconds, bad in results
+                if code != 0 or seconds is None or bad]
+    assert not failures, '\n'.join(failures)
+
+
+def _signal_at_import(process, line_number: int, number: int, log, signalled: dict, name: str) -> None:
+    """Copy the process's stderr into ``log``; send ``number`` when its ``line_number``-th import has finished."""
+    seen = 0
+    for line in process.stderr:
+        if line.startswith('import time:') and 'imported package' not in line:
+            seen += 1
+            if seen == line_number:
+                process.send_signal(number)
+                signalled[name] = time.monotonic()
+                log.write(f'-- {number.name} sent after import {seen}: {line.rsplit("|", 1)[-1].strip()}\n')
+        else:
+            log.write(line)
+
+
+def test_a_signal_in_the_middle_of_the_imports_ends_every_node_with_exit_0(tmp_path):
+    scripts = _console_scripts(tmp_path)
+    rng = random.Random(SEED)
+    environment = {**os.environ, 'PYTHONPROFILEIMPORTTIME': '1'}
+    failures, done = [], []
+    for round_index in range(IMPORT_TRIES):
+        started, signalled = {}, {}
+        for index, name in enumerate(NODES):
+            number = signal.SIGINT if (index + round_index) % 2 == 0 else signal.SIGTERM
+            arguments = [str(scripts[name]), '--ros-args', '--params-file', str(CONFIG / 'case1_hogan.yaml'),
+                         '-p', f'recorder:output:={tmp_path / f"imports{round_index}"}']
+            process = subprocess.Popen(arguments, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                                       stdin=subprocess.DEVNULL, text=True, env=environment)
+            log_path = tmp_path / f'{name}.imports{round_index}.log'
+            log = open(log_path, 'w')  # noqa: SIM115 (closed once the process has ended)
+            line_number = rng.randint(1, IMPORT_LINES)
+            reader = threading.Thread(target=_signal_at_import, daemon=True,
+                                      args=(process, line_number, number, log, signalled, name))
+            reader.start()
+            started[name] = (process, number, line_number, log, log_path, reader)
+        exit_times = _ExitTimes({name: entry[0] for name, entry in started.items()})
+        try:
+            for *_, reader in started.values():
+                reader.join(timeout=DEADLINE_S)  # ends with the process's stderr
+            exits = exit_times.after_signals(signalled)
+        finally:
+            for process, *_ in started.values():
+                if process.poll() is None:
+                    process.kill()
+                    process.wait()
+        for name, (process, number, line_number, log, log_path, _) in started.items():
+            log.close()
+            bad = [line for line in log_path.read_text().splitlines() if BAD_OUTPUT.search(line)]
+            seconds = exits.get(name)
+            outcome = (f'{name} {number.name} at import {line_number}: exit {process.returncode}, '
+                       + ('the signal never went out' if name not in signalled
+                          else 'still running' if seconds is None else f'{seconds:.2f} s after the signal'))
+            done.append(outcome)
+            if process.returncode != 0 or seconds is None or bad:
+                failures.append(f'{outcome}; {bad[:3]}')
+    print('\n'.join(done))
     assert not failures, '\n'.join(failures)
