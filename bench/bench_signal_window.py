@@ -114,15 +114,20 @@ def main() -> None:
     parser.add_argument('--inherit', action='store_true', help="keep the bootstrapper's variables (no re-exec)")
     parser.add_argument('--installed', action='store_true',
                         help="the venv's installed console script instead of setup.py's entry point")
+    parser.add_argument('--script', help='this console script (e.g. a colcon install\'s lib/fc_impedance/NAME)')
     options = parser.parse_args()
     environment = child_environment(options.inherit)
     with tempfile.TemporaryDirectory() as directory:
-        script = (Path(sys.executable).parent / options.executable if options.installed
-                  else console_script(Path(directory), options.executable))
+        if options.script:
+            script = Path(options.script)
+        elif options.installed:
+            script = Path(sys.executable).parent / options.executable
+        else:
+            script = console_script(Path(directory), options.executable)
         runs = [milestones(script, Path(options.config), environment, not options.inherit)
                 for _ in range(options.runs)]
-        kind = ('inherited' if options.inherit else 'shell') + ' environment' + (
-            ', installed script' if options.installed else '')
+        kind = ('inherited' if options.inherit else 'shell') + ' environment, ' + (
+            options.script or ('installed script' if options.installed else "setup.py's entry point"))
         print(f'{options.executable} ({kind}): milestones of start-up over {len(runs)} runs '
               '(ms from the start, median / max)')
         for name in ('python', 're-exec', 'python again', 'ours'):

@@ -274,9 +274,33 @@ def test_ros2_launch_with_the_default_scenario_ends_with_the_simulator(ros2):
     assert log.count('process has finished cleanly') == 3 and not _quiet(log), log
 
 
+def test_ros2_launch_respawns_a_killed_controller_and_the_run_finishes(workspace, ros2, tmp_path):
+    """respawn:=true: kill -9 of the controller mid-run; launch starts it again at once, the lockstep simulator
+    re-sends the pending step until the new process answers (its default lockstep_timeout_s covers the restart) and
+    the launch ends with the simulator, exit 0."""
+    config = _long_scenario(workspace, tmp_path, duration_s=10.0)
+    launch = ros2.start('respawn', 'launch', 'fc_impedance', 'fc_impedance.launch.py', f'config:={config}',
+                        'respawn:=true')
+    started = re.compile(r'\[(impedance_controller-\d+)\]: process started with pid \[(\d+)\]')
+    deadline = time.monotonic() + DEADLINE_S
+    while 'first command after' not in ros2.log(launch) and time.monotonic() < deadline:
+        time.sleep(0.05)  # polling the log for the run's start; the deadline bounds it
+    log = ros2.log(launch)
+    assert 'first command after' in log, log
+    label, pid = started.search(log).groups()
+    os.kill(int(pid), signal.SIGKILL)
+    assert launch.wait(timeout=300) == 0, ros2.log(launch)
+    log = ros2.log(launch)
+    assert len(started.findall(log)) == 2 and f'[{label}]: process has died [pid {pid}, exit code -9' in log, log
+    assert 'answered after' in log and 'finished at t = 10 s after 10000 steps' in log, log
+    assert [line for line in _quiet(log) if 'process has died' not in line] == [], _quiet(log)
+
+
 @pytest.mark.parametrize('arguments, reason', [
     (['mode:=telepathy'], "Valid options are: ['', 'hogan', 'force_cancel', 'adaptive']"),
     (['config:=/nonexistent/scenario.yaml'], 'cannot read parameter file /nonexistent/scenario.yaml'),
+    (['respawn_delay:=-1'], "launch argument respawn_delay must be a number of seconds >= 0, got '-1'"),
+    (['respawn:=maybe'], "Valid options are: ['true', 'false']"),
 ])
 def test_ros2_launch_refuses_a_bad_argument_before_any_node_starts(ros2, arguments, reason):
     result = ros2.run('launch', 'fc_impedance', 'fc_impedance.launch.py', *arguments)

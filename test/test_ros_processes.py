@@ -13,6 +13,7 @@ import json
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -146,21 +147,22 @@ def test_a_bad_parameter_exits_2_with_one_line(launch):
     assert lines[-1].startswith('simulator:') and 'timing' in lines[-1]
 
 
-def test_a_controller_killed_and_restarted_mid_run_resumes_the_lockstep_run(launch, ros_nodes):
-    """kill -9 of the controller at about step 300; a new controller process joins later: the simulator re-sends
-    the pending step (WARN while it waits), the new controller answers it, and the run ends where the offline run
-    does (force-cancel is stateless, so the restart changes nothing)."""
+def _kill_and_restart_the_controller(launch, ros_nodes, gap_s, *simulator_args):
+    """kill -9 of the controller at about step 300, a new controller process ``gap_s`` (wall) after the kill; the
+    simulator must finish the run where the offline run does. Returns the simulator's log."""
     config = CONFIG / 'case1_force_cancel.yaml'
     listener = ros_nodes.add(Listener(ros_nodes.context))
     ros_args = ['--ros-args', '--params-file', str(config)]
     controller = launch('impedance_controller', *ros_args)
     trajectory = launch('trajectory', *ros_args)
     simulator = launch('simulator', *ros_args, '-p', 'simulator:wait_for_subscribers:=2',
-                       '-p', 'simulator:duration_s:=1.0', '-p', 'simulator:lockstep_timeout_s:=60.0')
+                       '-p', 'simulator:duration_s:=1.0', *simulator_args)
     assert spin_until(ros_nodes.executor, lambda: len(listener.states) >= 300, 120.0), _log(simulator)
     controller.kill()
     controller.wait(timeout=30)
-    killed_at = len(listener.states)
+    killed_at, killed = len(listener.states), time.monotonic()
+    # The gap is the scenario (a user who takes gap_s to restart it), not a wait for something.
+    spin_until(ros_nodes.executor, lambda: time.monotonic() - killed >= gap_s, gap_s + 1.0)
     replacement = launch('impedance_controller', *ros_args)
     waiting = {}
 
@@ -171,8 +173,9 @@ def test_a_controller_killed_and_restarted_mid_run_resumes_the_lockstep_run(laun
     assert spin_until(ros_nodes.executor, record_waiting, 180.0), _log(simulator)
     log = _log(simulator)
     resends = [line for line in log.splitlines() if 'answered after' in line]
-    print(f'controller killed after {killed_at} states; {resends[-1] if resends else "no re-send logged"}; '
-          f"status while waiting: {waiting.get('message', waiting.get('state'))}; exit {simulator.returncode}")
+    print(f'controller killed after {killed_at} states, restarted {gap_s:g} s later; '
+          f'{resends[-1] if resends else "no re-send logged"}; status while waiting: '
+          f"{waiting.get('message', waiting.get('state'))}; exit {simulator.returncode}")
     assert simulator.returncode == 0, log
     assert 'finished at t = 1 s after 1000 steps' in log and 're-sending it until a controller answers' in log
     assert spin_until(ros_nodes.executor, lambda: len(listener.states) == 1001, DEADLINE_S), len(listener.states)
@@ -182,6 +185,21 @@ def test_a_controller_killed_and_restarted_mid_run_resumes_the_lockstep_run(laun
     last = listener.states[999_000_000]
     np.testing.assert_allclose(last[:4], [*expected.q[-1], *expected.dq[-1]], rtol=0, atol=1e-12)
     _stop_cleanly([replacement, trajectory])
+    return log
+
+
+def test_a_controller_killed_and_restarted_mid_run_resumes_the_lockstep_run(launch, ros_nodes):
+    """kill -9 of the controller at about step 300; a new controller process joins at once: the simulator re-sends
+    the pending step (WARN while it waits), the new controller answers it, and the run ends where the offline run
+    does (force-cancel is stateless, so the restart changes nothing)."""
+    _kill_and_restart_the_controller(launch, ros_nodes, 0.0, '-p', 'simulator:lockstep_timeout_s:=60.0')
+
+
+def test_the_default_lockstep_timeout_outlasts_a_controller_restarted_5_s_after_its_kill(launch, ros_nodes):
+    """As a user restarts it by hand: the new process starts 5 s after the kill -9 and needs seconds to import,
+    build and discover; the simulator's default lockstep_timeout_s (no override here) still waits for it."""
+    log = _kill_and_restart_the_controller(launch, ros_nodes, 5.0)
+    assert 'stopped answering' not in log
 
 
 def test_a_second_command_publisher_is_reported_and_never_applied(launch, ros_nodes):

@@ -68,8 +68,11 @@ SIMULATOR_SPECS = [
                   choices=('lockstep', 'realtime'), read_only=True),
     ParameterSpec('publish_clock', True, 'publish /clock (sim time t_k = k / control_rate_hz); lockstep needs it',
                   read_only=True),
-    ParameterSpec('lockstep_timeout_s', 5.0, 'wall seconds to wait for the command of a step (lockstep, and the '
-                  'first command in both modes) before failing with an error', 0.01, 1e6),
+    # 30 s: a controller respawned by ros2 launch answered 4.2-5.8 s after its kill -9 here, one restarted by hand
+    # 5 s after the kill 7.8-9.8 s after it, with two busy loops beside (bench/bench_restart.py).
+    ParameterSpec('lockstep_timeout_s', 30.0, 'wall seconds to wait for the command of a step (lockstep, and the '
+                  'first command in both modes) before failing with an error; covers a controller restarted or '
+                  'respawned mid-run', 0.01, 1e6),
     ParameterSpec('startup_timeout_s', 60.0, 'wall seconds to wait for a controller to be matched on /joint_states '
                   'and /effort_controller/commands before failing; 0 waits forever', 0.0, 1e6),
     ParameterSpec('command_timeout_s', 0.02, 'realtime: a command older than this (wall s) is stale; the simulator '
