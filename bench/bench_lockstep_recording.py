@@ -76,7 +76,7 @@ def run_once(config: Path, duration: float, directory: Path) -> dict:
     closed = CLOSED.search(recorder_log)
     steps = int(duration * 1000)
     if not (bag / 'metadata.yaml').exists():
-        raise SystemExit(f'no bag was written; the logs:\n' + '\n'.join(
+        raise SystemExit('no bag was written; the logs:\n' + '\n'.join(
             f'== {path.name}\n{path.read_text()[-1500:]}' for path in sorted(directory.glob('*.log'))))
     data = read_bag(bag)
     recorded = {topic: len(np.unique(_steps(data, topic))) for topic in STEP_TOPICS if topic in data}

@@ -35,6 +35,8 @@ REFERENCE_TOPIC = '/reference'
 CLOCK_TOPIC = '/clock'
 #: Topics of the closed loop (what a collector or recorder subscribes to).
 LOOP_TOPICS = (JOINT_STATES_TOPIC, WRENCH_TOPIC, REFERENCE_TOPIC, COMMAND_TOPIC)
+#: The pacers' acknowledgements of a lockstep run (fc_sim.core.pacing; messages.progress_message).
+PROGRESS_TOPIC = '/lockstep/progress'
 
 EXECUTORS = ('events', 'single')
 DEFAULT_EXECUTOR = 'events'

@@ -21,6 +21,9 @@ within its depth). The streams differ where a late subscriber must still see the
   stall lockstep, so the node does not rely on the TimeSource's best-effort reader for it.
 - ~/status: reliable, TRANSIENT LOCAL, depth 1 ("latched"): a late subscriber gets the latest status (e.g. the
   simulator's 'finished').
+- /lockstep/progress (a pacer's acknowledgements, fc_sim.core.pacing): reliable, TRANSIENT LOCAL, depth 1: only
+  the latest acknowledgement of each pacer matters, and a simulator that matches a pacer late still gets it (its
+  announcement, before its first step).
 
 Every stream's QoS can be changed without code, through rclpy's standard parameters
 ``qos_overrides.<topic>.<publisher|subscription>.<history|depth|reliability|durability>`` (QoSOverridingOptions;
@@ -55,6 +58,7 @@ WRENCH_QOS = _stream()
 CLOCK_PUBLISHER_QOS = _stream()
 CLOCK_TRIGGER_QOS = _stream()
 STATUS_QOS = _stream(DurabilityPolicy.TRANSIENT_LOCAL, depth=1)
+PROGRESS_QOS = _stream(DurabilityPolicy.TRANSIENT_LOCAL, depth=1)
 
 
 def overridable() -> QoSOverridingOptions:

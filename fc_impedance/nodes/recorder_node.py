@@ -5,7 +5,7 @@ Messages are taken raw (the serialized CDR bytes), stamped with the receive time
 about 3 µs a message, so there is no queue or writer thread; the whole path, middleware included, costs about 30 µs
 of CPU a message: 20 000 messages/s over five topics used half a core, without loss (bench/bench_recorder.py).
 
-Topic types come from the ROS contract (design.md § 3) for the graph's topics, so those subscriptions exist from the
+Topic types come from the ROS contract (the graph's topics, fc_impedance.nodes), so those subscriptions exist from the
 start and the first messages are not lost waiting for discovery; any other configured topic is subscribed when the
 graph shows it (polled on a wall-clock timer, also under sim time). Each topic's connection is added to the bag at
 its first message, with the QoS its publishers offer.
@@ -26,6 +26,16 @@ as before, /joint_states opened that gate while the recorder's other subscriptio
 So the topics in START_GATE_TOPICS are subscribed last: once the graph shows a publisher of the gate topic and every
 other subscription has matched every publisher the graph shows for its topic (or after GATE_TIMEOUT_S, with a
 warning). When the simulator sees the recorder, the recorder is already listening on everything else.
+
+Pacing a lockstep run (``pace_lockstep``, fc_sim.core.pacing): a reader history absorbs a stall of the recorder,
+but the writers keep only 100 samples (the loop's QoS), and a recorder in another process that does not get the CPU
+for 100 steps loses what the writers overwrote (measured: up to 406 messages per topic under a loaded ``make
+test``). So the recorder acknowledges on /lockstep/progress the stamp of the latest step every recorded stream of
+the loop has delivered (/joint_states, /wall/wrench, /clock, /reference, /effort_controller/commands; the stamps
+read from the bytes), every ``progress_every`` steps and on a 20 ms wall-clock timer, and a lockstep simulator
+publishes no step more than its ``pacing_window`` ahead of it: the run goes at the recorder's pace and nothing is
+lost however busy the machine. It announces itself at start-up (nothing taken yet) and releases the run when it
+stops (the end, a signal, a write error). In real time the simulator does not wait: losses are counted as below.
 
 Losses: the middleware's message-lost events are counted from their cumulative total; an event that adds nothing
 (Fast DDS sends many 'lost 0') is not reported.
@@ -56,18 +66,32 @@ import time
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import IntegerRange, ParameterDescriptor, ParameterType
 from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
 from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.logging import get_logger
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import TimeReference
 
 from fc_impedance.bags import BagWriteError
 from fc_impedance.bags.writer import COMPRESSIONS, STORAGES, BagWriter, message_definition, qos_from_profile
 from fc_impedance.core.errors import ConfigurationError, FcImpedanceError
-from fc_impedance.nodes import clock_now_ns, run_node
+from fc_impedance.nodes import (
+    CLOCK_TOPIC,
+    COMMAND_TOPIC,
+    JOINT_STATES_TOPIC,
+    PROGRESS_TOPIC,
+    REFERENCE_TOPIC,
+    WRENCH_TOPIC,
+    clock_now_ns,
+    run_node,
+)
 from fc_impedance.nodes.diagnostics import ERROR, OK, WARN, DiagnosticsPublisher
+from fc_impedance.nodes.messages import progress_message, read_clock_ns, read_header_stamp_ns, read_serialized_command
+from fc_impedance.nodes.qos import PROGRESS_QOS
+from fc_sim.core.pacing import NOTHING_TAKEN, PacerProgress
 
-#: Types of the graph's topics (design.md § 3), subscribed at start-up without waiting for discovery.
+#: Types of the graph's topics, subscribed at start-up without waiting for discovery.
 CONTRACT_TOPIC_TYPES = {
     '/joint_states': 'sensor_msgs/msg/JointState',
     '/wall/wrench': 'geometry_msgs/msg/WrenchStamped',
@@ -88,6 +112,32 @@ EXIT_WRITE_FAILED = 3
 #: topic has a matched publisher, then 'recording', then 'closed'; values: publishers and messages per topic.
 STATUS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def _command_stamp_ns(raw: bytes):
+    """The stamp of the state a tagged command answers (None: untagged, or not a whole message)."""
+    try:
+        tag = read_serialized_command(raw)[1]
+    except FcImpedanceError:
+        return None
+    return None if tag is None else tag[1]
+
+
+#: The loop's streams a recorder paces a lockstep run on, each with the reader of its step's stamp; the first one
+#: recorded is the lead stream (one message a step) by which the acknowledgements are counted.
+PACED_STREAMS = {
+    JOINT_STATES_TOPIC: read_header_stamp_ns,
+    WRENCH_TOPIC: read_header_stamp_ns,
+    CLOCK_TOPIC: read_clock_ns,
+    REFERENCE_TOPIC: read_header_stamp_ns,
+    COMMAND_TOPIC: _command_stamp_ns,
+}
+#: Wall-clock period of the acknowledgement timer (s): a simulator held by the recorder sends nothing new, so no
+#: message would trigger the acknowledgement that lets it go on.
+PROGRESS_PERIOD_S = 0.02
+#: Longest wait for the simulator to take the release (s), at the end: a release it never gets costs it its
+#: pacing_timeout_s.
+RELEASE_WAIT_S = 1.0
 
 
 def message_class(msgtype: str):
@@ -123,6 +173,8 @@ class Recorder(Node):
         self._closed = False
         self._gated = []           # gate topics (START_GATE_TOPICS) not yet subscribed
         self._gate_seen_at = None  # wall time the graph first showed a publisher of a gate topic
+        self._progress = None      # PacerProgress while this recorder paces a lockstep run
+        self._stamp_readers = {}   # paced topic -> reader of its step's stamp
 
         self._node_clock = self.get_clock()
         self._lock = threading.RLock()  # close() may come from another thread (a context shutdown) than callbacks
@@ -150,6 +202,7 @@ class Recorder(Node):
                 else:
                     self._pending.append(topic)
             self._known_classes = known
+            self._start_pacing(resolved)
             self._status_pub = self.create_publisher(DiagnosticStatus, '~/status', STATUS_QOS)
             self._phase = None
             self._discovery = self.create_timer(self.get_parameter('discovery_period_s').value, self._discover,
@@ -188,6 +241,13 @@ class Recorder(Node):
             'topics subscribed last, once every other subscription matched the publishers the graph shows (another '
             'process waits for their subscribers before it starts); empty: all at once (in-process bring-up)',
             type=ParameterType.PARAMETER_STRING_ARRAY))
+        self.declare_parameter('pace_lockstep', True, fixed(
+            'acknowledge the steps recorded on /lockstep/progress, so that a lockstep simulator never runs more than '
+            'its pacing_window ahead of this recorder (nothing is lost however busy the machine)',
+            type=ParameterType.PARAMETER_BOOL))
+        self.declare_parameter('progress_every', 10, fixed(
+            'steps between two acknowledgements (keep it well below the simulator\'s pacing_window)',
+            type=ParameterType.PARAMETER_INTEGER, integer_range=[IntegerRange(from_value=1, to_value=1000, step=1)]))
         self.declare_parameter('duration_s', 0.0, fixed(
             'stop after this much node-clock time from the first message (s); 0: until stopped',
             type=ParameterType.PARAMETER_DOUBLE))
@@ -197,6 +257,45 @@ class Recorder(Node):
         duration = self.get_parameter('duration_s').value
         if not duration >= 0.0:
             raise ConfigurationError(f'duration_s must be >= 0 (0: record until stopped), got {duration}')
+
+    # ---- pacing ----------------------------------------------------------------------------------------------------
+    def _start_pacing(self, topics) -> None:
+        """Acknowledge the recorded steps of the loop's streams (module docstring), if asked and any is recorded."""
+        paced = [topic for topic in PACED_STREAMS if topic in topics]
+        if not paced or not self.get_parameter('pace_lockstep').value:
+            return
+        self._progress = PacerProgress(paced, self.get_parameter('progress_every').value)
+        self._stamp_readers = {topic: PACED_STREAMS[topic] for topic in paced}
+        self._progress_pub = self.create_publisher(TimeReference, PROGRESS_TOPIC, PROGRESS_QOS)
+        self._progress_pub.publish(progress_message(self.get_fully_qualified_name(), NOTHING_TAKEN))
+        self.create_timer(PROGRESS_PERIOD_S, self._progress_due, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def _take(self, topic: str, data: bytes) -> None:
+        reader = self._stamp_readers.get(topic)
+        if reader is None:
+            return
+        stamp = reader(data)
+        if stamp is not None:
+            acknowledged = self._progress.take(topic, stamp)
+            if acknowledged is not None:
+                self._progress_pub.publish(progress_message(self.get_fully_qualified_name(), acknowledged))
+
+    def _progress_due(self) -> None:
+        with self._lock:
+            if self._progress is None or self.finished:
+                return
+            acknowledged = self._progress.due()
+            if acknowledged is not None:
+                self._progress_pub.publish(progress_message(self.get_fully_qualified_name(), acknowledged))
+
+    def _release_pacing(self) -> None:
+        """The recording ends: the simulator must not wait for this recorder any more."""
+        progress, self._progress, self._stamp_readers = self._progress, None, {}
+        if progress is None or not self.context.ok():
+            return
+        self._progress_pub.publish(progress_message(self.get_fully_qualified_name(), progress.acknowledged,
+                                                    released=True))
+        self._progress_pub.wait_for_all_acked(Duration(seconds=RELEASE_WAIT_S))
 
     # ---- subscriptions ---------------------------------------------------------------------------------------------
     def _qos_for(self, topic: str) -> QoSProfile:
@@ -252,11 +351,13 @@ class Recorder(Node):
                 self._stop_on_write_error(str(error), seal=True)
                 return
             self._last_write = time.monotonic()
+            self._take(topic, data)
 
     def _stop_on_write_error(self, reason: str, seal: bool) -> None:
         """Stop recording, seal what is on disk, say so in one line. Never raises: the node and the graph go on."""
         self.finished = True
         self._closed = True
+        self._release_pacing()
         try:
             if seal:
                 self._writer.seal_after_write_error(reason)
@@ -437,6 +538,7 @@ class Recorder(Node):
                 return
             self._closed = True
             self.finished = True
+            self._release_pacing()
             try:
                 self._close_bag()
             except BagWriteError as error:  # the disk filled up at the very end: sealed as it is on disk

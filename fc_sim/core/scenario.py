@@ -73,6 +73,12 @@ SIMULATOR_SPECS = [
     ParameterSpec('lockstep_timeout_s', 30.0, 'wall seconds to wait for the command of a step (lockstep, and the '
                   'first command in both modes) before failing with an error; covers a controller restarted or '
                   'respawned mid-run', 0.01, 1e6),
+    ParameterSpec('pacing_window', 50, 'lockstep: steps the run may be ahead of the slowest pacer (a recorder that '
+                  'acknowledges the steps it took, on /lockstep/progress); below the streams\' depth of 100, so no '
+                  'writer overwrites a sample a pacer has not taken', 1, 90, read_only=True),
+    ParameterSpec('pacing_timeout_s', 5.0, 'lockstep: wall seconds a step waits for a silent pacer before the run '
+                  'goes on without it (WARN; it is waited for again once it has caught up)', 0.01, 1e6,
+                  read_only=True),
     ParameterSpec('startup_timeout_s', 60.0, 'wall seconds to wait for a controller to be matched on /joint_states '
                   'and /effort_controller/commands before failing; 0 waits forever', 0.0, 1e6),
     ParameterSpec('command_timeout_s', 0.02, 'realtime: a command older than this (wall s) is stale; the simulator '

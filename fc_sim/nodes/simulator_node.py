@@ -53,7 +53,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.task import Future
 from rosgraph_msgs.msg import Clock as ClockMsg
-from sensor_msgs.msg import JointState
+from sensor_msgs.msg import JointState, TimeReference
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
 
@@ -64,6 +64,7 @@ from fc_impedance.nodes import (
     CLOCK_TOPIC,
     COMMAND_TOPIC,
     JOINT_STATES_TOPIC,
+    PROGRESS_TOPIC,
     WRENCH_TOPIC,
     LineThrottle,
     PublisherNames,
@@ -77,6 +78,7 @@ from fc_impedance.nodes.messages import (
     JointStateWriter,
     WrenchVectorWriter,
     WrenchWriter,
+    read_progress,
     read_serialized_command,
     step_stamp_ns,
 )
@@ -84,6 +86,7 @@ from fc_impedance.nodes.qos import (
     CLOCK_PUBLISHER_QOS,
     COMMAND_QOS,
     JOINT_STATE_QOS,
+    PROGRESS_QOS,
     STATUS_QOS,
     WRENCH_QOS,
     create_publisher,
@@ -91,6 +94,7 @@ from fc_impedance.nodes.qos import (
 )
 from fc_impedance.nodes.ros_parameters import candidate_values, declare_specs, read_specs
 from fc_sim.core.contact import Wall
+from fc_sim.core.pacing import LockstepPacing, step_of_stamp
 from fc_sim.core.plant import ArmPlant
 from fc_sim.core.scenario import SIMULATOR_SPECS, plant_from_parameters
 
@@ -165,6 +169,11 @@ class SimulatorNode(Node):
         self._status = DiagnosticStatus(name=self.get_fully_qualified_name(), hardware_id='fc_sim')
         self._tick_timer = None
         self._keep_series = False
+        # Lockstep: no step more than pacing_window ahead of a pacer (fc_sim.core.pacing); real time waits for none.
+        self._pacing = (LockstepPacing(params['pacing_window'], params['pacing_timeout_s']) if self._lockstep
+                        else None)
+        if self._pacing is not None:
+            self.create_subscription(TimeReference, PROGRESS_TOPIC, self._on_progress, PROGRESS_QOS)
         self._reset_state()
         self.create_timer(SUPERVISOR_PERIOD_S, self._supervise, clock=self._wall_clock)
         self.diagnostics = DiagnosticsPublisher(self, 'fc_sim', self.health)
@@ -226,6 +235,9 @@ class SimulatorNode(Node):
         self.k = 0
         self.phase = WAITING
         self.paused = False
+        self._held_for_pacers = False   # step k is advanced to but not published: a pacer is behind
+        if self._pacing is not None:
+            self._pacing.restart()
         self.error = ''
         self._applied = (0.0,) * self._joints
         self._held = None               # lockstep: command received while paused
@@ -313,7 +325,9 @@ class SimulatorNode(Node):
         self.phase = FINISHED
         self.finished_wall = time.monotonic()
         self._stop_ticks()
-        self.get_logger().info(f'finished at t = {self.k * self._period:.6g} s after {self.k} steps')
+        paced = (f'; {self._pacing.waits} step(s) waited for pacers ({", ".join(self._pacing.pacers) or "none left"}'
+                 f', {self._pacing.dropped_total} dropped)' if self._pacing is not None and self._pacing.waits else '')
+        self.get_logger().info(f'finished at t = {self.k * self._period:.6g} s after {self.k} steps{paced}')
         self.publish_status()
         self.done_future.set_result(FINISHED)
 
@@ -373,6 +387,13 @@ class SimulatorNode(Node):
             self.get_logger().info(f'step {self.k - 1} answered after {self.pending_resends} re-send(s): running')
         self._controller_left = False  # publisher changes count from here on
         self.pending_resends = 0
+        if self._pacing is not None and not self._pacing.may_publish(self.k, self._step_since):
+            self._held_for_pacers = True  # published by _release_held_step once they have caught up
+            return
+        self._publish_next()
+
+    def _publish_next(self) -> None:
+        """Publish the step just advanced to, then finish or start the wall-clock ticks."""
         finished = self._steps and self.k >= self._steps
         warming_up = self.k <= self._warmup_steps
         self._publish_step()
@@ -380,6 +401,25 @@ class SimulatorNode(Node):
             self._finish()
         elif warming_up and self.k == self._warmup_steps:
             self._start_ticks()
+
+    # ---- pacing ---------------------------------------------------------------------------------------------------
+    def _on_progress(self, msg) -> None:
+        name, stamp, released = read_progress(msg)
+        if released:
+            self._pacing.release(name)
+        elif self._pacing.acknowledge(name, step_of_stamp(stamp, self._rate)):
+            self.get_logger().info(f'pacer {name} has caught up: the run waits for it again')
+        self._release_held_step()
+
+    def _release_held_step(self) -> None:
+        now = time.monotonic()
+        for name in self._pacing.overdue(now):
+            self.get_logger().warning(f'pacer {name} took no step for {self._pacing.timeout_s:g} s while step '
+                                      f'{self.k} waited for it: going on without it (it may lose messages)')
+        if self._held_for_pacers and self._pacing.may_publish(self.k, now):
+            self._held_for_pacers = False
+            self._step_since = now  # the wait for the controller starts now
+            self._publish_next()
 
     # ---- commands -------------------------------------------------------------------------------------------------
     def _reject_command(self, reason: str) -> None:
@@ -601,6 +641,8 @@ class SimulatorNode(Node):
                 self._publish_step()
                 self._last_sent = now
                 self.resends += 1
+        elif phase == RUNNING and self._held_for_pacers:
+            self._release_held_step()  # after pacing_timeout_s without a word from a pacer, without it
         elif phase == RUNNING and (self._lockstep or self.k < self._warmup_steps) and not self.paused:
             limit = self._params['lockstep_timeout_s']
             waited = now - self._step_since
@@ -701,6 +743,9 @@ class SimulatorNode(Node):
             'stale_commands': self.stale_commands,
             'last_foreign_command': self.last_foreign,
         }
+        if self._pacing is not None:
+            values.update(pacers=len(self._pacing.pacers), pacing_waits=self._pacing.waits,
+                          pacers_dropped=self._pacing.dropped_total)
         if self.timing == 'realtime':
             values.update(ticks=self.ticks, missed_cycles=self.missed_cycles, command_timeouts=self.command_timeouts,
                           in_command_timeout=self._in_timeout)
@@ -720,6 +765,9 @@ class SimulatorNode(Node):
         elif self._in_timeout:
             level, message = WARN, (f'no command since step {self._timeout_since_k}: fallback '
                                     f'{self._fallback_text()} active')
+        elif self._held_for_pacers and self._pacing.waited(time.monotonic()) > 1.0:
+            level, message = WARN, (f'step {self.k} waits for pacer(s) {", ".join(self._pacing.holding(self.k))} '
+                                    f'({self._pacing.waited(time.monotonic()):.1f} s)')
         elif self.pending_resends and self.phase == RUNNING:
             level, message = WARN, (f'waiting for the command of step {self.k} (t = {self.k * self._period:.6g} s): '
                                     f're-sent {self.pending_resends} time(s)')

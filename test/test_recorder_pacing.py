@@ -1,0 +1,154 @@
+"""A recorder in its own process paces a lockstep run (fc_sim.core.pacing): nothing is lost however long it does not
+run, a killed one holds the run only for the simulator's pacing_timeout_s, and one that stops releases the run.
+
+The graph is the real one, as in test_recorder_faults (recorder, impedance_controller, trajectory and simulator
+executables, case1_force_cancel, lockstep, the simulator waiting for two /joint_states subscribers). A machine too
+busy to run the recorder is made on purpose: the recorder gets SIGSTOP, so it takes nothing, acknowledges nothing
+and its DDS threads stop, until SIGCONT. Without pacing the writers (100 samples each) overwrite what it has not taken;
+with it the simulator waits. Every wait is on a condition (the simulator's status, its log) with a deadline.
+Only the step streams are paced: the controller's ~/status goes out on the wall clock (5 Hz, latched, depth 1), and
+a recorder that does not run for longer than its period loses statuses (reported as lost).
+"""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import CONFIG, DEADLINE_S, spin_until
+from diagnostic_msgs.msg import DiagnosticStatus
+from rclpy.node import Node
+
+from fc_impedance.bags.reader import read_bag
+from fc_impedance.nodes.qos import STATUS_QOS
+
+pytestmark = pytest.mark.ros
+
+BIN = Path(sys.executable).parent
+ROS_ARGS = ['--ros-args', '--params-file', str(CONFIG / 'case1_force_cancel.yaml')]
+MS = 1_000_000
+STEP_TOPICS = ('/joint_states', '/wall/wrench', '/clock')
+
+
+class StatusListener(Node):
+    def __init__(self, context):
+        super().__init__('test_pacing_listener', context=context)
+        self.status = {}
+        self.message = ''
+        self.create_subscription(DiagnosticStatus, '/simulator/status', self._on_status, STATUS_QOS)
+
+    def _on_status(self, msg):
+        self.status = {value.key: value.value for value in msg.values}
+        self.message = msg.message
+
+
+@pytest.fixture
+def graph(tmp_path):
+    """start(name, *args) of console scripts in their own process groups; all stopped (SIGCONT, SIGINT) at the end."""
+    processes = {}
+
+    def start(name, *args):
+        log = open(tmp_path / f'{name}.log', 'w')  # noqa: SIM115 (closed at teardown)
+        process = subprocess.Popen([str(BIN / name), *args], stdout=log, stderr=subprocess.STDOUT, text=True,
+                                   start_new_session=True)
+        process.log = log
+        processes[name] = process
+        return process
+
+    yield start
+    for process in processes.values():
+        if process.poll() is None:
+            os.killpg(process.pid, signal.SIGCONT)
+            os.killpg(process.pid, signal.SIGINT)
+    for process in processes.values():
+        try:
+            process.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            os.killpg(process.pid, signal.SIGKILL)
+            process.wait()
+        process.log.close()
+
+
+def _log(tmp_path, name) -> str:
+    return (tmp_path / f'{name}.log').read_text()
+
+
+def _start_graph(graph, tmp_path, duration_s, *simulator_args):
+    recorder = graph('recorder', *ROS_ARGS, '-p', f'output:={tmp_path / "bag"}')
+    graph('impedance_controller', *ROS_ARGS)
+    graph('trajectory', *ROS_ARGS)
+    simulator = graph('simulator', *ROS_ARGS, '-p', f'simulator:duration_s:={duration_s}',
+                      '-p', 'simulator:wait_for_subscribers:=2', *simulator_args)
+    return recorder, simulator
+
+
+def _steps(data, topic):
+    series = data[topic]
+    if topic == '/clock':
+        return series.field(lambda m: (m.clock.sec * 1_000_000_000 + m.clock.nanosec) // MS, dtype=np.int64)
+    return series.header_stamps_ns() // MS
+
+
+def test_a_recorder_that_does_not_run_for_a_while_loses_nothing_of_a_lockstep_run(graph, ros_nodes, tmp_path):
+    listener = ros_nodes.add(StatusListener(ros_nodes.context))
+    duration_s, steps = 2.0, 2000
+    recorder, simulator = _start_graph(graph, tmp_path, duration_s, '-p', 'simulator:pacing_timeout_s:=600.0')
+    assert ros_nodes.spin_until(lambda: int(listener.status.get('step', '0') or 0) >= 100), _log(tmp_path,
+                                                                                                 'simulator')
+    os.killpg(recorder.pid, signal.SIGSTOP)
+    stopped_at = int(listener.status['step'])  # as of the simulator's last status (2 Hz): a little behind
+    # The simulator holds the step once the stopped recorder is a window behind: its status says so (WARN).
+    assert ros_nodes.spin_until(lambda: 'waits for pacer(s) /recorder' in listener.message), listener.message
+    held_at = int(listener.status['step'])
+    os.killpg(recorder.pid, signal.SIGCONT)
+    assert spin_until(ros_nodes.executor, lambda: simulator.poll() is not None, 240.0), _log(tmp_path, 'simulator')
+    assert simulator.returncode == 0, _log(tmp_path, 'simulator')
+    os.killpg(recorder.pid, signal.SIGINT)
+    assert recorder.wait(timeout=DEADLINE_S) == 0, _log(tmp_path, 'recorder')
+    data = read_bag(tmp_path / 'bag')
+    recorded = {topic: np.unique(_steps(data, topic)) for topic in STEP_TOPICS}
+    print(f'\nrecorder stopped at step {stopped_at}, the run held at step {held_at} until it went on; recorded '
+          f'{ {topic: len(steps_) for topic, steps_ in recorded.items()} } distinct steps of {steps + 1}, '
+          f"{len(data['/effort_controller/commands'])} commands; {_log(tmp_path, 'simulator').splitlines()[-1]}")
+    for topic in STEP_TOPICS:
+        np.testing.assert_array_equal(recorded[topic], np.arange(steps + 1), err_msg=topic)
+    assert set(range(steps + 1)) <= set(np.unique(_steps(data, '/reference')).tolist())
+    assert len(data['/effort_controller/commands']) >= steps
+    # The controller's ~/status is published on the wall clock (5 Hz, latched: depth 1), not per step: a recorder that
+    # does not run for longer than its period loses some, and says so; no step stream may lose anything.
+    losses = [line for line in _log(tmp_path, 'recorder').splitlines() if 'the middleware lost' in line]
+    assert all(line.split(': ')[1].startswith('/impedance_controller/status') for line in losses), losses
+    assert 'waited for pacers' in _log(tmp_path, 'simulator')
+
+
+def test_a_killed_recorder_holds_the_run_for_the_pacing_timeout_only(graph, ros_nodes, tmp_path):
+    listener = ros_nodes.add(StatusListener(ros_nodes.context))
+    recorder, simulator = _start_graph(graph, tmp_path, 2.0, '-p', 'simulator:pacing_timeout_s:=1.0')
+    assert ros_nodes.spin_until(lambda: int(listener.status.get('step', '0') or 0) >= 100), _log(tmp_path,
+                                                                                                 'simulator')
+    os.killpg(recorder.pid, signal.SIGKILL)
+    assert spin_until(ros_nodes.executor, lambda: simulator.poll() is not None, 240.0), _log(tmp_path, 'simulator')
+    log = _log(tmp_path, 'simulator')
+    warnings = [line for line in log.splitlines() if 'going on without it' in line]
+    print(f'\n{warnings}; {log.splitlines()[-1]}')
+    assert simulator.returncode == 0 and 'finished at t = 2 s after 2000 steps' in log, log
+    assert len(warnings) == 1 and 'pacer /recorder took no step for 1 s' in warnings[0], log
+
+
+def test_a_recorder_that_stops_releases_the_run_at_once(graph, ros_nodes, tmp_path):
+    listener = ros_nodes.add(StatusListener(ros_nodes.context))
+    recorder, simulator = _start_graph(graph, tmp_path, 2.0, '-p', 'simulator:pacing_timeout_s:=600.0')
+    assert ros_nodes.spin_until(lambda: int(listener.status.get('step', '0') or 0) >= 100), _log(tmp_path,
+                                                                                                 'simulator')
+    os.killpg(recorder.pid, signal.SIGINT)
+    assert recorder.wait(timeout=DEADLINE_S) == 0, _log(tmp_path, 'recorder')
+    stopped = time.monotonic()
+    assert spin_until(ros_nodes.executor, lambda: simulator.poll() is not None, 240.0), _log(tmp_path, 'simulator')
+    log = _log(tmp_path, 'simulator')
+    print(f'\nthe run ended {time.monotonic() - stopped:.2f} s after the recorder; {log.splitlines()[-1]}')
+    assert simulator.returncode == 0 and 'finished at t = 2 s after 2000 steps' in log, log
+    assert 'going on without it' not in log  # released, not timed out (the timeout is 600 s)
