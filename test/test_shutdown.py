@@ -247,3 +247,52 @@ def test_a_signal_in_the_middle_of_the_imports_ends_every_node_with_exit_0(tmp_p
                 failures.append(f'{outcome}; {bad[:3]}')
     print('\n'.join(done))
     assert not failures, '\n'.join(failures)
+
+
+class _StandInPublisher:
+    """``wait_for_all_acked`` of a publisher whose samples are acknowledged after ``acked_after`` calls (None:
+    never)."""
+
+    def __init__(self, acked_after):
+        self.acked_after, self.calls = acked_after, 0
+
+    def wait_for_all_acked(self, timeout):
+        self.calls += 1
+        return self.acked_after is not None and self.calls > self.acked_after
+
+
+def test_wait_for_acks_waits_for_each_publisher_and_ends_on_a_stop_request():
+    from fc_impedance.nodes import wait_for_acks
+    from fc_impedance.stop import StopRequest
+
+    stop = StopRequest()
+    slow, quick = _StandInPublisher(3), _StandInPublisher(0)
+    assert wait_for_acks([slow, quick], 60.0, stop) and (slow.calls, quick.calls) == (4, 1)
+    never, after = _StandInPublisher(None), _StandInPublisher(0)
+    assert not wait_for_acks([never, after], 0.0, stop) and after.calls == 1  # the next one still gets its wait
+    stop.signal_number = signal.SIGINT
+    never = _StandInPublisher(None)
+    assert not wait_for_acks([never, _StandInPublisher(0)], 60.0, stop) and never.calls == 1
+
+
+@pytest.mark.parametrize('number', [signal.SIGINT, signal.SIGTERM])
+def test_a_signal_before_ros_is_up_exits_0_at_once_and_after_defer_is_only_noted(number):
+    code = f"""
+import os, sys
+from fc_impedance.stop import STOP, Stopped, StopRequest
+STOP.install().defer()
+os.kill(os.getpid(), {int(number)})
+print('noted', STOP.signal_number)
+try:
+    STOP.check()
+except Stopped:
+    print('stopped')
+StopRequest().install()  # one that run_node has not deferred: before rclpy.init
+print('before', flush=True)
+os.kill(os.getpid(), {int(number)})
+print('never printed')
+"""
+    result = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=DEADLINE_S,
+                            cwd=ROOT)
+    assert result.returncode == 0, result
+    assert result.stdout.split() == ['noted', str(int(number)), 'stopped', 'before'] and result.stderr == ''

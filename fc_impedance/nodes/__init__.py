@@ -244,15 +244,16 @@ def _spin_node(node_class, prog, options, parameter_files, stop, keep_going, at_
 
 
 def wait_for_acks(publishers, timeout_sec: float, stop=STOP, poll_sec: float = 0.05) -> bool:
-    """True once every publisher's samples are acknowledged by its matched subscribers, False after ``timeout_sec``
-    (wall) or at a stop request: ``wait_for_all_acked`` blocks in Fast DDS, where no signal handler runs, so it is
-    called in short slices and a signal ends the wait within ``poll_sec``."""
-    deadline = time.monotonic() + timeout_sec
-    pending = list(publishers)
-    while pending:
-        left = deadline - time.monotonic()
-        if stop.requested or left <= 0.0:
-            return False
-        pending = [publisher for publisher in pending
-                   if not publisher.wait_for_all_acked(Duration(seconds=min(poll_sec, left) / len(pending)))]
-    return True
+    """True if every publisher's samples were acknowledged by its matched subscribers; each publisher in turn gets up
+    to ``timeout_sec`` (wall), as ``wait_for_all_acked`` would. That call blocks in Fast DDS, where no signal handler
+    runs, so it is made in slices of ``poll_sec``, and a stop request ends the wait (False) within one slice."""
+    acknowledged = True
+    for publisher in publishers:
+        deadline = time.monotonic() + timeout_sec
+        while not publisher.wait_for_all_acked(Duration(seconds=max(0.0, min(poll_sec, deadline - time.monotonic())))):
+            if stop.requested:
+                return False
+            if time.monotonic() >= deadline:
+                acknowledged = False
+                break
+    return acknowledged
