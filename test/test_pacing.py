@@ -39,6 +39,14 @@ def test_an_announcement_lets_the_first_window_out_and_holds_the_next_step():
     assert not pacing.may_publish(50, 0.0)
 
 
+def test_a_pacer_announced_mid_run_is_waited_for_from_the_step_reached():
+    pacing = LockstepPacing(window=50, timeout_s=1.0)
+    assert pacing.may_publish(700, 0.0)
+    pacing.acknowledge('/late_recorder', NOTHING_TAKEN)   # it gets nothing older than step 700
+    assert pacing.pacers == {'/late_recorder': 699}
+    assert pacing.may_publish(749, 0.0) and not pacing.may_publish(750, 0.0)
+
+
 def test_the_slowest_pacer_holds_and_a_released_one_no_longer_does():
     pacing = LockstepPacing(window=10, timeout_s=1.0)
     pacing.acknowledge('/fast', 100)

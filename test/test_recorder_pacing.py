@@ -152,3 +152,26 @@ def test_a_recorder_that_stops_releases_the_run_at_once(graph, ros_nodes, tmp_pa
     print(f'\nthe run ended {time.monotonic() - stopped:.2f} s after the recorder; {log.splitlines()[-1]}')
     assert simulator.returncode == 0 and 'finished at t = 2 s after 2000 steps' in log, log
     assert 'going on without it' not in log  # released, not timed out (the timeout is 600 s)
+
+
+def test_a_recorder_started_mid_run_is_waited_for_from_then_on_and_misses_nothing_after_its_first_step(
+        graph, ros_nodes, tmp_path):
+    listener = ros_nodes.add(StatusListener(ros_nodes.context))
+    graph('impedance_controller', *ROS_ARGS)
+    graph('trajectory', *ROS_ARGS)
+    simulator = graph('simulator', *ROS_ARGS, '-p', 'simulator:duration_s:=4.0', '-p',
+                      'simulator:pacing_timeout_s:=600.0')
+    assert ros_nodes.spin_until(lambda: int(listener.status.get('step', '0') or 0) >= 100), _log(tmp_path,
+                                                                                                 'simulator')
+    recorder = graph('recorder', *ROS_ARGS, '-p', f'output:={tmp_path / "bag"}')
+    assert spin_until(ros_nodes.executor, lambda: simulator.poll() is not None, 240.0), _log(tmp_path, 'simulator')
+    assert simulator.returncode == 0 and 'finished at t = 4 s after 4000 steps' in _log(tmp_path, 'simulator')
+    os.killpg(recorder.pid, signal.SIGINT)
+    assert recorder.wait(timeout=DEADLINE_S) == 0, _log(tmp_path, 'recorder')
+    data = read_bag(tmp_path / 'bag')
+    for topic in STEP_TOPICS:
+        recorded = np.unique(_steps(data, topic))
+        assert 0 < len(recorded) and recorded[-1] == 4000, (topic, recorded[-5:])
+        np.testing.assert_array_equal(recorded, np.arange(recorded[0], 4001), err_msg=topic)  # no gap after its first
+    print(f"\nthe recorder joined at step {int(np.unique(_steps(data, '/joint_states'))[0])}; "
+          f"{_log(tmp_path, 'simulator').splitlines()[-1]}")

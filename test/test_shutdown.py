@@ -296,3 +296,23 @@ print('never printed')
                             cwd=ROOT)
     assert result.returncode == 0, result
     assert result.stdout.split() == ['noted', str(int(number)), 'stopped', 'before'] and result.stderr == ''
+
+
+def test_every_node_executable_takes_the_signals_over_before_it_imports_rclpy_or_numpy():
+    from fc_impedance.executables import NODE_MODULES
+
+    setup = (ROOT / 'setup.py').read_text()
+    assert set(NODE_MODULES) == set(NODES)
+    for name in NODES:
+        assert f"'{name} = fc_impedance.executables:{name}'" in setup, name
+    code = (
+        'import signal, sys\n'
+        'import fc_impedance.executables as executables\n'
+        'from fc_impedance.stop import STOP\n'
+        'STOP.install()\n'
+        "heavy = sorted(name for name in ('rclpy', 'numpy', 'scipy', 'yaml') if name in sys.modules)\n"
+        'ours = all(getattr(signal.getsignal(n), "__self__", None) is STOP for n in (signal.SIGINT, signal.SIGTERM))\n'
+        'print(heavy, ours, all(callable(getattr(executables, name)) for name in sys.argv[1:]))\n')
+    result = subprocess.run([sys.executable, '-c', code, *NODES], capture_output=True, text=True, timeout=DEADLINE_S,
+                            cwd=ROOT)
+    assert result.returncode == 0 and result.stdout.split() == ['[]', 'True', 'True'], result

@@ -148,9 +148,11 @@ def test_the_rviz_layout_shows_the_model_tf_and_markers_in_world():
 def test_setup_installs_the_layout_and_the_executables():
     setup = (ROOT / 'setup.py').read_text()
     assert "('share/' + package_name + '/rviz', sorted(glob('rviz/*.rviz')))" in setup
-    for line in ("'description = fc_impedance.nodes.description_node:main'",
-                 "'visualizer = fc_impedance.nodes.visualizer_node:main'"):
-        assert re.search(re.escape(line), setup), line
+    from fc_impedance.executables import NODE_MODULES
+
+    for name in ('description', 'visualizer'):  # through the entry module that takes the signals over first
+        assert re.search(re.escape(f"'{name} = fc_impedance.executables:{name}'"), setup), name
+        assert NODE_MODULES[name] == f'fc_impedance.nodes.{name}_node'
 
 
 # ---- the nodes ----------------------------------------------------------------------------------------------------

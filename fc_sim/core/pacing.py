@@ -12,8 +12,9 @@ Pacers are told apart by the name they put in their acknowledgements (the node's
 stops (a write error, the end of its recording) releases the run; one that goes silent while a step waits for it (a
 killed process) is dropped after ``timeout_s`` (wall) and counted, and is taken back once it has caught up.
 A pacer acknowledges stamps (it need not know the control rate); the simulator turns them into steps (step k has
-the stamp k / rate). A stamp of -1 means 'nothing taken yet', which a pacer sends when it starts, so that the run
-does not leave it behind before its first message.
+the stamp k / rate). A stamp of -1 means 'nothing taken yet', which a pacer sends when it starts: the run waits for
+it from the step it has reached (from step 0 at the start), so that it neither leaves the pacer behind before its
+first message nor waits for steps published before the pacer existed.
 """
 
 import math
@@ -55,7 +56,11 @@ class LockstepPacing:
 
     def acknowledge(self, pacer: str, step: int) -> bool:
         """``pacer`` has taken every paced stream up to ``step`` (its latest word: after an episode restart the step
-        goes back). True when a dropped pacer is taken back: it has caught up with the window of the step asked."""
+        goes back). NOTHING_TAKEN is a pacer's announcement: it takes the run from the step asked about on (a
+        recorder started mid-run gets nothing older; holding the run for what it never receives would stall it).
+        True when a dropped pacer is taken back: it has caught up with the window of the step asked."""
+        if step == NOTHING_TAKEN:
+            step = max(NOTHING_TAKEN, self._asked - 1)
         self._acknowledged[pacer] = step
         if pacer in self._dropped and step >= self._asked - self.window:
             self._dropped.discard(pacer)
