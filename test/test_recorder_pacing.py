@@ -24,6 +24,16 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.node import Node
 
 from fc_impedance.bags.reader import read_bag
+from fc_impedance.nodes.messages import (
+    NS_PER_S,
+    CommandWriter,
+    progress_message,
+    read_command_tag,
+    read_header_stamp_ns,
+    read_progress,
+    read_serialized_command_tag,
+    stamp_ns,
+)
 from fc_impedance.nodes.qos import STATUS_QOS
 
 pytestmark = pytest.mark.ros
@@ -91,6 +101,33 @@ def _steps(data, topic):
     if topic == '/clock':
         return series.field(lambda m: (m.clock.sec * 1_000_000_000 + m.clock.nanosec) // MS, dtype=np.int64)
     return series.header_stamps_ns() // MS
+
+
+def test_the_recorder_reads_each_paced_streams_stamp_from_the_bytes_as_rclpy_reads_the_message():
+    from geometry_msgs.msg import WrenchStamped
+    from rclpy.serialization import deserialize_message, serialize_message
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+    from trajectory_msgs.msg import MultiDOFJointTrajectory
+
+    for message_class in (JointState, WrenchStamped, MultiDOFJointTrajectory):
+        message = message_class()
+        message.header.stamp.sec, message.header.stamp.nanosec = 12, 345_678_901
+        message.header.frame_id = 'world'
+        assert read_header_stamp_ns(serialize_message(message)) == stamp_ns(message.header.stamp)
+    assert read_header_stamp_ns(b'\x00\x01\x00\x00') is None
+    lookalike = Float64MultiArray(data=[1.0])
+    lookalike.layout.dim = [MultiArrayDimension(label='effort@stamp_ns:12x', size=1, stride=1)]
+    commands = [CommandWriter(7).fill(5 * NS_PER_S + 3, tuple(float(i) for i in range(7))),
+                CommandWriter(2, 'hold@stamp_ns:').fill(42, (1.0, -2.0)), serialize_message(Float64MultiArray()),
+                serialize_message(Float64MultiArray(data=[1.5])), serialize_message(lookalike)]
+    for raw in commands:
+        assert read_serialized_command_tag(raw) == read_command_tag(deserialize_message(raw, Float64MultiArray))
+    assert read_serialized_command_tag(commands[0]) == ('answer', 5 * NS_PER_S + 3)
+    for cut in (3, 11, 20):
+        assert read_serialized_command_tag(commands[0][:cut]) is None  # cut short: no tag, not a misreading
+    for stamp, released in ((-1, False), (0, False), (2_500_000_000, True)):
+        assert read_progress(progress_message('/recorder', stamp, released)) == ('/recorder', stamp, released)
 
 
 def test_a_recorder_that_does_not_run_for_a_while_loses_nothing_of_a_lockstep_run(graph, ros_nodes, tmp_path):

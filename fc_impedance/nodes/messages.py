@@ -557,6 +557,22 @@ def read_serialized_command(raw: bytes):
     return data, (None if label is None else _command_tag(label))
 
 
+_TWO_WORDS_LE, _TWO_WORDS_BE = struct.Struct('<II'), struct.Struct('>II')
+
+
+def read_serialized_command_tag(raw: bytes):
+    """The tag of a serialized Float64MultiArray (``read_serialized_command``'s second value) without reading the
+    efforts: its first dimension's label, which comes first in the message. None if untagged or cut short."""
+    if len(raw) < 12:
+        return None
+    dims, length = (_TWO_WORDS_LE if raw[1] & 1 else _TWO_WORDS_BE).unpack_from(raw, 4)
+    if not dims:
+        return None
+    if 12 + length > len(raw) or length < 1:
+        return None
+    return _command_tag(raw[12:11 + length].decode('utf-8', errors='replace'))
+
+
 def read_command(msg):
     """(tau1, tau2); ShapeError unless the command has exactly 2 entries."""
     data = msg.data

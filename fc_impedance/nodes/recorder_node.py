@@ -87,7 +87,12 @@ from fc_impedance.nodes import (
     run_node,
 )
 from fc_impedance.nodes.diagnostics import ERROR, OK, WARN, DiagnosticsPublisher
-from fc_impedance.nodes.messages import progress_message, read_clock_ns, read_header_stamp_ns, read_serialized_command
+from fc_impedance.nodes.messages import (
+    progress_message,
+    read_clock_ns,
+    read_header_stamp_ns,
+    read_serialized_command_tag,
+)
 from fc_impedance.nodes.qos import PROGRESS_QOS
 from fc_sim.core.pacing import NOTHING_TAKEN, PacerProgress
 
@@ -116,10 +121,7 @@ STATUS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=Re
 
 def _command_stamp_ns(raw: bytes):
     """The stamp of the state a tagged command answers (None: untagged, or not a whole message)."""
-    try:
-        tag = read_serialized_command(raw)[1]
-    except FcImpedanceError:
-        return None
+    tag = read_serialized_command_tag(raw)
     return None if tag is None else tag[1]
 
 

@@ -23,6 +23,7 @@ from fc_impedance.core.errors import ConfigurationError
 
 #: The stamp (and the step) a pacer acknowledges before it has taken any (its announcement).
 NOTHING_TAKEN = -1
+_NOT_PACED = object()
 
 
 class LockstepPacing:
@@ -81,14 +82,15 @@ class LockstepPacing:
 
     def may_publish(self, step: int, now: float) -> bool:
         """True if step ``step`` may go out now. A False starts (or continues) the wait on the pacers holding it,
-        whose time ``overdue`` judges."""
+        whose time ``overdue`` judges. Called for every step: the common answer (nobody behind) is the cheap one."""
         if step != self._asked:
             self._asked = step
             self._waiting_since = {}
-        holding = self.holding(step)
-        if not holding:
+        floor = step - self.window
+        if all(taken >= floor or name in self._dropped for name, taken in self._acknowledged.items()):
             self._waiting_since = {}
             return True
+        holding = self.holding(step)
         if not self._waiting_since:
             self.waits += 1
         for name in holding:
@@ -157,17 +159,24 @@ class PacerProgress:
         return min(taken) if taken else NOTHING_TAKEN
 
     def take(self, stream, stamp_ns: int):
-        """Note that ``stream`` delivered ``stamp_ns``; returns the stamp to acknowledge now, or None."""
-        if stream not in self._latest:
+        """Note that ``stream`` delivered ``stamp_ns``; returns the stamp to acknowledge now, or None. Called for every
+        message the pacer takes, so the lowest stamp is only worked out when an acknowledgement may be due."""
+        latest = self._latest
+        previous = latest.get(stream, _NOT_PACED)
+        if previous is _NOT_PACED:
             return None
-        self._latest[stream] = stamp_ns
+        latest[stream] = stamp_ns
         if stream == self._lead:
             self._lead_since += 1
-        complete = self.complete()
-        if complete < self.acknowledged or (self.acknowledged == NOTHING_TAKEN and complete > NOTHING_TAKEN):
-            return self._acknowledge(complete)
-        if complete > self.acknowledged and self._lead_since >= self.every:
-            return self._acknowledge(complete)
+        acknowledged = self.acknowledged
+        if previous is not None and stamp_ns < previous:  # a stream went back: a new episode, maybe
+            complete = self.complete()
+            if complete < acknowledged:
+                return self._acknowledge(complete)
+        if acknowledged == NOTHING_TAKEN or self._lead_since >= self.every:
+            complete = self.complete()
+            if complete > acknowledged:
+                return self._acknowledge(complete)
         return None
 
     def due(self):
