@@ -27,6 +27,7 @@ from fc_impedance.bags.reader import read_bag
 from fc_impedance.nodes.messages import (
     NS_PER_S,
     CommandWriter,
+    ProgressWriter,
     progress_message,
     read_command_tag,
     read_header_stamp_ns,
@@ -126,8 +127,13 @@ def test_the_recorder_reads_each_paced_streams_stamp_from_the_bytes_as_rclpy_rea
     assert read_serialized_command_tag(commands[0]) == ('answer', 5 * NS_PER_S + 3)
     for cut in (3, 11, 20):
         assert read_serialized_command_tag(commands[0][:cut]) is None  # cut short: no tag, not a misreading
-    for stamp, released in ((-1, False), (0, False), (2_500_000_000, True)):
+    from sensor_msgs.msg import TimeReference
+
+    writer = ProgressWriter('/recorder')
+    for stamp, released in ((-1, False), (0, False), (2_500_000_000, True), (1_234_567_890_123, False)):
         assert read_progress(progress_message('/recorder', stamp, released)) == ('/recorder', stamp, released)
+        assert read_progress(deserialize_message(writer.fill(stamp, released), TimeReference)) == (
+            '/recorder', stamp, released)
 
 
 def test_a_recorder_that_does_not_run_for_a_while_loses_nothing_of_a_lockstep_run(graph, ros_nodes, tmp_path):

@@ -183,6 +183,20 @@ def progress_message(source: str, stamp_ns: int, released: bool = False) -> Time
     return message
 
 
+class ProgressWriter:
+    """``progress_message`` serialized from a template (3 against 40 us here: one a few steps, on the recorder's
+    path)."""
+
+    def __init__(self, source: str):
+        self._templates = {}
+        for released in (False, True):
+            msg = progress_message(source, 0, released)
+            self._templates[released] = SerializedTemplate(msg, [('iI', _stamp_setter(msg.time_ref))])
+
+    def fill(self, stamp_ns: int, released: bool = False) -> bytes:
+        return self._templates[released].fill(divmod(stamp_ns, NS_PER_S))
+
+
 def read_progress(message):
     """(source, stamp ns, released) of a pacer's acknowledgement."""
     return message.source, stamp_ns(message.time_ref), message.header.frame_id == PROGRESS_RELEASED

@@ -88,7 +88,7 @@ from fc_impedance.nodes import (
 )
 from fc_impedance.nodes.diagnostics import ERROR, OK, WARN, DiagnosticsPublisher
 from fc_impedance.nodes.messages import (
-    progress_message,
+    ProgressWriter,
     read_clock_ns,
     read_header_stamp_ns,
     read_serialized_command_tag,
@@ -269,7 +269,8 @@ class Recorder(Node):
         self._progress = PacerProgress(paced, self.get_parameter('progress_every').value)
         self._stamp_readers = {topic: PACED_STREAMS[topic] for topic in paced}
         self._progress_pub = self.create_publisher(TimeReference, PROGRESS_TOPIC, PROGRESS_QOS)
-        self._progress_pub.publish(progress_message(self.get_fully_qualified_name(), NOTHING_TAKEN))
+        self._progress_writer = ProgressWriter(self.get_fully_qualified_name())
+        self._progress_pub.publish(self._progress_writer.fill(NOTHING_TAKEN))
         self.create_timer(PROGRESS_PERIOD_S, self._progress_due, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def _take(self, topic: str, data: bytes) -> None:
@@ -280,7 +281,7 @@ class Recorder(Node):
         if stamp is not None:
             acknowledged = self._progress.take(topic, stamp)
             if acknowledged is not None:
-                self._progress_pub.publish(progress_message(self.get_fully_qualified_name(), acknowledged))
+                self._progress_pub.publish(self._progress_writer.fill(acknowledged))
 
     def _progress_due(self) -> None:
         with self._lock:
@@ -288,15 +289,14 @@ class Recorder(Node):
                 return
             acknowledged = self._progress.due()
             if acknowledged is not None:
-                self._progress_pub.publish(progress_message(self.get_fully_qualified_name(), acknowledged))
+                self._progress_pub.publish(self._progress_writer.fill(acknowledged))
 
     def _release_pacing(self) -> None:
         """The recording ends: the simulator must not wait for this recorder any more."""
         progress, self._progress, self._stamp_readers = self._progress, None, {}
         if progress is None or not self.context.ok():
             return
-        self._progress_pub.publish(progress_message(self.get_fully_qualified_name(), progress.acknowledged,
-                                                    released=True))
+        self._progress_pub.publish(self._progress_writer.fill(progress.acknowledged, released=True))
         self._progress_pub.wait_for_all_acked(Duration(seconds=RELEASE_WAIT_S))
 
     # ---- subscriptions ---------------------------------------------------------------------------------------------
