@@ -10,9 +10,13 @@ nothing cannot be lost that way, so the handler here only acts in two defined wa
 - before ROS is up (``defer`` not called yet) nothing exists that needs tearing down: the process exits 0 at once,
   after flushing its output;
 - from ``defer`` on (just before ``rclpy.init``), the signal is noted; the loops and the waits of the nodes look at
-  ``requested`` (or call ``check``), end, and the node is torn down in order (executor, node, context).
+  ``requested`` (or call ``check``), end, and the node is torn down in order (executor, node, context). Inside
+  ``interruptible`` (a node's construction: up to a second of Python here, the controller's stability checks) the
+  signal also raises Stopped at the main thread's next Python call, so that the construction ends at once; where
+  Python drops that exception (inside a ``__del__``), the request stays noted and ends the process right after.
 """
 
+import contextlib
 import os
 import signal
 import sys
@@ -52,6 +56,7 @@ class StopRequest:
         self.signal_number = None
         self._at_once = True
         self._installed = False
+        self._interrupting = False
 
     @property
     def requested(self) -> bool:
@@ -61,6 +66,12 @@ class StopRequest:
         self.signal_number = signal_number
         if self._at_once:
             _exit_now()
+        if self._interrupting:
+            sys.setprofile(self._raise_stopped)  # a handler's own exception could land where Python drops it
+
+    def _raise_stopped(self, _frame, _event, _arg) -> None:
+        sys.setprofile(None)
+        raise Stopped
 
     def install(self) -> 'StopRequest':
         """Take over SIGINT and SIGTERM for the rest of the process (main thread only: elsewhere Python cannot, and
@@ -73,6 +84,18 @@ class StopRequest:
         """From now on a signal is only noted: ROS is coming up, and what it builds is torn down in order."""
         self._at_once = False
         return self
+
+    @contextlib.contextmanager
+    def interruptible(self):
+        """A block that a signal ends with Stopped (see the module docstring); Stopped at once if one came before."""
+        self._interrupting = True
+        try:
+            self.check()
+            yield
+        finally:
+            self._interrupting = False
+            if sys.getprofile() == self._raise_stopped:
+                sys.setprofile(None)
 
     def check(self) -> None:
         """Raise Stopped if a stop was requested (for the waits of start-up that have no loop of their own)."""

@@ -316,3 +316,26 @@ def test_every_node_executable_takes_the_signals_over_before_it_imports_rclpy_or
     result = subprocess.run([sys.executable, '-c', code, *NODES], capture_output=True, text=True, timeout=DEADLINE_S,
                             cwd=ROOT)
     assert result.returncode == 0 and result.stdout.split() == ['[]', 'True', 'True'], result
+
+
+def test_a_signal_inside_an_interruptible_block_ends_it_with_stopped_and_leaves_no_profile_hook():
+    code = (
+        'import os, signal, sys\n'
+        'from fc_impedance.stop import StopRequest, Stopped\n'
+        'stop = StopRequest().install().defer()\n'
+        'reached = 0\n'
+        'try:\n'
+        '    with stop.interruptible():\n'
+        '        os.kill(os.getpid(), signal.SIGTERM)\n'
+        '        for reached in range(10**9):\n'
+        '            pass\n'
+        'except Stopped:\n'
+        "    print('stopped', reached < 10**9 - 1, sys.getprofile() is None)\n"
+        'try:\n'
+        '    with stop.interruptible():\n'
+        "        print('not entered')\n"
+        'except Stopped:\n'
+        "    print('pending')\n")
+    result = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=DEADLINE_S,
+                            cwd=ROOT)
+    assert result.returncode == 0 and result.stdout.split() == ['stopped', 'True', 'True', 'pending'], result

@@ -183,8 +183,9 @@ def run_node(node_class, prog: str, description: str, args=None, *, keep_going=_
     value): one line on stderr naming ``prog``, exit 2. ``freeze_gc``: what start-up made is never scanned again,
     which shortens the collections inside a real-time loop.
 
-    SIGINT and SIGTERM (fc_impedance.stop): until ``rclpy.init`` the process exits 0 at once; from there the loop,
-    the waits of start-up (``STOP.check``) and ``wait_for_acks`` end, and the node is torn down in order. rclpy's
+    SIGINT and SIGTERM (fc_impedance.stop): until ``rclpy.init`` the process exits 0 at once; from there the node's
+    construction (``interruptible``), the loop, the waits of start-up (``STOP.check``) and ``wait_for_acks`` end,
+    and the node is torn down in order. rclpy's
     own handlers stay out (SignalHandlerOptions.NO): they shut the context down at once, under a running executor,
     and a timer callback then publishes on an invalid context ('[FATAL] Exception in timers callback'), spin_once of
     the EventsExecutor raises 'RuntimeError: Unable to convert call argument', a final wait_for_all_acked raises."""
@@ -218,7 +219,8 @@ def run_node(node_class, prog: str, description: str, args=None, *, keep_going=_
 def _spin_node(node_class, prog, options, parameter_files, stop, keep_going, at_end, exit_code, freeze_gc) -> int:
     node = executor = None
     try:
-        node = node_class()
+        with stop.interruptible():  # construction can take a second: a signal ends it at once (Stopped)
+            node = node_class()
         unknown = unknown_own_parameters(node, parameter_files)
         if unknown:
             node.get_logger().warning(f"unknown parameter(s) in this node's section of the parameter file, "
