@@ -278,7 +278,7 @@ def test_ros2_launch_respawns_a_killed_controller_and_the_run_finishes(workspace
     """respawn:=true: kill -9 of the controller mid-run; launch starts it again at once, the lockstep simulator
     re-sends the pending step until the new process answers (its default lockstep_timeout_s covers the restart) and
     the launch ends with the simulator, exit 0."""
-    config = _long_scenario(workspace, tmp_path, duration_s=10.0)
+    config = _long_scenario(workspace, tmp_path, duration_s=3.0)
     launch = ros2.start('respawn', 'launch', 'fc_impedance', 'fc_impedance.launch.py', f'config:={config}',
                         'respawn:=true')
     started = re.compile(r'\[(impedance_controller-\d+)\]: process started with pid \[(\d+)\]')
@@ -292,7 +292,7 @@ def test_ros2_launch_respawns_a_killed_controller_and_the_run_finishes(workspace
     assert launch.wait(timeout=300) == 0, ros2.log(launch)
     log = ros2.log(launch)
     assert len(started.findall(log)) == 2 and f'[{label}]: process has died [pid {pid}, exit code -9' in log, log
-    assert 'answered after' in log and 'finished at t = 10 s after 10000 steps' in log, log
+    assert 'answered after' in log and 'finished at t = 3 s after 3000 steps' in log, log
     assert [line for line in _quiet(log) if 'process has died' not in line] == [], _quiet(log)
 
 

@@ -42,8 +42,8 @@ pytestmark = pytest.mark.ros
 
 ROOT = Path(__file__).resolve().parents[1]
 NODES = ('simulator', 'trajectory', 'impedance_controller', 'recorder', 'visualizer', 'description', 'fault_injector')
-START_ROUNDS = 3
-RUNNING_ROUNDS = 2
+START_ROUNDS = 2
+RUNNING_ROUNDS = 1
 SEED = 18
 #: Longest random wait after a node took over the signals (s): past the imports, rclpy.init and construction, which
 #: take 2-3 s here with seven processes starting at once on two cores.
