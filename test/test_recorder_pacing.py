@@ -24,16 +24,13 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.node import Node
 
 from fc_impedance.bags.reader import read_bag
-from fc_impedance.nodes.messages import (
-    NS_PER_S,
-    CommandWriter,
+from fc_impedance.nodes.messages import NS_PER_S, CommandWriter, read_command_tag, stamp_ns
+from fc_impedance.nodes.progress import (
     ProgressWriter,
     progress_message,
-    read_command_tag,
     read_header_stamp_ns,
     read_progress,
     read_serialized_command_tag,
-    stamp_ns,
 )
 from fc_impedance.nodes.qos import STATUS_QOS
 

@@ -16,10 +16,6 @@ seconds.
 - Reference: trajectory_msgs/MultiDOFJointTrajectory with one point: transforms[0].translation = x_d,
   velocities[0].linear = x_d', accelerations[0].linear = x_d'' (z = 0), header.stamp = t_k.
 - Wrench: geometry_msgs/WrenchStamped in frame 'world', the force the arm exerts on the wall.
-- Progress (a pacer's acknowledgement of a lockstep run, fc_sim.core.pacing): sensor_msgs/TimeReference, ``source``
-  the pacer's node name, ``time_ref`` the stamp of the latest step every stream it paces has delivered (-1 ns:
-  nothing yet), ``header.frame_id`` 'taken', or 'released' when the pacer stops pacing; ``progress_message``,
-  ``read_progress``.
 - Command: std_msgs/Float64MultiArray, one effort per joint in the order of ``joint_names`` (the shape of
   ros2_control's JointGroupEffortController, which reads ``data`` only). The controller's commands carry a layout
   of one dimension (``size`` = ``stride`` = the number of joints) labelled ``effort@stamp_ns:<19 digits>``: the
@@ -34,7 +30,7 @@ import struct
 from geometry_msgs.msg import Transform, Twist, WrenchStamped
 from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock
-from sensor_msgs.msg import JointState, TimeReference
+from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import MultiDOFJointTrajectory, MultiDOFJointTrajectoryPoint
 
@@ -164,42 +160,6 @@ class ClockWriter:
 
     def fill(self, ns: int) -> bytes:
         return self._template.fill(divmod(ns, NS_PER_S))
-
-
-def read_header_stamp_ns(raw: bytes):
-    """The header stamp (ns) of a serialized message that begins with a std_msgs/Header (JointState, WrenchStamped,
-    MultiDOFJointTrajectory), or None if the bytes are too short to hold one."""
-    return _serialized_stamp_ns(raw) if len(raw) >= 12 else None
-
-
-PROGRESS_TAKEN, PROGRESS_RELEASED = 'taken', 'released'
-
-
-def progress_message(source: str, stamp_ns: int, released: bool = False) -> TimeReference:
-    """A pacer's acknowledgement: ``source`` has taken every paced stream up to ``stamp_ns`` (or stops pacing)."""
-    message = TimeReference(source=source)
-    message.header.frame_id = PROGRESS_RELEASED if released else PROGRESS_TAKEN
-    message.time_ref.sec, message.time_ref.nanosec = divmod(stamp_ns, NS_PER_S)
-    return message
-
-
-class ProgressWriter:
-    """``progress_message`` serialized from a template (3 against 40 us here: one a few steps, on the recorder's
-    path)."""
-
-    def __init__(self, source: str):
-        self._templates = {}
-        for released in (False, True):
-            msg = progress_message(source, 0, released)
-            self._templates[released] = SerializedTemplate(msg, [('iI', _stamp_setter(msg.time_ref))])
-
-    def fill(self, stamp_ns: int, released: bool = False) -> bytes:
-        return self._templates[released].fill(divmod(stamp_ns, NS_PER_S))
-
-
-def read_progress(message):
-    """(source, stamp ns, released) of a pacer's acknowledgement."""
-    return message.source, stamp_ns(message.time_ref), message.header.frame_id == PROGRESS_RELEASED
 
 
 def read_clock_ns(raw: bytes):
@@ -569,22 +529,6 @@ def read_serialized_command(raw: bytes):
     except struct.error as error:
         raise ShapeError(f'not a whole Float64MultiArray ({len(raw)} bytes): {error}') from None
     return data, (None if label is None else _command_tag(label))
-
-
-_TWO_WORDS_LE, _TWO_WORDS_BE = struct.Struct('<II'), struct.Struct('>II')
-
-
-def read_serialized_command_tag(raw: bytes):
-    """The tag of a serialized Float64MultiArray (``read_serialized_command``'s second value) without reading the
-    efforts: its first dimension's label, which comes first in the message. None if untagged or cut short."""
-    if len(raw) < 12:
-        return None
-    dims, length = (_TWO_WORDS_LE if raw[1] & 1 else _TWO_WORDS_BE).unpack_from(raw, 4)
-    if not dims:
-        return None
-    if 12 + length > len(raw) or length < 1:
-        return None
-    return _command_tag(raw[12:11 + length].decode('utf-8', errors='replace'))
 
 
 def read_command(msg):

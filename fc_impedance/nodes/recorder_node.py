@@ -87,12 +87,8 @@ from fc_impedance.nodes import (
     run_node,
 )
 from fc_impedance.nodes.diagnostics import ERROR, OK, WARN, DiagnosticsPublisher
-from fc_impedance.nodes.messages import (
-    ProgressWriter,
-    read_clock_ns,
-    read_header_stamp_ns,
-    read_serialized_command_tag,
-)
+from fc_impedance.nodes.messages import read_clock_ns
+from fc_impedance.nodes.progress import ProgressWriter, read_header_stamp_ns, read_serialized_command_tag
 from fc_impedance.nodes.qos import PROGRESS_QOS
 from fc_sim.core.pacing import NOTHING_TAKEN, PacerProgress
 

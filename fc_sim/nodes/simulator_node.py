@@ -78,10 +78,10 @@ from fc_impedance.nodes.messages import (
     JointStateWriter,
     WrenchVectorWriter,
     WrenchWriter,
-    read_progress,
     read_serialized_command,
     step_stamp_ns,
 )
+from fc_impedance.nodes.progress import read_progress
 from fc_impedance.nodes.qos import (
     CLOCK_PUBLISHER_QOS,
     COMMAND_QOS,
