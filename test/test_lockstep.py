@@ -36,6 +36,12 @@ def answer(k):
     return ('answer', step_stamp_ns(k, 1000.0))
 
 
+def step_out(p, tau, now=0.0):
+    """Apply ``tau`` and publish the next step (no pacer holds it): (finished, start_ticks)."""
+    assert p.stepped(tau, now) is True
+    return p.going_out(now)
+
+
 def started(p, now=0.0):
     """A protocol through its handshake: step 0 out and answered (step 1 pending)."""
     assert p.supervise(now, 1, 1, acked) == 'publish'
@@ -117,8 +123,8 @@ def test_an_untagging_controller_gets_a_step_again_only_after_its_publisher_left
 
 def test_the_run_finishes_at_its_duration():
     p = started(protocol(duration_s=0.003))
-    assert p.stepped((0.0, 0.0), 0.0) == (False, False)
-    assert p.stepped((0.0, 0.0), 0.0) == (True, False) and p.phase == FINISHED and p.done
+    assert step_out(p, (0.0, 0.0)) == (False, False)
+    assert step_out(p, (0.0, 0.0)) == (True, False) and p.phase == FINISHED and p.done
     assert p.judge_command((0.0, 0.0), answer(3), 0.0, acked, 1) == 'ignore'
 
 
@@ -150,9 +156,9 @@ def test_real_time_warm_up_steps_on_commands_first():
     assert p.warmup_steps == 2
     p.supervise(0.0, 1, 1, acked)
     assert p.judge_command((1.0, 2.0), answer(0), 0.0, acked, 1) == 'apply' and not p.ticks_from_now
-    assert p.stepped((1.0, 2.0), 0.0) == (False, False)
+    assert step_out(p, (1.0, 2.0)) == (False, False)
     assert p.judge_command((1.0, 2.0), answer(1), 0.0, acked, 1) == 'apply'
-    assert p.stepped((1.0, 2.0), 0.0) == (False, True)  # the wall-clock timer takes over now
+    assert step_out(p, (1.0, 2.0)) == (False, True)  # the wall-clock timer takes over now
     assert p.judge_command((1.0, 2.0), answer(2), 0.0, acked, 1) == 'store'
 
 
@@ -186,3 +192,61 @@ def test_the_fallback_holds_the_plant_against_its_own_gravity(kind):
     expected = {'hold': (4.0 - 1.0, 1.0 + 2.0), 'position': (4.0 - 1.0 - 5.0, 1.0 + 2.0 - 5.0), 'zero': (0.0, 0.0)}
     assert tau == pytest.approx(expected[kind])
     assert kind.split()[0] in p.fallback_text()
+
+
+def test_a_pacer_behind_holds_the_step_until_it_catches_up_or_its_silence_drops_it():
+    """Lockstep with a pacer (a recorder): step k goes out once the pacer took step k - window; while held the step
+    is not timed for the controller; a pacer silent for pacing_timeout_s is dropped (and reported), one that
+    releases is never waited for again."""
+    p = started(protocol(pacing_window=2, pacing_timeout_s=1.0))
+    assert p.on_progress('/recorder', -1, released=False) is False  # announced: waited for from step 1 on
+    assert step_out(p, (0.0, 0.0)) == (False, False)  # step 2: the pacer has step 0 (2 - window) at hand
+    assert p.stepped((0.0, 0.0), 0.0) is False and p.held_for_pacers  # step 3 needs step 1 taken
+    assert p.supervise(50.0, 1, 1, acked) == 'pacers'  # no controller timeout while held (50 s > 30 s)
+    assert p.health(0.5)[0] == 'ok' and p.health(1.5)[0] == 'warn' and '/recorder' in p.health(1.5)[1]
+    p.on_progress('/recorder', step_stamp_ns(1, 1000.0), released=False)
+    assert p.release_held(0.6) == ([], True) and not p.held_for_pacers and p.step_since == 0.6
+    assert p.going_out(0.6) == (False, False)
+    assert p.stepped((0.0, 0.0), 1.0) is False  # step 4 needs step 2: the pacer goes silent
+    assert p.release_held(1.5) == ([], False)
+    assert p.release_held(2.1) == (['/recorder'], True)  # silent for more than 1 s: dropped, the step goes out
+    assert p.status_values(2.1)['pacers_dropped'] == 1 and p.pacing_text().startswith('; 2 step(s) waited')
+    p.going_out(2.1)
+    assert p.on_progress('/recorder', step_stamp_ns(4, 1000.0), released=False) is True  # caught up: back
+    p.on_progress('/recorder', 0, released=True)  # stops pacing: never waited for again
+    for _ in range(5, 10):
+        assert p.stepped((0.0, 0.0), 3.0) is True
+        p.going_out(3.0)
+
+
+def test_real_time_waits_for_no_pacer():
+    assert protocol(timing='realtime').pacing is None
+
+
+def test_the_protocol_reports_what_the_run_does_and_throttles_a_flood():
+    """What the node logs comes from the protocol's ``log``: a re-send, the answer after it, the end, a command
+    timeout, and foreign commands (a flood of them reported once a second)."""
+    lines = []
+    p = StepProtocol(resolve_parameters(SIMULATOR_SPECS, {'duration_s': 0.003}, 'simulator'), 0.0,
+                     log=lambda level, text: lines.append((level, text)), describe_publishers=lambda: '2 publishers')
+    started(p)
+    assert lines[-1] == ('info', 'first command after 0 re-send(s) of step 0: running')
+    assert p.supervise(PENDING_RESEND_S, 1, 1, acked) == 'publish'
+    assert lines[-1][0] == 'warn' and 're-sending it' in lines[-1][1] and 'step 1' in lines[-1][1]
+    step_out(p, (0.0, 0.0), PENDING_RESEND_S + 0.01)
+    assert lines[-1] == ('info', 'step 1 answered after 1 re-send(s): running')
+    for now in (1.0, 1.1, 1.2, 2.5):
+        assert p.judge_command((0.0, 0.0), answer(9), now, acked, 2) == 'foreign'
+    foreign = [text for level, text in lines if 'foreign' in text]
+    assert len(foreign) == 2 and '2 publishers' in foreign[0]  # at 1.0 and 2.5 s, not at 1.1 and 1.2
+    step_out(p, (0.0, 0.0))
+    assert lines[-1][0] == 'info' and lines[-1][1].startswith('finished at t = 0.003 s after 3 steps')
+    lines.clear()
+    p = StepProtocol(resolve_parameters(SIMULATOR_SPECS, {'timing': 'realtime', 'realtime_warmup_s': 0.0},
+                                        'simulator'), 0.0, log=lambda level, text: lines.append((level, text)))
+    p.supervise(0.0, 1, 1, acked)
+    p.judge_command((1.0, 2.0), answer(0), 0.0, acked, 1)
+    p.start_ticks(0.0)
+    assert p.tick(1.0) == 'timeout' and lines[-1][0] == 'error' and 'fallback' in lines[-1][1]
+    p.store((1.0, 2.0), 1.0, 0)
+    assert lines[-1] == ('info', 'commands are back')

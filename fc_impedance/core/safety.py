@@ -49,7 +49,7 @@ class EffortLimiter:
         if len(values) != len(limits):
             raise NonFiniteError(f'the law produced {len(values)} torques for {len(limits)} joints')
         saturated = False
-        for value, limit in zip(values, limits):
+        for value, limit in zip(values, limits, strict=True):
             if not -limit <= value <= limit:  # out of range, or NaN: clip them all (rare)
                 out, saturated = self._clipped(values)
                 break
@@ -58,7 +58,8 @@ class EffortLimiter:
         previous = self.previous
         if self.max_rate > 0.0 and previous is not None:
             step = self.max_rate * dt
-            rated = tuple(min(max(value, before - step), before + step) for value, before in zip(out, previous))
+            rated = tuple(min(max(value, before - step), before + step)
+                          for value, before in zip(out, previous, strict=True))
             saturated = saturated or rated != out
             out = rated
         self.saturated = saturated

@@ -21,6 +21,10 @@ a fault injector's hold for the pending step; an answer applied already is stale
 once paired, or one tagged for a step not yet published, is another publisher's: foreign, never applied. A controller
 that tags nothing is applied as it comes (nothing tells two such publishers apart).
 
+Pacing (lockstep): a step is published only once every pacer (a recorder that must lose nothing) has taken the
+step ``pacing_window`` before it (``fc_sim.core.pacing``); the step then waits, "held for pacers", and its wait for
+the controller starts when it goes out. A pacer silent for ``pacing_timeout_s`` while it holds a step is dropped.
+
 Real time: a wall-clock timer steps the plant with the last command held; a command older than ``command_timeout_s``
 is stale, and the plant then gets ``command_fallback`` (reported once per timeout episode).
 """
@@ -31,6 +35,8 @@ from collections import deque
 import numpy as np
 
 from fc_impedance.core.stamps import step_stamp_ns
+from fc_impedance.core.supervision import Throttle
+from fc_sim.core.pacing import LockstepPacing, step_of_stamp
 
 #: Re-send period of step 0 during the start-up handshake (wall s).
 RESEND_PERIOD_S = 0.1
@@ -51,9 +57,14 @@ WAITING, HANDSHAKE, RUNNING, FINISHED, FAILED = 'waiting', 'handshake', 'running
 
 
 class StepProtocol:
-    """See the module docstring. ``params``: the simulator's resolved parameters (SIMULATOR_SPECS)."""
+    """See the module docstring. ``params``: the simulator's resolved parameters (SIMULATOR_SPECS); ``log(level,
+    text)`` (level 'info', 'warn' or 'error') takes what the run reports, throttled where a flood could repeat it;
+    ``describe_publishers()`` names the command topic's publishers for those reports."""
 
-    def __init__(self, params: dict, now: float):
+    def __init__(self, params: dict, now: float, log=None, describe_publishers=None):
+        self._log = log or (lambda level, text: None)
+        self._describe_publishers = describe_publishers or (lambda: '')
+        self._throttles = {'reject': Throttle(), 'foreign': Throttle()}
         self.params = params
         self.timing = params['timing']
         self.lockstep = self.timing == 'lockstep'
@@ -61,6 +72,9 @@ class StepProtocol:
         self.period = 1.0 / self.rate
         self.joints = len(params['joint_names'])
         self.warmup_steps = 0 if self.lockstep else int(round(params['realtime_warmup_s'] * self.rate))
+        #: Lockstep: no step more than pacing_window ahead of a pacer; real time waits for none.
+        self.pacing = (LockstepPacing(params['pacing_window'], params['pacing_timeout_s']) if self.lockstep
+                       else None)
         self.reset(now, quiet=False)
 
     @property
@@ -80,6 +94,9 @@ class StepProtocol:
         self.not_before = now + RESET_QUIET_S if quiet else 0.0
         self.first_sent = self.last_sent = self.last_publish = self.step_since = 0.0
         self.pending_resends = 0       # re-sends of the current step (a controller restarted mid-run)
+        self.held_for_pacers = False   # step k is advanced to but not published: a pacer is behind
+        if self.pacing is not None:
+            self.pacing.restart()
         self.waiting_episodes = 0
         self.resends = 0
         self._command_publishers = 0   # matched on the command topic at the last check
@@ -105,6 +122,7 @@ class StepProtocol:
         self.foreign_commands = 0
         self.stale_commands = 0
         self.last_foreign = None       # (tag, pending stamp) of the last foreign command
+        self.foreign_reported = False  # the last one was reported (the reports of a flood are throttled)
         self.last_reject_wall = self.last_foreign_wall = -math.inf
         self.started_wall = self.finished_wall = None
         self.started = self.ticks_from_now = False
@@ -137,19 +155,61 @@ class StepProtocol:
         self.last_publish_ns = now_ns
         self.answered = False
 
-    def stepped(self, tau, now: float) -> tuple:
-        """Step k was applied with ``tau``: on to the next. Returns (finished, start_ticks): the run reached its end;
-        the real-time warm-up just ended (the wall-clock timer takes over)."""
+    def stepped(self, tau, now: float) -> bool:
+        """Step k was applied with ``tau``: on to the next. True when that step may go out now; False when it is
+        held for the pacers (``on_progress`` and ``supervise`` release it)."""
         self.applied = tau
         self.k += 1
         self.step_since = now  # a new step: its wait (lockstep timeout, re-sends) starts now
         self._controller_left = False
+        if self.pending_resends:
+            self._log('info', f'step {self.k - 1} answered after {self.pending_resends} re-send(s): running')
         self.pending_resends = 0
+        if self.pacing is not None and not self.pacing.may_publish(self.k, now):
+            self.held_for_pacers = True
+            return False
+        return True
+
+    def going_out(self, now: float) -> tuple:
+        """Step k goes out now. Returns (finished, start_ticks): the run reached its end (its final state is this
+        step's); the real-time warm-up just ended (the wall-clock timer takes over)."""
         finished = bool(self.steps and self.k >= self.steps)
         if finished:
             self.phase = FINISHED
             self.finished_wall = now
+            self._log('info', f'finished at t = {self.k * self.period:.6g} s after {self.k} steps{self.pacing_text()}')
         return finished, (not finished and self.warmup_steps > 0 and self.k == self.warmup_steps)
+
+    # ---- pacing ---------------------------------------------------------------------------------------------------
+    def on_progress(self, pacer: str, stamp_ns: int, released: bool) -> bool:
+        """A pacer's acknowledgement (or its release). True when a dropped pacer has caught up (to report)."""
+        if released:
+            self.pacing.release(pacer)
+            return False
+        caught_up = self.pacing.acknowledge(pacer, step_of_stamp(stamp_ns, self.rate))
+        if caught_up:
+            self._log('info', f'pacer {pacer} has caught up: the run waits for it again')
+        return caught_up
+
+    def release_held(self, now: float) -> tuple:
+        """(pacers dropped now for their silence, True if the held step may go out now)."""
+        dropped = self.pacing.overdue(now)
+        for name in dropped:
+            self._log('warn', f'pacer {name} took no step for {self.pacing.timeout_s:g} s while step {self.k} waited '
+                              'for it: going on without it (it may lose messages)')
+        if self.held_for_pacers and self.pacing.may_publish(self.k, now):
+            self.held_for_pacers = False
+            self.step_since = now  # the wait for the controller starts now
+            return dropped, True
+        return dropped, False
+
+    def pacing_text(self) -> str:
+        """'' or what the run waited for pacers, for the final log line."""
+        pacing = self.pacing
+        if pacing is None or not pacing.waits:
+            return ''
+        return (f'; {pacing.waits} step(s) waited for pacers ({", ".join(pacing.pacers) or "none left"}, '
+                f'{pacing.dropped_total} dropped)')
 
     def start_running(self, now: float, command_publishers: int) -> bool:
         """The first command arrived: RUNNING. True when the wall-clock timer starts now (real time, no warm-up)."""
@@ -167,7 +227,8 @@ class StepProtocol:
     # ---- the supervisor (a wall-clock timer) ----------------------------------------------------------------------
     def supervise(self, now: float, subscribers: int, command_publishers: int, step_zero_acked) -> str:
         """What the start-up, the handshake and a waiting lockstep step need now: 'publish' (step k, first time or
-        again), 'start' (apply the gated first command), 'fail' (``error`` says why) or ''."""
+        again), 'start' (apply the gated first command), 'pacers' (step k is held for the pacers: ``release_held``),
+        'fail' (``error`` says why) or ''."""
         params = self.params
         if self.phase == WAITING:
             if now < self.not_before:
@@ -197,6 +258,8 @@ class StepProtocol:
                 self.resends += 1
                 return 'publish'
             return ''
+        if self.phase == RUNNING and self.held_for_pacers:
+            return 'pacers'  # not timed while a pacer holds the step: release_held judges the pacers
         if self.phase == RUNNING and self.steps_on_commands and not self.paused:
             waited = now - self.step_since
             if waited > limit:
@@ -208,6 +271,8 @@ class StepProtocol:
                     and now - self.last_publish >= PENDING_RESEND_S):
                 if not self.pending_resends:
                     self.waiting_episodes += 1
+                    self._log('warn', f'no command for step {self.k} (t = {self.k * self.period:.6g} s) for '
+                                      f'{waited:.2f} s: re-sending it until a controller answers (at most {limit:g} s)')
                 self.pending_resends += 1
                 self.resends += 1
                 return 'publish'
@@ -253,6 +318,14 @@ class StepProtocol:
                 self.foreign_commands += 1
                 self.last_foreign = (tag, expected)
                 self.last_foreign_wall = now
+                self.foreign_reported = self._throttles['foreign'].ready(now)
+                if self.foreign_reported:
+                    text = self.foreign_text(self._describe_publishers())
+                    if self.lockstep:
+                        self._log('warn', f'ignored {self.foreign_commands} foreign command(s): {text}')
+                    else:
+                        self._log('error', f'fault: a second publisher commands the arm ({self.foreign_commands} '
+                                           f'foreign command(s) ignored): {text}')
                 return 'foreign'
             kind, stamp = tag
             if self.steps_on_commands and ((stamp <= self.last_answer_ns) if kind == 'answer' else
@@ -265,6 +338,12 @@ class StepProtocol:
         if self.phase == HANDSHAKE:
             self.started = True
             self.ticks_from_now = self.start_running(now, command_publishers)
+            if self.gate_warned:
+                self._log('warn', 'step 0 not acknowledged by every subscriber of /joint_states within the start '
+                                  'gate: starting; a late subscriber may miss the first steps')
+            warmup = (f' (the first {self.warmup_steps} steps on their commands, then on the wall clock)'
+                      if self.warmup_steps else '')
+            self._log('info', f'first command after {self.resends} re-send(s) of step 0: running{warmup}')
         elif self.phase != RUNNING:
             self.ignored_commands += 1
             return 'ignore'
@@ -281,6 +360,9 @@ class StepProtocol:
         self.rejected_commands += 1
         self.last_rejection = reason
         self.last_reject_wall = now
+        if self._throttles['reject'].ready(now):
+            then = f'still waiting for the command of step {self.k}' if self.steps_on_commands else 'holding the last'
+            self._log('warn', f'rejected command ({self.rejected_commands} in all): {reason}; {then}')
         return 'reject'
 
     def store(self, data: tuple, now: float, now_ns: int) -> bool:
@@ -292,6 +374,8 @@ class StepProtocol:
         self.command_time = now
         self.fresh = True
         ended, self.in_timeout = self.in_timeout, False
+        if ended:
+            self._log('info', 'commands are back')
         return ended
 
     def tick(self, now: float) -> str:
@@ -310,6 +394,9 @@ class StepProtocol:
         self.in_timeout = True
         self.command_timeouts += 1
         self.timeout_since_k = self.k
+        self._log('error', f"no command on /effort_controller/commands since step {self.k} (t = "
+                           f"{self.k * self.period:.6g} s; timeout {self.params['command_timeout_s']:g} s): fallback "
+                           f'{self.fallback_text()} active until commands return')
         return 'timeout'
 
     def pause(self, pause: bool, now: float):
@@ -364,6 +451,9 @@ class StepProtocol:
             'paired': self.paired, 'foreign_commands': self.foreign_commands, 'stale_commands': self.stale_commands,
             'last_foreign_command': self.foreign_text(publishers),
         }
+        if self.pacing is not None:
+            values.update(pacers=len(self.pacing.pacers), pacing_waits=self.pacing.waits,
+                          pacers_dropped=self.pacing.dropped_total)
         if self.timing == 'realtime':
             values.update(ticks=self.ticks, missed_cycles=self.missed_cycles, command_timeouts=self.command_timeouts,
                           in_command_timeout=self.in_timeout)
@@ -383,6 +473,9 @@ class StepProtocol:
         elif self.in_timeout:
             level, message = WARN, (f'no command since step {self.timeout_since_k}: fallback {self.fallback_text()} '
                                     'active')
+        elif self.held_for_pacers and self.pacing.waited(now) > 1.0:
+            level, message = WARN, (f'step {self.k} waits for pacer(s) {", ".join(self.pacing.holding(self.k))} '
+                                    f'({self.pacing.waited(now):.1f} s)')
         elif self.pending_resends and self.phase == RUNNING:
             level, message = WARN, (f'waiting for the command of step {self.k} (t = {self.k * self.period:.6g} s): '
                                     f're-sent {self.pending_resends} time(s)')

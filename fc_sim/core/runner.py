@@ -57,7 +57,7 @@ def run_scenario(scenario, progress=None, substeps: int | None = None, plant=Non
     widths = (1, joints, joints, joints, 3, 6)
     t_all, q_all, dq_all, tau_all, xd_all, f_all = (
         np.array(column, dtype=float).reshape(steps, width) for column, width in
-        zip(zip(*rows) if rows else [()] * len(widths), widths, strict=True))
+        zip(zip(*rows, strict=True) if rows else [()] * len(widths), widths, strict=True))
     t_all, xd_all, f_all = t_all[:, 0], xd_all[:, :linear], f_all[:, :linear]
     truth = scenario.plant_model()  # the tool as the plant moves it (the wall force is the plant's too)
     x_all = truth.tool_positions(q_all)[:, :linear]

@@ -25,20 +25,30 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.task import Future
 from rosgraph_msgs.msg import Clock as ClockMsg
-from sensor_msgs.msg import JointState
+from sensor_msgs.msg import JointState, TimeReference
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
 
 from fc_impedance.core.errors import ConfigurationError, FcImpedanceError
 from fc_impedance.core.realtime import apply_realtime_scheduling
 from fc_impedance.core.stamps import step_stamp_ns
-from fc_impedance.core.supervision import Throttle
-from fc_impedance.nodes import CLOCK_TOPIC, COMMAND_TOPIC, JOINT_STATES_TOPIC, WRENCH_TOPIC, PublisherNames, run_node
+from fc_impedance.nodes import (
+    CLOCK_TOPIC,
+    COMMAND_TOPIC,
+    JOINT_STATES_TOPIC,
+    PROGRESS_TOPIC,
+    WRENCH_TOPIC,
+    PublisherNames,
+    run_node,
+    wait_for_acks,
+)
 from fc_impedance.nodes.diagnostics import ERROR, OK, WARN, DiagnosticsPublisher, key_values
+from fc_impedance.nodes.progress import read_progress
 from fc_impedance.nodes.qos import (
     CLOCK_PUBLISHER_QOS,
     COMMAND_QOS,
     JOINT_STATE_QOS,
+    PROGRESS_QOS,
     STATUS_QOS,
     WRENCH_QOS,
     create_publisher,
@@ -58,30 +68,21 @@ STATUS_PERIOD_S = 0.5
 LEVELS = {PROTOCOL_ERROR: ERROR, PROTOCOL_WARN: WARN}
 
 
-def _from_protocol(name: str, doc: str):
-    return property(lambda self: getattr(self.protocol, name), doc=doc)
+#: The step protocol's state the node shows as its own (the bring-up, the tests and the executable read them):
+#: k (the step about to be applied, its state out), phase, paused, error, the command counts, resends, the real-time
+#: counts, started_wall / finished_wall (monotonic), steps (0: unlimited), finished, failed, done.
+PROTOCOL_FIELDS = frozenset({
+    'k', 'phase', 'paused', 'error', 'commands', 'ignored_commands', 'rejected_commands', 'resends', 'ticks',
+    'missed_cycles', 'command_timeouts', 'started_wall', 'finished_wall', 'steps', 'finished', 'failed', 'done'})
 
 
 class SimulatorNode(Node):
     """Integrates the plant; publishes state, wrench and clock; steps in lockstep or on a wall timer."""
 
-    k = _from_protocol('k', 'The step about to be applied (its state is out).')
-    phase = _from_protocol('phase', 'waiting, handshake, running, finished or failed.')
-    paused = _from_protocol('paused', 'Paused through ~/pause.')
-    error = _from_protocol('error', "Why the run failed ('' while it has not).")
-    commands = _from_protocol('commands', 'Commands applied or held.')
-    ignored_commands = _from_protocol('ignored_commands', 'Commands that came after the end.')
-    rejected_commands = _from_protocol('rejected_commands', 'Commands refused (wrong size, not finite).')
-    resends = _from_protocol('resends', 'Steps published again (the handshake, a step left unanswered).')
-    ticks = _from_protocol('ticks', 'Real time: periods of the wall-clock timer.')
-    missed_cycles = _from_protocol('missed_cycles', 'Real time: periods without a fresh command.')
-    command_timeouts = _from_protocol('command_timeouts', 'Real time: episodes of stale commands.')
-    started_wall = _from_protocol('started_wall', 'Monotonic time of the first command.')
-    finished_wall = _from_protocol('finished_wall', 'Monotonic time the run finished.')
-    steps = _from_protocol('steps', 'Steps of the scenario (0: unlimited).')
-    finished = _from_protocol('finished', 'The run reached its duration.')
-    failed = _from_protocol('failed', 'The run failed (``error`` says why).')
-    done = _from_protocol('done', 'Finished or failed.')
+    def __getattr__(self, name):
+        if name in PROTOCOL_FIELDS and 'protocol' in self.__dict__:
+            return getattr(self.protocol, name)
+        raise AttributeError(f'{type(self).__name__!r} object has no attribute {name!r}')
 
     def __init__(self, node_name: str = 'simulator', **kwargs):
         super().__init__(node_name, **kwargs)
@@ -119,11 +120,12 @@ class SimulatorNode(Node):
         self._status = DiagnosticStatus(name=self.get_fully_qualified_name(), hardware_id='fc_sim')
         self._wall_clock = Clock(clock_type=ClockType.STEADY_TIME)
         self._command_publishers_text = PublisherNames(self, COMMAND_TOPIC)
-        self._throttles = {'reject': Throttle(), 'foreign': Throttle()}
         self._tick_timer = None
         self.series_log = None
         self._keep_series = False
         self._new_episode(time.monotonic(), quiet=False)
+        if self.protocol.pacing is not None:  # lockstep: the pacers' acknowledgements
+            self.create_subscription(TimeReference, PROGRESS_TOPIC, self._on_progress, PROGRESS_QOS)
         self.create_timer(SUPERVISOR_PERIOD_S, self._supervise, clock=self._wall_clock)
         self.diagnostics = DiagnosticsPublisher(self, 'fc_sim', self.health)
         self.add_on_set_parameters_callback(self._validate_parameters)
@@ -134,7 +136,7 @@ class SimulatorNode(Node):
     def _new_episode(self, now: float, quiet: bool = True) -> None:
         self.plant.reset(*self._initial)
         if getattr(self, 'protocol', None) is None:
-            self.protocol = StepProtocol(self._params, now)
+            self.protocol = StepProtocol(self._params, now, self._log, self._command_publishers_text.describe)
         else:
             self.protocol.reset(now, quiet)
         self._last_status = 0.0
@@ -143,6 +145,15 @@ class SimulatorNode(Node):
         self.done_future = Future()
         if self._keep_series:
             self.series_log = {}
+
+    def _log(self, level: str, text: str) -> None:
+        # One call site per severity: rclpy refuses a call site whose severity changes between calls.
+        if level == 'error':
+            self._logger.error(text)
+        elif level == 'warn':
+            self._logger.warning(text)
+        else:
+            self._logger.info(text)
 
     # ---- what the bring-up, tests and the executable read ----------------------------------------------------------
     @property
@@ -203,13 +214,15 @@ class SimulatorNode(Node):
                      if protocol.in_timeout else '')  # name the cause: the controller went silent, not the gains
             self._fail(f'{cause}{error}')
             return
-        resends = protocol.pending_resends
-        finished, start_ticks = protocol.stepped(tau, time.monotonic())
-        if resends:
-            self._logger.info(f'step {protocol.k - 1} answered after {resends} re-send(s): running')
+        if protocol.stepped(tau, time.monotonic()):  # else held for the pacers: _on_progress or _supervise
+            self._publish_next()
+
+    def _publish_next(self) -> None:
+        """Publish the step just advanced to, then finish or start the wall-clock ticks."""
+        protocol = self.protocol
+        finished, start_ticks = protocol.going_out(time.monotonic())
         self._publish_step()
         if finished:
-            self._logger.info(f'finished at t = {protocol.k * self._period:.6g} s after {protocol.k} steps')
             self._stop_ticks()
             self.publish_status()
             self.done_future.set_result(FINISHED)
@@ -241,10 +254,6 @@ class SimulatorNode(Node):
             return
         if action == 'timeout':
             self._timeout_posture = tuple(self.plant.joint_state()[0])
-            self._logger.error(
-                f"no command on {COMMAND_TOPIC} since step {protocol.k} (t = {protocol.k * self._period:.6g} s; "
-                f"timeout {self._params['command_timeout_s']:g} s): fallback {protocol.fallback_text()} active until "
-                'commands return')
             self.publish_status()
         if action == 'command':
             self._advance(protocol.command)
@@ -252,13 +261,21 @@ class SimulatorNode(Node):
         q, dq = self.plant.joint_state()
         self._advance(protocol.fallback_torque(q, dq, self.plant.holding_torque(), self._timeout_posture))
 
+    # ---- pacing ---------------------------------------------------------------------------------------------------
+    def _on_progress(self, msg) -> None:
+        self.protocol.on_progress(*read_progress(msg))
+        self._release_held_step()
+
+    def _release_held_step(self) -> None:
+        if self.protocol.release_held(time.monotonic())[1]:
+            self._publish_next()
+
     # ---- commands -------------------------------------------------------------------------------------------------
     def _on_command_bytes(self, raw: bytes) -> None:
         try:
             data, tag = self._commands.read(raw)
         except FcImpedanceError as error:
             self.protocol.reject(f'unreadable message on {COMMAND_TOPIC}: {error}', time.monotonic())
-            self._rejected(self.protocol.last_rejection)
             return
         self._on_command(data, tag)
 
@@ -267,41 +284,15 @@ class SimulatorNode(Node):
         now = time.monotonic()
         action = protocol.judge_command(data, tag, now, self._step_zero_acked, self._command_sub.get_publisher_count())
         if protocol.started:
-            if protocol.gate_warned:
-                self._logger.warning(f'step 0 not acknowledged by every subscriber of {JOINT_STATES_TOPIC} within '
-                                     'the start gate: starting; a late subscriber may miss the first steps')
-            warmup = (f' (the first {protocol.warmup_steps} steps on their commands, then on the wall clock)'
-                      if protocol.warmup_steps else '')
-            self._logger.info(f'first command after {protocol.resends} re-send(s) of step 0: running{warmup}')
             if protocol.ticks_from_now:
                 self._start_ticks()
             self.publish_status()
         if action == 'apply':
             self._advance(data)
         elif action == 'store':
-            if protocol.store(data, now, time.perf_counter_ns()):
-                self._logger.info('commands are back')
-        elif action == 'reject':
-            self._rejected(protocol.last_rejection)
-        elif action == 'foreign':
-            self._foreign(now)
-
-    def _rejected(self, reason: str) -> None:
-        if self._throttles['reject'].ready(time.monotonic()):
-            then = (f'still waiting for the command of step {self.k}' if self.protocol.steps_on_commands
-                    else 'holding the last one')
-            self._logger.warning(f'rejected command ({self.protocol.rejected_commands} in all): {reason}; {then}')
-
-    def _foreign(self, now: float) -> None:
-        """A command from another publisher than the paired controller: counted, reported, never applied."""
-        if not self._throttles['foreign'].ready(now):
-            return
-        if self.protocol.lockstep:
-            self._logger.warning(f'ignored {self.protocol.foreign_commands} foreign command(s): {self.last_foreign}')
-        else:
-            self._logger.error(f'fault: a second publisher commands the arm ({self.protocol.foreign_commands} foreign '
-                               f'command(s) ignored): {self.last_foreign}')
-        self.publish_status()
+            protocol.store(data, now, time.perf_counter_ns())
+        elif action == 'foreign' and protocol.foreign_reported:
+            self.publish_status()  # as often as the report (a flood of them is throttled)
 
     @property
     def last_foreign(self) -> str:
@@ -316,19 +307,14 @@ class SimulatorNode(Node):
     def _supervise(self) -> None:
         protocol = self.protocol
         now = time.monotonic()
-        resending = protocol.pending_resends
         action = protocol.supervise(now, self._state_pub.get_subscription_count(),
                                     self._command_sub.get_publisher_count(), self._step_zero_acked)
         if action == 'publish':
             self._publish_step()
-            if protocol.phase == RUNNING:
-                if not resending:
-                    self._logger.warning(f'no command for step {protocol.k} (t = {protocol.k * self._period:.6g} s) '
-                                         f'for {now - protocol.step_since:.2f} s: re-sending it until a controller '
-                                         f"answers (at most {self._params['lockstep_timeout_s']:g} s)")
+            if protocol.phase == RUNNING or protocol.resends == 0:
                 self.publish_status()
-            elif protocol.resends == 0:
-                self.publish_status()
+        elif action == 'pacers':
+            self._release_held_step()  # after pacing_timeout_s without a word from a pacer, without it
         elif action == 'start':
             command, protocol.gated_command = protocol.gated_command, None
             self._on_command(*command)  # every subscriber has step 0: start on the command that came in
@@ -360,9 +346,9 @@ class SimulatorNode(Node):
         return response
 
     def flush(self, timeout_sec: float = 2.0) -> bool:
-        """Wait until the subscribers have acknowledged what was published (before the process exits)."""
-        timeout = Duration(seconds=timeout_sec)
-        return all([publisher.wait_for_all_acked(timeout) for publisher in [*self._publishers, self._status_pub]])
+        """Wait until the subscribers have acknowledged what was published (before the process exits); a signal
+        ends the wait."""
+        return wait_for_acks([*self._publishers, self._status_pub], timeout_sec)
 
     # ---- status ---------------------------------------------------------------------------------------------------
     def status_values(self) -> dict:
