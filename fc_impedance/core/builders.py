@@ -186,6 +186,9 @@ def reference_from_parameters(params: dict):
     center = params['center'][:2]
     if kind == 'fixed_point':
         return make_reference('fixed_point', position=center)
+    if kind == 'slide':
+        from fc_impedance.core.reference import PlanarPath
+        return PlanarPath(pose_reference_from_parameters(params).path)
     return make_reference('circle', center=center, radius=params['radius'], period=params['period_s'],
                           start_phase=params['start_phase'])
 
@@ -202,5 +205,10 @@ def pose_reference_from_parameters(params: dict):
     rotation = rotation_from_rpy(params['orientation_rpy'])
     if params['kind'] == 'fixed_point':
         return PoseReference(FixedPath3D(center), rotation)
+    if params['kind'] == 'slide':
+        from fc_impedance.core.reference import SlidePath3D
+        return PoseReference(SlidePath3D(center, params['slide.direction'], params['slide.distance_m'],
+                                         params['slide.speed_mps'], params['slide.acceleration_mps2'],
+                                         params['slide.start_s'], params['slide.hold_s']), rotation)
     return PoseReference(CirclePath3D(center, params['normal'], params['radius'], params['period_s'],
                                       params['start_phase']), rotation)

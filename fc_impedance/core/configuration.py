@@ -14,6 +14,7 @@ from fc_impedance.core.builders import effort_limiter_from_parameters, law_from_
 from fc_impedance.core.errors import ConfigurationError
 from fc_impedance.core.latency import LatencyJudge
 from fc_impedance.core.laws import MODES
+from fc_impedance.core.pressing import force_control_from_parameters
 from fc_impedance.core.sampling import require_sampled_stability, tolerated_delay_steps
 from fc_impedance.core.wrench_estimate import WrenchEstimator
 
@@ -61,6 +62,8 @@ class Configuration:
                                          coupling=params['force_cancel.coupling'])
         self.latency = self._latency_bounds(params)
         self.max_lead_ns = round(max(params['joint_states.max_lead_s'], 2.0 * self.period) * 1e9)
+        self.force_control, self.calibration = force_control_from_parameters(params, self.laws['force_cancel'].task,
+                                                                             model)
 
     def stability_arguments(self, mode: str) -> dict:
         """The sampled-stability check's contact case: the stiffest contact the arm can meet (the controller knows

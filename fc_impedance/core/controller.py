@@ -26,6 +26,7 @@ import numpy as np
 
 from fc_impedance.core.configuration import Configuration, estimator_mode
 from fc_impedance.core.errors import FcImpedanceError
+from fc_impedance.core.pressing import Pressing
 from fc_impedance.core.reference import IDENTITY_ROTATION, PoseSample
 from fc_impedance.core.stamps import stamp_time
 from fc_impedance.core.supervision import (
@@ -42,7 +43,7 @@ from fc_impedance.core.supervision import (
 OK, WARN, ERROR = 'ok', 'warn', 'error'
 
 
-class ImpedanceController(Supervisor):
+class ImpedanceController(Supervisor, Pressing):
     """See the module docstring. ``params``: the resolved controller parameters (CONTROLLER_SPECS); ``model``: the
     controller's model of the arm (fc_impedance.core.model); ``sim_time``: stamps are the simulator's steps;
     ``log(level, text)``: where reports go ('info', 'warn', 'error'); ``describe_state_source()``: the state topic and
@@ -86,6 +87,7 @@ class ImpedanceController(Supervisor):
         #: True when something a status reader should see at once happened (a fault, a fallback).
         self.status_changed = False
         self._init_supervision()
+        self._init_pressing()
         self.steps = 0
         self.episodes = 1
         self.last_compute_us = 0.0
@@ -146,7 +148,7 @@ class ImpedanceController(Supervisor):
 
     def check(self, params: dict) -> None:
         """Raise ConfigurationError (the reason) if ``params`` cannot be applied; change nothing."""
-        Configuration(params, self.model, self._contact_mass, self._check_stability)
+        self._check_pressing_change(Configuration(params, self.model, self._contact_mass, self._check_stability))
 
     def reconfigure(self, params: dict, wall: float = 0.0):
         """Apply a new parameter set at once, or raise ConfigurationError and change nothing. The adaptive law keeps
@@ -156,6 +158,7 @@ class ImpedanceController(Supervisor):
         if params == self.params:
             return None
         fresh = Configuration(params, self.model, self._contact_mass, self._check_stability)
+        self._check_pressing_change(fresh)
         adaptive, new = self.laws['adaptive'], fresh.laws['adaptive']
         adaptive.robustness = new.robustness
         adaptive.singularity = new.singularity
@@ -165,7 +168,8 @@ class ImpedanceController(Supervisor):
         fresh.laws['adaptive'] = adaptive
         fresh.limiter.previous = self.limiter.previous
         fresh.limiter.saturation_count = self.limiter.saturation_count
-        old_mode, active = self.mode, self.active_mode
+        old_mode, active, old_params = self.mode, self.active_mode, self.params
+        self._adopt_pressing(fresh, old_params)
         self._adopt(fresh)
         self._law = fresh.laws[params['mode']]
         if self.mode != old_mode:
@@ -208,6 +212,7 @@ class ImpedanceController(Supervisor):
         self.peak_abs_weight = 0.0
         for judge in self.config.latency.judges.values():
             judge.reset()
+        self._reset_pressing()
 
     # ---- the step -------------------------------------------------------------------------------------------------
     def update(self, ns: int, q, dq, reference, wrench=None, wall: float = 0.0):
@@ -252,6 +257,8 @@ class ImpedanceController(Supervisor):
                     wrench = self._in_base_frame(values, state[1]) if frame == self.model.tool_frame else values
             if self.wrench_fallback:
                 law = self.laws['force_cancel']
+        if self._shaping:  # force control, a calibration or a target waiting for its step
+            return self._shaped_step(state, law, reference, wrench, wall)
         return self._step(state, law, reference, wrench, wall)
 
     def _in_base_frame(self, values, q):
@@ -432,6 +439,7 @@ class ImpedanceController(Supervisor):
         values['weights_norm'] = round(float(np.sqrt(sum(w * w for column in columns for w in column))), 6)
         values['max_abs_weight'] = max(max(map(abs, column)) for column in columns)
         values['peak_abs_weight'] = self.peak_abs_weight
+        values.update(self.pressing_status())
         return values
 
     def health(self, wall: float):
@@ -452,6 +460,8 @@ class ImpedanceController(Supervisor):
         elif self.wrench_fallback:
             level, message = WARN, (f'hogan without its force sensor ({self.wrench_fallback_reason}): force_cancel '
                                     f'since t = {self.wrench_fallback_since_ns / 1e9:.6f} s')
+        elif self.pressing_health() is not None:
+            level, message = WARN, self.pressing_health()
         elif wall - self._last_reject_wall < HEALTH_MEMORY_S:
             level, message = WARN, (f'{self.rejected_states} joint state(s) and {self.rejected_inputs} other '
                                     f'input(s) rejected; last: {self.last_rejection or "an input"}')

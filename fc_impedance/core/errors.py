@@ -38,3 +38,7 @@ class UnknownModeError(ConfigurationError):
 
 class DivergenceError(FcImpedanceError):
     """A closed-loop run produced non-finite or runaway states."""
+
+
+class ForceControlError(FcImpedanceError):
+    """A force-control request (start, stop, a target wrench) that cannot be applied; nothing was changed."""

@@ -244,14 +244,47 @@ CONTROLLER_SPECS = [
                   '(else the fallback holds until ~/reset_fault or a change of mode)'),
     ParameterSpec('wrench_estimate.cutoff_hz', 50.0, 'low-pass cutoff of the sensorless wrench estimate published '
                   'on ~/wrench_estimate (Hz, below half the control rate)', 1e-3, 1e6),
+    # Force control (docs/force_control.md): an outer loop that moves the equilibrium along chosen axes.
+    ParameterSpec('force_control.autostart', False, 'press from the first step (after a calibration at start, if '
+                  'any); at run time ~/start_force_control and ~/stop_force_control switch it', read_only=True),
+    ParameterSpec('force_control.frame', 'base', 'frame of the force-controlled axes and of the target: base (the '
+                  "base frame's axes) or tool (the tool frame as the reference holds it; task pose)",
+                  choices=('base', 'tool')),
+    ParameterSpec('force_control.selection', [True, False, False], 'force-controlled axes x, y, z of that frame; the '
+                  'others follow /reference under the target impedance'),
+    ParameterSpec('force_control.target', [0.0, 0.0, 0.0], 'force (N) the tool exerts on the surface along the axes '
+                  'of that frame (zero on the axes not selected); at run time ~/target_wrench'),
+    ParameterSpec('force_control.approach_speed_mps', 0.02, 'largest speed of the equilibrium along a force axis '
+                  'while that axis is not in contact: the tool seeks the surface at this speed (m/s)', 1e-6, 10.0),
+    ParameterSpec('force_control.max_speed_mps', 0.1, 'largest speed of the equilibrium along a force axis in contact '
+                  '(m/s; at least the approach speed)', 1e-6, 10.0),
+    ParameterSpec('force_control.max_deviation_m', 0.05, 'largest distance of the equilibrium from /reference along '
+                  'a force axis: where no surface is found the tool stops there and holds (m)', 1e-6, 10.0),
+    ParameterSpec('force_control.max_force_n', 50.0, 'largest target force (N); steps that measure more are '
+                  'counted in the status', 1e-3, 1e6),
+    ParameterSpec('force_control.bandwidth_hz', 4.0, 'bandwidth of the force loop against a rigid surface (Hz; '
+                  'below 1/20 of the control rate): the force settles in about 0.5 / bandwidth_hz s', 1e-3, 1e4),
+    ParameterSpec('force_control.contact_force_n', 1.0, 'an axis is in contact once its force reaches this, in the '
+                  "target's direction (N; above the estimate's free-space error)", 0.0, 1e6),
+    # Calibration of the sensorless estimate (fc_impedance/core/estimate_calibration.py): ~/calibrate.
+    ParameterSpec('calibration.file', '', 'YAML file of the estimate\'s calibration: read at start when it exists, '
+                  'written by each calibration; empty: kept in memory only', read_only=True),
+    ParameterSpec('calibration.at_start', False, 'calibrate in free space from the first step (before '
+                  'force_control.autostart)', read_only=True),
+    ParameterSpec('calibration.duration_s', 4.0, 'length of the calibration motion (s)', 0.1, 1e4),
+    ParameterSpec('calibration.amplitude_m', 0.01, 'amplitude of the calibration motion about /reference on each '
+                  'translation axis of the task (m): the tool must be free of contact that far', 1e-5, 1.0),
+    ParameterSpec('calibration.period_s', 1.0, 'period of the slowest component of the calibration motion (s)',
+                  1e-2, 1e4),
     *REALTIME_SCHEDULING_SPECS,
 ]
 
 TRAJECTORY_SPECS = [
     CONTROL_RATE_SPEC,  # publication rate on the wall clock when not on sim time
-    ParameterSpec('kind', 'circle', 'reference shape: circle or fixed_point', choices=('circle', 'fixed_point')),
-    ParameterSpec('center', [0.8, 1.0], 'circle centre (m, base frame; 2 values: the x-y plane, 3: 3-D), or the point '
-                  'held by fixed_point'),
+    ParameterSpec('kind', 'circle', 'reference shape: circle, fixed_point or slide',
+                  choices=('circle', 'fixed_point', 'slide')),
+    ParameterSpec('center', [0.8, 1.0], 'circle centre (m, base frame; 2 values: the x-y plane, 3: 3-D), the point '
+                  'held by fixed_point, or where slide starts and ends'),
     ParameterSpec('normal', [0.0, 0.0, 1.0], "normal of the circle's plane (3-D): the circle is centre + r (sin th u - "
                   'cos th w), u = base x projected onto the plane, w = normal x u, th = 2 pi t / period + start_phase'),
     ParameterSpec('orientation_rpy', [0.0, 0.0, 0.0], 'tool orientation to hold (roll, pitch, yaw in the base '
@@ -262,6 +295,19 @@ TRAJECTORY_SPECS = [
     ParameterSpec('period_s', 10.0, 'time for one lap (s)', 1e-3, 1e6),
     ParameterSpec('start_phase', 0.0, 'phase at t = 0 (rad); 0 starts at the bottom, centre - [0, radius]',
                   -100.0, 100.0),
+    ParameterSpec('slide.direction', [1.0, 0.0, 0.0], 'slide: direction of the stroke (base frame)'),
+    ParameterSpec('slide.distance_m', 0.15, 'slide: length of the stroke out (and back) (m)', 1e-6, 100.0),
+    ParameterSpec('slide.speed_mps', 0.05, 'slide: speed of the stroke (m/s)', 1e-6, 100.0),
+    ParameterSpec('slide.acceleration_mps2', 0.5, 'slide: acceleration at both ends of each stroke (m/s^2)',
+                  1e-6, 1e4),
+    ParameterSpec('slide.start_s', 0.0, 'slide: the reference rests at centre until then (s)', 0.0, 1e6),
+    ParameterSpec('slide.hold_s', 0.0, 'slide: rest at the far end before coming back (s)', 0.0, 1e6),
+    ParameterSpec('target_wrench.schedule', [''], "set-points of force control to publish on target_wrench.topic "
+                  "at sim times: entries 'time_s: fx fy fz' (N, in target_wrench.frame_id); [''] publishes none"),
+    ParameterSpec('target_wrench.frame_id', '', "frame of the scheduled set-points: '' (the controller's "
+                  'force_control.frame), its base frame or its tool frame', read_only=True),
+    ParameterSpec('target_wrench.topic', '/impedance_controller/target_wrench', 'where the scheduled set-points go',
+                  read_only=True),
     ParameterSpec('lookahead_steps', 1, 'on sim time, the sample published on /clock t_k is the one for t_k + n '
                   'periods (and those before it that no earlier tick covered): the reference is at the controller '
                   'before the state it goes with, and the trajectory node is off the state -> command path',

@@ -205,3 +205,76 @@ class FixedPath3D:
 
     def tuples(self, t):
         return tuple(self.position.tolist()), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+
+
+class SlidePath3D:
+    """p = start + u s(t): rest until ``start_time``, then ``distance`` along the unit direction u and back, each way
+    a trapezoidal speed profile (``speed``, ``acceleration``; a triangle when the distance is too short to reach
+    the speed), with ``hold`` seconds at the far end. The sliding of a tool pressed on a surface."""
+
+    def __init__(self, start, direction, distance, speed, acceleration, start_time=0.0, hold=0.0):
+        self.start = as_vector(start, 3, 'slide start (center)')
+        direction = as_vector(direction, 3, 'slide direction')
+        if np.linalg.norm(direction) < 1e-9:
+            raise ConfigurationError(f'slide direction must not be zero, got {direction.tolist()}')
+        self.direction = direction / np.linalg.norm(direction)
+        self.distance = positive_float(distance, 'slide distance_m')
+        self.acceleration = positive_float(acceleration, 'slide acceleration_mps2')
+        self.peak_speed = min(positive_float(speed, 'slide speed_mps'), math.sqrt(self.distance * self.acceleration))
+        for name, value in (('start_s', start_time), ('hold_s', hold)):
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0.0):
+                raise ConfigurationError(f'slide {name} must be a finite number >= 0, got {value!r}')
+        self.start_time, self.hold = float(start_time), float(hold)
+        self._ramp = self.peak_speed / self.acceleration                      # time to reach the speed
+        self.move_time = 2.0 * self._ramp + (self.distance - self.peak_speed * self._ramp) / self.peak_speed
+        self.end_time = self.start_time + 2.0 * self.move_time + self.hold
+        self._scalars = (tuple(self.start.tolist()), tuple(self.direction.tolist()))
+
+    def _move(self, tau: float):
+        """(s, s', s'') of one move of ``distance`` at time tau since it began (0 <= tau <= move_time)."""
+        a, v, ramp, total = self.acceleration, self.peak_speed, self._ramp, self.move_time
+        if tau < ramp:
+            return 0.5 * a * tau * tau, a * tau, a
+        if tau < total - ramp:
+            return 0.5 * v * ramp + v * (tau - ramp), v, 0.0
+        left = total - tau
+        return self.distance - 0.5 * a * left * left, a * left, -a
+
+    def scalars(self, t: float):
+        """(s, s', s'') along the direction at time t."""
+        tau = t - self.start_time
+        if tau <= 0.0:
+            return 0.0, 0.0, 0.0
+        if tau < self.move_time:
+            return self._move(tau)
+        tau -= self.move_time
+        if tau < self.hold:
+            return self.distance, 0.0, 0.0
+        tau -= self.hold
+        if tau < self.move_time:
+            s, v, a = self._move(tau)
+            return self.distance - s, -v, -a
+        return 0.0, 0.0, 0.0
+
+    def sliding(self, t: float) -> bool:
+        """True while the path moves (between the rests)."""
+        return self.scalars(t)[1] != 0.0
+
+    def tuples(self, t):
+        s, v, a = self.scalars(float(t))
+        (c0, c1, c2), (u0, u1, u2) = self._scalars
+        return (c0 + s * u0, c1 + s * u1, c2 + s * u2), (v * u0, v * u1, v * u2), (a * u0, a * u1, a * u2)
+
+    def __call__(self, t):
+        return tuple(np.array(values) for values in self.tuples(t))
+
+
+class PlanarPath(Reference):
+    """The x-y part of a 3-D path, as the paper's planar references (for the analyses of its plane)."""
+
+    def __init__(self, path):
+        self.path = path
+
+    def sample_scalars(self, t):
+        (x, y, _), (vx, vy, _), (ax, ay, _) = self.path.tuples(t)
+        return x, y, vx, vy, ax, ay

@@ -12,7 +12,8 @@ class TimeSeries:
     t (s), q (rad), dq (rad/s), x and x_d end-effector and reference position (m), wrench the force of the arm on
     the wall [Fx, Fy] (N), torque the command applied over [t_k, t_k+1) (N m), h_hat the adaptive estimate (N),
     orientation_error (N, 3) the tool's log(R R_d^T) (rad, base-frame axes; runs of the pose task, else None): the
-    task coordinates x and x_d leave out the orientation, which a force at the tool can still turn.
+    task coordinates x and x_d leave out the orientation, which a force at the tool can still turn. x_d is the
+    reference as published (force control shifts the equilibrium the law sees, not this).
     """
 
     name: str
@@ -30,6 +31,10 @@ class TimeSeries:
     #: Unit normal of the wall in the coordinates of ``wrench`` (the paper's wall: +x).
     wall_normal: tuple = (1.0, 0.0)
     orientation_error: np.ndarray | None = None
+    #: Force control: the set-point (N, 3, base frame; NaN while the loop is off) and the sensorless estimate (N, 3,
+    #: base frame; NaN where none was computed) per sample, or None for runs without force control.
+    force_target: np.ndarray | None = None
+    force_estimate: np.ndarray | None = None
 
     @property
     def normal_force(self) -> np.ndarray:

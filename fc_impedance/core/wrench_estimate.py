@@ -122,6 +122,9 @@ class WrenchEstimator(_FilteredEstimate):
                                      f'task pose only), got {coupling!r} for task {task.name!r}')
         self.coupling = coupling
         self.robot, self.task = robot, task
+        #: The calibrated model error (fc_impedance.core.estimate_calibration.JointResidual) or None: its torque
+        #: tau_u(q', q'') is removed from the acceleration deficit as J D^-1 tau_u before the weighting.
+        self.residual = None
         super().__init__(period, cutoff_hz, mode)
         self.set_impedance(impedance)
         self.reset()
@@ -130,7 +133,8 @@ class WrenchEstimator(_FilteredEstimate):
         self.impedance = impedance
 
     def reset(self) -> None:
-        self._previous = None  # (t, task velocity, commanded acceleration, weight, is it Λ^-1's factor, correction)
+        # (t, task velocity, commanded acceleration, weight, is it Λ^-1's factor, correction, (J D^-1, q') or None)
+        self._previous = None
         self._estimate = np.zeros(self.task.dimension)
         self._filtered = False
 
@@ -165,15 +169,19 @@ class WrenchEstimator(_FilteredEstimate):
         previous = self._previous
         if previous is not None and t == previous[0]:
             return self.estimate  # the same sample again: nothing new
-        self._previous = (t, velocity, commanded, weight, self._eq13, correction)
+        mobility = None if self.residual is None else (jacobian @ mass_inverse, dq)
+        self._previous = (t, velocity, commanded, weight, self._eq13, correction, mobility)
         if previous is None:
             return self.estimate
-        t0, velocity0, commanded0, weight0, factored, correction0 = previous
+        t0, velocity0, commanded0, weight0, factored, correction0, mobility0 = previous
         dt = t - t0
         if not 0.0 < dt <= MAX_GAP_PERIODS * self.period:
             self._filtered = False
             return self.estimate
         deficit = commanded0 - (velocity - velocity0) / dt  # mean force over [t0, t], as the 2-link one
+        if mobility0 is not None and self.residual is not None:  # the calibrated model error, paired the same way
+            joint_mobility, dq0 = mobility0
+            deficit = deficit - joint_mobility @ self.residual.torque(0.5 * (dq0 + dq), (dq - dq0) / dt)
         raw = lapack.dpotrs(weight0, deficit)[0] if factored else weight0 @ deficit
         if correction0 is not None:
             raw = raw + correction0

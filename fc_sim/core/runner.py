@@ -7,9 +7,12 @@ not). The plant then integrates [t_k, t_k + T] with the command held. One loop f
 controller and the plant each carry their model's fast path.
 """
 
+import math
+
 import numpy as np
 
 from fc_impedance.core.errors import ConfigurationError
+from fc_impedance.core.force_control import parse_target_schedule
 from fc_impedance.core.stamps import step_stamp_ns
 from fc_impedance.core.timeseries import TimeSeries
 
@@ -35,6 +38,11 @@ def run_scenario(scenario, progress=None, substeps: int | None = None, plant=Non
     weights = np.empty((steps, adaptive_law.basis.terms, task.dimension)) if adaptive_law is not None else None
     report_every = max(1, steps // 20)
     make_reference, update = controller.make_reference, controller.update
+    pressing = presses(scenario)
+    if pressing:  # the set-points by step, and the estimate of every step for the metrics
+        schedule = list(target_schedule_steps(scenario))
+        controller.estimate_wanted = True
+        loop, targets, estimates, unknown = controller.force_loop, [], [], (math.nan,) * 3
     for k in range(steps):
         t = k * period
         q, dq, force = plant.sample()
@@ -42,11 +50,18 @@ def run_scenario(scenario, progress=None, substeps: int | None = None, plant=Non
         reference = make_reference(frame, position, quaternion, velocity, acceleration)
         if weights is not None:
             weights[k] = adaptive_law.weights  # the weights this command used
+        if pressing:
+            while schedule and schedule[0][0] == k:  # what the trajectory node publishes for this step
+                _, ns, frame_id, values = schedule.pop(0)
+                controller.on_target_wrench(ns, frame_id, values, 0.0)
         command = update(step_stamp_ns(k, rate), q, dq, reference, force if controller.wants_wrench else None)
         if command is None:
             raise ConfigurationError(f'the controller gave no command for step {k} (t = {t:.6f} s) with every input '
                                      'at hand')
         rows.append((t, *q, *dq, *command.efforts, *position[:linear], *force[:linear]))
+        if pressing:
+            targets.append(tuple(loop.base_target()) if loop.engaged and not loop.releasing else unknown)
+            estimates.append(command.estimate[:3] if command.estimate is not None else unknown)
         plant.step(command.efforts, period)
         if progress is not None and k % report_every == 0:
             progress(k / steps)
@@ -63,7 +78,26 @@ def run_scenario(scenario, progress=None, substeps: int | None = None, plant=Non
     wall = scenario.plane_wall()
     return TimeSeries(scenario.name, controller.mode, t_all, q_all, dq_all, x_all, xd_all, f_all, tau_all, h_hat,
                       weights, wall.point[0] if np.allclose(wall.normal, (1.0, 0.0, 0.0)) else float('nan'),
-                      wall_normal=tuple(wall.normal[:linear]), orientation_error=turned)
+                      wall_normal=tuple(wall.normal[:linear]), orientation_error=turned,
+                      force_target=np.array(targets) if pressing else None,
+                      force_estimate=np.array(estimates) if pressing else None)
+
+
+def presses(scenario) -> bool:
+    """True when the scenario uses force control (it starts pressing, calibrates, or schedules set-points)."""
+    controller = scenario.controller
+    return bool(controller['force_control.autostart'] or controller['calibration.at_start']
+                or parse_target_schedule(scenario.trajectory['target_wrench.schedule']))
+
+
+def target_schedule_steps(scenario):
+    """(step k, stamp, frame_id, forces) of each scheduled set-point: the first step at or after its time, which
+    the trajectory node publishes it for."""
+    rate = scenario.simulator['control_rate_hz']
+    frame_id = scenario.trajectory['target_wrench.frame_id']
+    for when, values in parse_target_schedule(scenario.trajectory['target_wrench.schedule']):
+        k = math.ceil(when * rate - 1e-9)
+        yield k, step_stamp_ns(k, rate), frame_id, values
 
 
 def orientation_errors(model, q_all, rotation_desired) -> np.ndarray:

@@ -15,6 +15,7 @@ from fc_impedance.core.builders import (
     uses_urdf,
 )
 from fc_impedance.core.errors import ConfigurationError, FcImpedanceError
+from fc_impedance.core.force_control import parse_target_schedule
 from fc_impedance.core.parameters import (
     CONTROL_RATE_SPEC,
     CONTROLLER_SPECS,
@@ -28,6 +29,7 @@ from fc_impedance.core.parameters import (
     resolve_parameters,
     robot_parameter_specs,
 )
+from fc_impedance.core.pressing import force_control_from_parameters
 from fc_impedance.core.sampling import require_sampled_stability
 from fc_sim.core.contact import PlaneWall, Wall
 from fc_sim.core.engine import ENGINES
@@ -276,9 +278,11 @@ def load_scenario(path, check_stability: bool = True) -> Scenario:
             raise ConfigurationError(
                 f"control_rate_hz differs between simulator ({scenario.simulator['control_rate_hz']:g}) and "
                 f"impedance_controller ({scenario.controller['control_rate_hz']:g}); set it once under /**")
-        scenario.law()  # builds and validates the model and the law (impedance SPD, Q SPD, basis, weights)
+        law = scenario.law()  # builds and validates the model and the law (impedance SPD, Q SPD, basis, weights)
+        force_control_from_parameters(scenario.controller, law.task, law.robot)
         scenario.effort_limiter()
         scenario.pose_reference()
+        parse_target_schedule(scenario.trajectory['target_wrench.schedule'])
         scenario.initial_state()
         if check_stability:
             scenario.check_sampled_stability()
