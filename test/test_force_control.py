@@ -225,3 +225,11 @@ def test_the_schedule_reads_time_and_forces_and_refuses_malformed_entries():
     for entry in ('4.5 0 0 15', '4.5: 0 0', 'x: 0 0 1', '-1: 0 0 1', '2: 0 0 nan'):
         with pytest.raises(ConfigurationError, match='time_s: fx fy fz'):
             parse_target_schedule([entry])
+
+
+def test_it_seeks_at_the_approach_speed_even_where_the_gain_alone_would_creep():
+    """A small set-point on a stiff law: w_f f_t / k = 25 x 2 / 8000 = 6 mm/s, yet it seeks at 2 cm/s."""
+    loop = make_loop(target=(0.0, 0.0, 2.0))
+    loop.stiffness = np.array([8000.0] * 3)
+    shifts, _ = run(loop, surface=1.0, steps=100, k=8000.0)
+    np.testing.assert_allclose(np.diff(shifts), 0.02 * PERIOD, rtol=1e-9)

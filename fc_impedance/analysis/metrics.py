@@ -3,11 +3,14 @@
 Keys (SI units, plain floats): peak_contact_force_n, peak_tangential_force_n, contact_duration_s,
 tracking_error_at_0p1s_m, settling_time_s, free_space_rms_error_m (after 0.2 s, outside contact),
 max_abs_torque_nm (per joint), for adaptive runs max_abs_weight and, for runs that carry the tool's orientation
-error (the pose task), max_orientation_error_rad: the largest |log(R R_d^T)|.
+error (the pose task), max_orientation_error_rad: the largest |log(R R_d^T)|. Runs with force control add the keys of
+fc_impedance.analysis.press_metrics (their settling_time_s is the force's; the tracking one is then
+tracking_settling_time_s).
 """
 
 import numpy as np
 
+from fc_impedance.analysis.press_metrics import press_metrics
 from fc_impedance.core.timeseries import TimeSeries
 
 #: Free-space RMS error is taken after this time, past the start-up transient.
@@ -50,6 +53,9 @@ def compute_metrics(series: TimeSeries) -> dict:
         metrics['max_abs_weight'] = float(np.max(np.abs(series.weights)))
     if series.orientation_error is not None and len(series.t):
         metrics['max_orientation_error_rad'] = float(np.max(np.linalg.norm(series.orientation_error, axis=1)))
+    if series.force_target is not None and len(series.t):  # force control: settling_time_s is the force's then
+        metrics['tracking_settling_time_s'] = metrics.pop('settling_time_s')
+        metrics.update(press_metrics(series))
     return metrics
 
 

@@ -21,8 +21,9 @@ error, f = k (d - d_c) + B d', and the loop's pole would move from -w_f to -w_f 
 force.
 
 Limits, per axis:
-- seeking: until the force along s_i reaches contact_force in the target's direction, |d_i'| <= approach_speed
-  (without contact the tool advances at that speed); in contact |d_i'| <= max_speed;
+- seeking: until the force along s_i reaches contact_force in the target's direction, the equilibrium moves
+  towards the target at approach_speed (the tool seeks the surface at that speed, whatever the gain); in contact
+  |d_i'| <= max_speed (on an axis asked for no force, |d_i'| <= approach_speed out of contact);
 - deviation: |d_i| <= max_deviation. The shift is the integrator, so holding it at the limit is the anti-windup: it
   leaves the limit as soon as the error turns. A surface that ends (or is not there) stops the equilibrium at
   max_deviation from /reference, where it holds (``at_limit``): it never runs away;
@@ -245,9 +246,13 @@ class ForceLoop:
         if np.any(np.abs(along[mask]) > settings.max_force):
             self.over_force_steps += 1
         pushing = np.where(target != 0.0, along * np.sign(target), np.abs(along))
-        self.contact = pushing >= settings.contact_force
+        self.contact = contact = pushing >= settings.contact_force
         rate = (2.0 * math.pi * settings.bandwidth_hz) * (target - along) / self.stiffness
-        limit = np.where(self.contact, settings.max_speed, settings.approach_speed)
+        # seeking an axis's surface: at the approach speed, whatever the gain (a small set-point or a stiff law
+        # would creep); in contact, and on axes asked for no force, the loop's own rate within the limits
+        seeking = ~contact & (np.abs(target) > settings.contact_force)
+        rate = np.where(seeking, settings.approach_speed * np.sign(target - along), rate)
+        limit = np.where(contact, settings.max_speed, settings.approach_speed)
         moved = shift + np.clip(rate, -limit, limit) * dt
         bound = settings.max_deviation
         beyond = np.abs(moved) > bound
