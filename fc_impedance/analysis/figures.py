@@ -22,6 +22,7 @@ from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.patches import Rectangle  # noqa: E402
 from matplotlib.ticker import FuncFormatter, LogLocator, NullLocator  # noqa: E402
 
+from fc_impedance.analysis.press_figures import press_figure_plan  # noqa: E402
 from fc_impedance.core.timeseries import TimeSeries  # noqa: E402
 
 HOGAN = 'case1_hogan'
@@ -86,9 +87,10 @@ def write_figures(runs: dict[str, TimeSeries], out_dir: Path, predictions: dict 
     planar = {name: series for name, series in runs.items() if series.q.shape[1] == 2}
     if planar:
         plan.append(('fig_overview.png', lambda: _overview(planar, styles)))
+    plan += press_figure_plan(runs)
     arms = {}
     for name, series in runs.items():
-        if series.q.shape[1] != 2:
+        if series.q.shape[1] != 2 and series.force_target is None:
             arms.setdefault(name.rsplit('_', 1)[0] if name.endswith(('_hogan', '_adaptive')) else
                             name.removesuffix('_force_cancel'), []).append(name)
     for group, names in arms.items():

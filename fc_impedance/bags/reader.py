@@ -29,6 +29,9 @@ WRENCH = '/wall/wrench'
 COMMANDS = '/effort_controller/commands'
 REFERENCE = '/reference'
 STATUS = '/impedance_controller/status'
+#: Force control's set-point in use and the sensorless estimate (read when the bag has them).
+FORCE_SETPOINT = '/impedance_controller/force_setpoint'
+WRENCH_ESTIMATE = '/impedance_controller/wrench_estimate'
 #: The topics a TimeSeries is built from, with the types the ROS contract gives them (design.md § 3).
 GRAPH_TOPIC_TYPES = {
     JOINT_STATES: 'sensor_msgs/msg/JointState',
@@ -243,14 +246,23 @@ def timeseries_from_bag(path, *, name: str | None = None, mode: str | None = Non
     - x_d, x and the wrench keep ``task_dims`` coordinates (2: the arm's plane, 3: space); ``joint_names`` any n.
     - mode: ``mode`` if given, else the last 'mode' value of /impedance_controller/status, else 'unknown'.
       h_hat and weights are not recorded on the graph's topics and stay None.
+    - force_target (/impedance_controller/force_setpoint, held from its stamp; NaN before the first and while it
+      says off) and force_estimate (/impedance_controller/wrench_estimate of that very stamp, NaN where none), when
+      the bag has the set-point topic: a run with force control.
     """
     path = Path(path)
     topics = list(GRAPH_TOPIC_TYPES)
     with open_bag(path) as reader:
-        has_status = any(c.topic == STATUS for c in reader.connections)
+        present = {c.topic for c in reader.connections}
+    has_status = STATUS in present
     if has_status:
         topics.append(STATUS)
-    data = read_bag(path, topics, expected_types={**GRAPH_TOPIC_TYPES, STATUS: STATUS_TYPE})
+    pressing = FORCE_SETPOINT in present
+    if pressing:
+        topics += [topic for topic in (FORCE_SETPOINT, WRENCH_ESTIMATE) if topic in present]
+    wrench_type = GRAPH_TOPIC_TYPES[WRENCH]
+    data = read_bag(path, topics, expected_types={**GRAPH_TOPIC_TYPES, STATUS: STATUS_TYPE,
+                                                   FORCE_SETPOINT: wrench_type, WRENCH_ESTIMATE: wrench_type})
     _require_messages(data, path)
     states, commands = data[JOINT_STATES], data[COMMANDS]
 
@@ -293,6 +305,9 @@ def timeseries_from_bag(path, *, name: str | None = None, mode: str | None = Non
 
     q_rows = q[rows]
     model = TwoLinkArm() if model is None else model
+    force_target = force_estimate = None
+    if pressing:
+        force_target, force_estimate = _pressing_rows(data, t_ns)
     return TimeSeries(
         name=name or path.name,
         mode=mode or _mode_from_status(data.get(STATUS)) or 'unknown',
@@ -300,4 +315,28 @@ def timeseries_from_bag(path, *, name: str | None = None, mode: str | None = Non
         x=model.tool_positions(q_rows)[:, :task_dims],
         x_d=held(REFERENCE, reference_xy),
         wrench=held(WRENCH, lambda m: (m.wrench.force.x, m.wrench.force.y, m.wrench.force.z)[:task_dims]),
-        torque=torque, wall_position_x=float(wall_position_x), wall_normal=tuple(wall_normal)[:task_dims])
+        torque=torque, wall_position_x=float(wall_position_x), wall_normal=tuple(wall_normal)[:task_dims],
+        force_target=force_target, force_estimate=force_estimate)
+
+
+def _pressing_rows(data, t_ns):
+    """(set-point, estimate) per row (N × 3 each, NaN where none) from the force-control topics."""
+    def force(m):
+        return (m.wrench.force.x, m.wrench.force.y, m.wrench.force.z)
+
+    target = np.full((len(t_ns), 3), math.nan)
+    setpoints = data[FORCE_SETPOINT]
+    if len(setpoints):
+        stamps = setpoints.header_stamps_ns()
+        sort = np.argsort(stamps, kind='stable')
+        values = setpoints.field(force)[sort]
+        index = np.searchsorted(stamps[sort], t_ns, side='right') - 1
+        target[index >= 0] = values[index[index >= 0]]
+    estimate = np.full((len(t_ns), 3), math.nan)
+    if WRENCH_ESTIMATE in data and len(data[WRENCH_ESTIMATE]):
+        by_stamp = dict(zip(data[WRENCH_ESTIMATE].header_stamps_ns().tolist(),
+                            data[WRENCH_ESTIMATE].field(force), strict=True))
+        for row, ns in enumerate(t_ns.tolist()):
+            if ns in by_stamp:
+                estimate[row] = by_stamp[ns]
+    return target, estimate

@@ -287,3 +287,8 @@ def parse_target_schedule(entries) -> tuple:
                                      f'3 finite forces (N), got {entry!r}')
         schedule.append((when, values))
     return tuple(sorted(schedule, key=lambda item: item[0]))
+
+
+def scheduled_steps(entries, rate: float) -> tuple:
+    """((step k, forces), ...) of ``target_wrench.schedule`` entries: each at the first step at or after its time."""
+    return tuple((math.ceil(when * rate - 1e-9), values) for when, values in parse_target_schedule(entries))

@@ -303,7 +303,8 @@ TRAJECTORY_SPECS = [
     ParameterSpec('slide.start_s', 0.0, 'slide: the reference rests at centre until then (s)', 0.0, 1e6),
     ParameterSpec('slide.hold_s', 0.0, 'slide: rest at the far end before coming back (s)', 0.0, 1e6),
     ParameterSpec('target_wrench.schedule', [''], "set-points of force control to publish on target_wrench.topic "
-                  "at sim times: entries 'time_s: fx fy fz' (N, in target_wrench.frame_id); [''] publishes none"),
+                  "at sim times: entries 'time_s: fx fy fz' (N, in target_wrench.frame_id); [''] publishes none",
+                  read_only=True),
     ParameterSpec('target_wrench.frame_id', '', "frame of the scheduled set-points: '' (the controller's "
                   'force_control.frame), its base frame or its tool frame', read_only=True),
     ParameterSpec('target_wrench.topic', '/impedance_controller/target_wrench', 'where the scheduled set-points go',

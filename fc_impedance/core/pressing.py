@@ -255,8 +255,8 @@ class Pressing:
             self._report_loop(t)
         if calibration is not None:
             self._calibration_step(calibration, t, q, dq, command.efforts, wrench)
-        if self.estimate_wanted and command.estimate is None and not law.needs_wrench:
-            command.estimate = estimate
+        if command.estimate is None and not law.needs_wrench:
+            command.estimate = estimate  # computed for the loop: published too (a recorder sees every step)
         self._update_shaping()
         return command
 

@@ -9,7 +9,8 @@ Topics: subscribes /joint_states (read by joint name, from the bytes), /referenc
 /effort_controller/commands (tagged with the stamp each answers), in the sensorless modes the wrench estimate on
 ~/wrench_estimate (WrenchStamped in base_frame; computed only while someone subscribes), a DiagnosticStatus on
 ~/status (5 Hz wall, latched) and its health on /diagnostics. Services: ~/reset (a new episode), ~/reset_fault
-(leave the latched safe state and the wrench fallback).
+(leave the latched safe state and the wrench fallback). Force control's topics and services (~/target_wrench,
+~/start_force_control, ~/stop_force_control, ~/calibrate, ~/force_setpoint) are in ``force_control_io``.
 """
 
 import time
@@ -43,6 +44,7 @@ from fc_impedance.nodes import (
     run_node,
 )
 from fc_impedance.nodes.diagnostics import ERROR, OK, WARN, DiagnosticsPublisher, key_values
+from fc_impedance.nodes.force_control_io import ForceControlIO
 from fc_impedance.nodes.qos import (
     COMMAND_QOS,
     JOINT_STATE_QOS,
@@ -96,6 +98,7 @@ class ImpedanceControllerNode(Node):
         self._estimate_pub = create_publisher(self, WrenchStamped, '~/wrench_estimate', ESTIMATE_QOS)
         self.create_service(Trigger, '~/reset_fault', self._on_reset_fault)
         self.create_service(Trigger, '~/reset', self._on_reset)
+        self._force_control = ForceControlIO(self, self.core, model.base_frame)
         self._status_pub = self.create_publisher(DiagnosticStatus, '~/status', STATUS_QOS)
         self._status = DiagnosticStatus(name=self.get_fully_qualified_name(), hardware_id='fc_impedance')
         steady = Clock(clock_type=ClockType.STEADY_TIME)
@@ -159,6 +162,7 @@ class ImpedanceControllerNode(Node):
             if command.estimate is not None:
                 self._estimate_pub.publish(self._estimates.write(command.ns, command.estimate[:3],
                                                                  command.estimate[3:]))
+            self._force_control.after_step(command.ns)
         if self.core.status_changed:
             self.core.status_changed = False
             self.publish_status()
@@ -227,8 +231,8 @@ class ImpedanceControllerNode(Node):
 
     def _supervise(self) -> None:
         wanted = self._estimate_pub.get_subscription_count() > 0
-        if wanted and not self.core.estimate_wanted:
-            self.core.config.estimator.reset()
+        if wanted and not self.core.estimate_wanted and not self.core.estimating_every_step:
+            self.core.config.estimator.reset()  # it was not fed while nobody listened
         self.core.estimate_wanted = wanted
         self._publish(self.core.tick(time.monotonic()))
 

@@ -75,8 +75,13 @@ CONTRACT_TOPIC_TYPES = {
     '/reference': 'trajectory_msgs/msg/MultiDOFJointTrajectory',
     '/clock': 'rosgraph_msgs/msg/Clock',
     '/impedance_controller/status': 'diagnostic_msgs/msg/DiagnosticStatus',
+    # force control's set-point and the sensorless estimate: known too, so a bag holds them from the first step
+    '/impedance_controller/force_setpoint': 'geometry_msgs/msg/WrenchStamped',
+    '/impedance_controller/wrench_estimate': 'geometry_msgs/msg/WrenchStamped',
 }
-DEFAULT_TOPICS = list(CONTRACT_TOPIC_TYPES)
+#: Recorded unless ``topics`` says otherwise: the loop, the clock and the controller's status.
+DEFAULT_TOPICS = ['/joint_states', '/wall/wrench', '/effort_controller/commands', '/reference', '/clock',
+                  '/impedance_controller/status']
 #: Default of ``start_gate_topics``: topics whose subscribers gate the start of a run (the simulator waits for
 #: /joint_states), subscribed last.
 START_GATE_TOPICS = ('/joint_states',)

@@ -33,6 +33,7 @@ from fc_impedance.core.realtime import apply_realtime_scheduling
 from fc_impedance.core.stamps import step_index, step_stamp_ns
 from fc_impedance.nodes import CLOCK_TOPIC, REFERENCE_TOPIC, run_node
 from fc_impedance.nodes.diagnostics import OK, WARN, DiagnosticsPublisher
+from fc_impedance.nodes.force_control_io import TargetSchedule
 from fc_impedance.nodes.qos import CLOCK_TRIGGER_QOS, REFERENCE_QOS
 from fc_impedance.nodes.ros_parameters import candidate_values, declare_specs, read_specs
 from fc_impedance.nodes.wire import ClockCodec, InvalidMessageError, ReferenceCodec
@@ -52,6 +53,7 @@ class TrajectoryNode(Node):
         self._writer = ReferenceCodec(self._params['base_frame'])
         self._clock_codec = ClockCodec()
         self._publisher = self.create_publisher(MultiDOFJointTrajectory, REFERENCE_TOPIC, REFERENCE_QOS)
+        self._targets = TargetSchedule(self, self._params)  # set-points of target_wrench.schedule, if any
         self.samples = 0
         self._on_sim_time = bool(self.get_parameter('use_sim_time').value)
         self._rate = self._params['control_rate_hz']
@@ -141,6 +143,7 @@ class TrajectoryNode(Node):
         self._last_tick_wall = time.monotonic()
         period = 1.0 / rate
         for j in range(first, k + self._lookahead + 1):
+            self._targets.on_step(j)
             self.publish_sample(step_stamp_ns(j, rate), j * period)  # t_j as the offline runner computes it
         self._published_up_to = k + self._lookahead
 
@@ -148,6 +151,7 @@ class TrajectoryNode(Node):
         ns = self._wall.now().nanoseconds
         if self._start_ns is None:
             self._start_ns = ns
+        self._targets.on_wall(ns, (ns - self._start_ns) / 1e9)
         self.publish_sample(ns, (ns - self._start_ns) / 1e9)
 
 

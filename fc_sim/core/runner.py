@@ -12,7 +12,7 @@ import math
 import numpy as np
 
 from fc_impedance.core.errors import ConfigurationError
-from fc_impedance.core.force_control import parse_target_schedule
+from fc_impedance.core.force_control import parse_target_schedule, scheduled_steps
 from fc_impedance.core.stamps import step_stamp_ns
 from fc_impedance.core.timeseries import TimeSeries
 
@@ -95,8 +95,7 @@ def target_schedule_steps(scenario):
     the trajectory node publishes it for."""
     rate = scenario.simulator['control_rate_hz']
     frame_id = scenario.trajectory['target_wrench.frame_id']
-    for when, values in parse_target_schedule(scenario.trajectory['target_wrench.schedule']):
-        k = math.ceil(when * rate - 1e-9)
+    for k, values in scheduled_steps(scenario.trajectory['target_wrench.schedule'], rate):
         yield k, step_stamp_ns(k, rate), frame_id, values
 
 
