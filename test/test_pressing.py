@@ -193,3 +193,20 @@ def test_a_reset_starts_the_episode_over():
     loop.controller.reset()
     assert loop.controller.force_loop.shift.tolist() == [0.0, 0.0, 0.0]
     assert loop.controller.status_values()['force_control'] == 'seeking'  # autostart again
+
+
+def test_without_a_surface_the_tool_stops_at_the_deviation_limit_holds_and_says_so():
+    loop = Loop(scene(duration=5.0, **{'force_control.max_deviation_m': 0.04}))
+    loop.scenario.simulator['wall.point'] = [1.5, 0.0, 0.0]
+    loop.plant = loop.scenario.plant()  # the wall out of reach: nothing to press on
+    loop.run(3500)
+    controller = loop.controller
+    assert controller.force_loop.shift[0] == 0.04
+    position = loop.plant.contact_point()[0]
+    assert position == pytest.approx(0.8 + 0.04, abs=1e-4)  # where it stopped, the reference plus the limit
+    loop.run(500)
+    assert loop.plant.contact_point()[0] == pytest.approx(position, abs=1e-6)  # and it stays
+    level, message, values = controller.health(0.0)
+    assert values['force_control'] == 'at_limit' and level == 'warn' and 'deviation limit' in message
+    limit_reports = [text for _, text in loop.logs if 'deviation limit' in text]
+    assert len(limit_reports) == 1 and 'no surface within 0.04 m of /reference' in limit_reports[0]
