@@ -158,20 +158,35 @@ def test_start_is_refused_without_a_sound_force_and_in_adaptive_mode():
         hogan.controller.start_force_control()
 
 
-def test_losing_the_sensor_while_pressing_holds_the_equilibrium_and_reports_it():
+def test_losing_the_sensor_while_pressing_holds_the_force_and_reports_it():
+    """Hogan's fallback is force-cancel, whose contact stiffness is another: the equilibrium moves once so that the
+    new law presses what Hogan's did, then holds (no force to close on)."""
     loop = Loop(scene(duration=3.0))
     loop.run(1800)
-    held = loop.controller.force_loop.shift.copy()
-    loop.step(wrench=(math.nan,) * 6)
-    for _ in range(200):
-        loop.step()
     controller = loop.controller
+    hogan_stiffness = controller.force_loop.stiffness[0]
+    loop.step(wrench=(math.nan,) * 6)
     assert controller.wrench_fallback
+    held = controller.force_loop.shift.copy()
+    fallback_stiffness = controller.force_loop.stiffness[0]
+    assert hogan_stiffness == 3000.0 and fallback_stiffness > 1.1 * hogan_stiffness  # m_a = 0.167 kg > M = 0.15
+    forces = [loop.step()[1][0] for _ in range(500)]
     np.testing.assert_array_equal(controller.force_loop.shift, held)
+    assert min(forces) > 19.0 and max(forces) < 21.0  # held as it was: 20 N x k_fc / k_hogan = 22.3 N
     level, message, values = controller.health(0.0)
     assert values['force_control'] == 'no_force'
     assert level == 'warn' and 'hogan without its force sensor' in message  # today's fallback rule first
     assert any(level == 'warn' and 'no force to close on' in text for level, text in loop.logs)
+    assert any('force_cancel takes over from hogan while pressing' in text for _, text in loop.logs)
+
+
+def test_a_mode_switch_while_pressing_keeps_the_force():
+    loop = Loop(scene(duration=4.0))
+    loop.run(1800)
+    controller = loop.controller
+    controller.reconfigure({**controller.params, 'mode': 'force_cancel'})
+    forces = [loop.step()[1][0] for _ in range(1500)]
+    assert min(forces) > 19.0 and max(forces) < 21.0 and forces[-1] == pytest.approx(20.0, rel=1e-3)
 
 
 def test_a_running_loop_refuses_a_change_of_its_axes_but_takes_new_limits():

@@ -28,7 +28,10 @@ Limits, per axis:
   leaves the limit as soon as the error turns. A surface that ends (or is not there) stops the equilibrium at
   max_deviation from /reference, where it holds (``at_limit``): it never runs away;
 - force: a target beyond max_force is refused; steps that measure more are counted (``over_force_steps``).
-Without a force to close on (the sensor or the estimate lost) the shift holds still (``force_lost``).
+Without a force to close on (the sensor or the estimate lost) the shift holds still (``force_lost``). When another
+law takes over while pressing (Hogan's fallback to force-cancel, a mode switch), whose contact stiffness differs
+(for the Panda along z force-cancel's is 8.3 times Hogan's), the shift is first moved once so that the new law
+presses at rest what the old one did (``rebase``): held as it was, Hogan's 10 N became 64 N under force-cancel.
 
 Start and stop are bump-free: the shift starts at 0 (the equilibrium is /reference, which the law already followed),
 and a stop returns it to 0 at approach_speed (``releasing``) before the loop is off.
@@ -159,7 +162,6 @@ class ForceLoop:
             self.target = np.array(settings.target)
         self.settings = settings
         self._mask = np.array(settings.selection)
-        self.stiffness = None  # taken again at the next step
 
     def start(self) -> None:
         if self.engaged and not self.releasing:
@@ -219,6 +221,19 @@ class ForceLoop:
     def base_target(self) -> np.ndarray:
         """The target force in the base frame (the axes of the last shaped step)."""
         return self._axes @ self.target
+
+    def rebase(self, stiffness) -> np.ndarray:
+        """Another law takes over (Hogan's fallback, a mode switch): move the shift so that at rest the new law
+        presses what the old one did, f = k_old (d - d_c) = k_new (d' - d_c), i.e. d' = d - f (1/k_old - 1/k_new)
+        with the last force fed back (f = 0 away from contact: no move). Returns the move (m, per axis)."""
+        stiffness = np.asarray(stiffness, dtype=float)
+        move = np.zeros(3)
+        if self.stiffness is not None:
+            move[self._mask] = -(self.force * (1.0 / self.stiffness - 1.0 / stiffness))[self._mask]
+            bound = self.settings.max_deviation
+            self.shift[:] = np.clip(self.shift + move, -bound, bound)
+        self.stiffness = stiffness
+        return move
 
     def hold(self, t: float) -> None:
         """A step without integration that is not a loss (the estimate's first sample after a restart)."""

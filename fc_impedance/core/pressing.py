@@ -80,6 +80,7 @@ class Pressing:
         self._estimate_failed = False
         self._reported = set()        # the loop's conditions already reported (reported again once they end)
         self._autostart_pending = False
+        self._loop_law = ''           # the law the loop's contact stiffness was taken for
         self._start_episode()
 
     def _start_episode(self) -> None:
@@ -232,8 +233,8 @@ class Pressing:
                 calibration.start_t = now
             reference = calibration.excitation.shape(reference, now - calibration.start_t)
         if loop.engaged:
-            if loop.stiffness is None:
-                loop.stiffness = self._contact_stiffness(law, q, loop.axes(reference.rotation))
+            if loop.stiffness is None or law.mode != self._loop_law:
+                self._loop_law_changed(law, q, reference)
             reference = loop.shape(reference)
         command = self._step(state, law, reference, wrench, wall)
         if command.kind != 'control':
@@ -259,6 +260,22 @@ class Pressing:
             command.estimate = estimate  # computed for the loop: published too (a recorder sees every step)
         self._update_shaping()
         return command
+
+    def _loop_law_changed(self, law, q, reference) -> None:
+        """The loop's contact stiffness for the law of this step; when another law took over while pressing, the
+        shift moves once so that it presses what the old one did (ForceLoop.rebase)."""
+        loop, previous = self.force_loop, self._loop_law
+        stiffness = self._contact_stiffness(law, q, loop.axes(reference.rotation))
+        if loop.stiffness is None:
+            loop.stiffness = stiffness
+        else:
+            move = loop.rebase(stiffness)
+            if np.any(move):
+                change = f'{law.mode} takes over from {previous}' if previous not in ('', law.mode) else \
+                    'new parameters change the law\'s contact stiffness'
+                self._log('warn', f'force control: {change} while pressing; the equilibrium moves by {_mm(move)} '
+                                  'to press as before')
+        self._loop_law = law.mode
 
     def _apply_due_targets(self, ns: int) -> None:
         for stamp in sorted(self._targets):
@@ -359,6 +376,7 @@ class Pressing:
 
     def _adopt_pressing(self, fresh, old_params: dict) -> None:
         self.force_loop.configure(fresh.force_control)
+        self._loop_law = ''  # the contact stiffness is taken again at the next step (and the shift rebased)
         self.force_loop.period = fresh.period
         if fresh.params['calibration.file'] != old_params['calibration.file']:
             self.calibration_result = fresh.calibration.loaded
