@@ -225,3 +225,24 @@ def test_without_a_surface_the_tool_stops_at_the_deviation_limit_holds_and_says_
     assert values['force_control'] == 'at_limit' and level == 'warn' and 'deviation limit' in message
     limit_reports = [text for _, text in loop.logs if 'deviation limit' in text]
     assert len(limit_reports) == 1 and 'no surface within 0.04 m of /reference' in limit_reports[0]
+
+
+def test_without_an_estimate_the_equilibrium_holds_and_a_start_is_refused():
+    loop = Loop(scene('force_cancel', duration=3.0))
+    loop.run(1800)
+    controller = loop.controller
+    held = controller.force_loop.shift.copy()
+    real = controller._estimate
+    controller._estimate = lambda *arguments: None  # the model gives none (a singular Λ)
+    loop.run(100)
+    np.testing.assert_array_equal(controller.force_loop.shift, held)
+    assert controller.status_values()['force_control'] == 'no_force'
+    controller._estimate = real
+    loop.run(10)
+    assert controller.status_values()['force_control'] == 'pressing'
+    singular = Loop(scene('force_cancel', autostart=False))
+    reference = singular.controller.make_reference('', (1.5, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0), (0.0,) * 3, (0.0,) * 3)
+    singular.controller.update(0, (0.0, 0.0), (0.0, 0.0), reference)  # stretched out: J D^-1 J^T is singular
+    with pytest.raises(ForceControlError, match='the model gives no estimate'):
+        singular.controller.start_force_control()
+    assert singular.controller.status_values()['force_control'] == 'off'

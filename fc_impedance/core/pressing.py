@@ -22,6 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from scipy.linalg import lapack
 
 from fc_impedance.core.errors import ConfigurationError, ForceControlError
 from fc_impedance.core.estimate_calibration import Excitation, JointResidual, ResidualRecorder
@@ -108,9 +109,19 @@ class Pressing:
                     'force to close the loop on (use hogan or force_cancel)')
         if self._law.needs_wrench and self.wrench_fallback:
             return f"hogan's force sensor is lost ({self.wrench_fallback_reason}); reset_fault once it is back"
-        if not self._law.needs_wrench and self._estimate_failed:
+        if not self._law.needs_wrench and (self._estimate_failed or not self._estimate_exists()):
             return 'the model gives no estimate at the last state (the task-space inertia is singular there)'
         return ''
+
+    def _estimate_exists(self) -> bool:
+        """Whether the estimator can weigh the last state answered: its test, the Cholesky factor of Λ^-1."""
+        if self._answered_state is None:
+            return True  # nothing seen yet: the first step tells (and the loop holds until it does)
+        _, q, dq = self._answered_state
+        q = np.asarray(q, dtype=float)
+        _, _, jacobian, _, mass_inverse, _ = self.model.control_terms(q, np.asarray(dq, dtype=float))
+        rows = jacobian[self.task.rows]
+        return lapack.dpotrf(rows @ mass_inverse @ rows.T)[1] == 0
 
     def start_force_control(self) -> str:
         problem = self._force_source_problem()
