@@ -7,9 +7,12 @@ not). The plant then integrates [t_k, t_k + T] with the command held. One loop f
 controller and the plant each carry their model's fast path.
 """
 
+import math
+
 import numpy as np
 
 from fc_impedance.core.errors import ConfigurationError
+from fc_impedance.core.force_control import parse_target_schedule, scheduled_steps
 from fc_impedance.core.stamps import step_stamp_ns
 from fc_impedance.core.timeseries import TimeSeries
 
@@ -36,6 +39,11 @@ def run_scenario(scenario, progress=None, substeps: int | None = None, plant=Non
     report_every = max(1, steps // 20)
     make_reference, update = controller.make_reference, controller.update
     wants_wrench = controller.wants_wrench  # no mode switch offline
+    pressing = presses(scenario)
+    if pressing:  # the set-points by step, and the estimate of every step for the metrics
+        schedule = list(target_schedule_steps(scenario))
+        controller.estimate_wanted = True
+        loop, targets, estimates, unknown = controller.force_loop, [], [], (math.nan,) * 3
     for k in range(steps):
         t = k * period
         q, dq, wrench = plant.sample()
@@ -43,12 +51,19 @@ def run_scenario(scenario, progress=None, substeps: int | None = None, plant=Non
         reference = make_reference(frame, position, quaternion, velocity, acceleration)
         if weights is not None:
             weights[k] = adaptive_law.weights  # the weights this command used
+        if pressing:
+            while schedule and schedule[0][0] == k:  # what the trajectory node publishes for this step
+                _, ns, frame_id, values = schedule.pop(0)
+                controller.on_target_wrench(ns, frame_id, values, 0.0)
         command = update(step_stamp_ns(k, rate), q, dq, reference, wrench if wants_wrench else None)
         if command is None:
             raise ConfigurationError(f'the controller gave no command for step {k} (t = {t:.6f} s) with every input '
                                      'at hand')
         efforts = command.efforts
         rows.append((t, q, dq, efforts, position, wrench))
+        if pressing:
+            targets.append(tuple(loop.base_target()) if loop.engaged and not loop.releasing else unknown)
+            estimates.append(command.estimate[:3] if command.estimate is not None else unknown)
         plant.step(efforts, period)
         if progress is not None and k % report_every == 0:
             progress(k / steps)
@@ -66,7 +81,25 @@ def run_scenario(scenario, progress=None, substeps: int | None = None, plant=Non
     wall = scenario.plane_wall()
     return TimeSeries(scenario.name, controller.mode, t_all, q_all, dq_all, x_all, xd_all, f_all, tau_all, h_hat,
                       weights, wall.point[0] if np.allclose(wall.normal, (1.0, 0.0, 0.0)) else float('nan'),
-                      wall_normal=tuple(wall.normal[:linear]), orientation_error=turned)
+                      wall_normal=tuple(wall.normal[:linear]), orientation_error=turned,
+                      force_target=np.array(targets) if pressing else None,
+                      force_estimate=np.array(estimates) if pressing else None)
+
+
+def presses(scenario) -> bool:
+    """True when the scenario uses force control (it starts pressing, calibrates, or schedules set-points)."""
+    controller = scenario.controller
+    return bool(controller['force_control.autostart'] or controller['calibration.at_start']
+                or parse_target_schedule(scenario.trajectory['target_wrench.schedule']))
+
+
+def target_schedule_steps(scenario):
+    """(step k, stamp, frame_id, forces) of each scheduled set-point: the first step at or after its time, which
+    the trajectory node publishes it for."""
+    rate = scenario.simulator['control_rate_hz']
+    frame_id = scenario.trajectory['target_wrench.frame_id']
+    for k, values in scheduled_steps(scenario.trajectory['target_wrench.schedule'], rate):
+        yield k, step_stamp_ns(k, rate), frame_id, values
 
 
 def orientation_errors(model, q_all, rotation_desired) -> np.ndarray:
