@@ -46,6 +46,11 @@ impedance_controller:
       basis_constant: 0.1          # our reading: makes h(0) = [-3, 5] agree with w(0) = [-30 ...], [50 ...]
       initial_weights_x: [-30.0]   # w1(0) = [-30, 0, ..., 0]
       initial_weights_y: [50.0]    # w2(0) = [50, 0, ..., 0]
+      # The paper's update law (19) as printed, for the reproduction: no contact gate, no leak. Run past its one
+      # period it learns the contact and pushes harder every lap (docs/adaptive.md); config/case2_adaptive_long.yaml
+      # is this scenario for hours, with the gate that the node's defaults give every other configuration.
+      contact_force_n: 0.0
+      leak_rate: 0.0
     stability:
       contact_stiffness: 50000.0
 

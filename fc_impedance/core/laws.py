@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import solve_continuous_lyapunov
 
+from fc_impedance.core.adaptation import ContactGate, GateSettings
 from fc_impedance.core.arm import TwoLinkArm, check_not_singular
 from fc_impedance.core.errors import ConfigurationError, ShapeError, UnknownModeError
 from fc_impedance.core.impedance import TargetImpedance
@@ -194,6 +195,15 @@ class FourierBasis:
 
 
 ROBUSTNESS_KINDS = ('none', 'sigma', 'projection')
+#: What the adaptive law adds from the controller's model before ĥ: nothing (the paper) or the gravity torque g(q),
+#: so that ĥ learns only the rest (for an arm whose masses are known, e.g. from its URDF).
+FEEDFORWARDS = ('none', 'gravity')
+
+
+def check_feedforward(feedforward) -> str:
+    if feedforward not in FEEDFORWARDS:
+        raise ConfigurationError(f"adaptive feedforward must be one of {', '.join(FEEDFORWARDS)}, got {feedforward!r}")
+    return feedforward
 
 
 @dataclass(frozen=True)
@@ -229,22 +239,27 @@ class AdaptiveLaw(ControlLaw):
     Only the arm's kinematics (x, J) are used: no D, C or g. Ŵ is β×2 (one column per Cartesian axis, the paper's
     ŵ1, ŵ2), Γ = gamma·I (β×β), P solves A_e^T P + P A_e = -Q. The sign: eq. (15) gives x_e' = A_e x_e + B_e W̃^T z
     (eq. 17 as printed has -), and (19) is the law that makes V' = -x_e^T Q x_e / 2 with that + sign.
-    The continuous update law is integrated with forward Euler over each control period.
+    The continuous update law is integrated with forward Euler over each control period. ``gate`` freezes it in
+    contact (fc_impedance.core.adaptation); ``feedforward`` 'gravity' adds g(q) of ``arm`` to the torque.
     """
 
     mode = 'adaptive'
     needs_wrench = False
 
     def __init__(self, arm: TwoLinkArm, impedance: TargetImpedance, basis: FourierBasis, gamma: float,
-                 lyapunov_q, initial_weights, robustness: AdaptiveRobustness = AdaptiveRobustness()):
+                 lyapunov_q, initial_weights, robustness: AdaptiveRobustness = AdaptiveRobustness(),
+                 gate: GateSettings = GateSettings(), feedforward: str = 'none'):
         self.basis = basis
         self.robustness = robustness
+        self.gate = None if gate.is_paper_law else ContactGate(gate)
+        self.feedforward = check_feedforward(feedforward)
         self.gamma = positive_float(gamma, 'adaptive gamma')
         q_matrix = as_matrix(lyapunov_q, 4, 4, 'adaptive Q')
         if not np.allclose(q_matrix, q_matrix.T) or np.linalg.eigvalsh(q_matrix).min() <= 0.0:
             raise ConfigurationError(f'adaptive Q must be symmetric positive definite, got {q_matrix.tolist()}')
         self.lyapunov_q = q_matrix
         self.initial_weights = as_matrix(initial_weights, basis.terms, 2, 'adaptive initial weights')
+        self._initial_x, self._initial_y = self.initial_weights[:, 0].tolist(), self.initial_weights[:, 1].tolist()
         super().__init__(arm, impedance)
         self.reset()
 
@@ -266,6 +281,8 @@ class AdaptiveLaw(ControlLaw):
         self._wx = self.initial_weights[:, 0].tolist()
         self._wy = self.initial_weights[:, 1].tolist()
         self._pending = None
+        if self.gate is not None:
+            self.gate.reset()
 
     @property
     def weights(self) -> np.ndarray:
@@ -296,13 +313,25 @@ class AdaptiveLaw(ControlLaw):
         pb = self._pb
         sx = ex * pb[0][0] + ey * pb[1][0] + evx * pb[2][0] + evy * pb[3][0]
         sy = ex * pb[0][1] + ey * pb[1][1] + evx * pb[2][1] + evy * pb[3][1]
-        self._pending = (z, sx, sy)
-        return j11 * fcx + j21 * fcy, j12 * fcx + j22 * fcy
+        tau1, tau2 = j11 * fcx + j21 * fcy, j12 * fcx + j22 * fcy
+        if self.feedforward == 'gravity':
+            _, _, _, _, _, g1, g2 = self.arm.dynamics_scalars(q1, q2, dq1, dq2)
+            tau1, tau2 = tau1 + g1, tau2 + g2
+        if self.gate is None:
+            self._pending = (z, sx, sy)
+        else:  # |K e + B e'|: the impedance force of the error, about the contact force in contact
+            rx = self._k11 * ex + self._k12 * ey + self._b11 * evx + self._b12 * evy
+            ry = self._k21 * ex + self._k22 * ey + self._b21 * evx + self._b22 * evy
+            self._pending = (z, sx, sy, t, math.hypot(rx, ry))
+        return tau1, tau2
 
     def advance(self, dt: float) -> None:
         if self._pending is None:
             return
-        z, sx, sy = self._pending
+        if self.gate is not None and not self._gate_allows(dt):
+            self._pending = None
+            return
+        z, sx, sy = self._pending[:3]
         gx, gy = -dt * sx / self.gamma, -dt * sy / self.gamma
         kind = self.robustness.kind
         if kind == 'sigma':
@@ -315,6 +344,19 @@ class AdaptiveLaw(ControlLaw):
             if kind == 'projection':
                 self._wx, self._wy = self._project(self._wx), self._project(self._wy)
         self._pending = None
+
+    def _gate_allows(self, dt: float) -> bool:
+        """Run the contact gate for the pending sample: roll back on entering contact, leak while adapting."""
+        t, impedance_force = self._pending[3:]
+        adapt, restored = self.gate.decide(t, impedance_force, lambda: (list(self._wx), list(self._wy)))
+        if restored is not None:
+            self._wx, self._wy = list(restored[0]), list(restored[1])
+        keep = self.gate.keep_factor(dt)
+        if adapt and keep != 1.0:
+            toward = 1.0 - keep
+            self._wx = [keep * w + toward * w0 for w, w0 in zip(self._wx, self._initial_x, strict=True)]
+            self._wy = [keep * w + toward * w0 for w, w0 in zip(self._wy, self._initial_y, strict=True)]
+        return adapt
 
     def _leakage(self, column) -> float:
         """sigma_s of the switching sigma-modification for one weight column."""

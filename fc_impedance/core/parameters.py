@@ -15,10 +15,12 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from fc_impedance.core.adaptation import GateSettings
 from fc_impedance.core.arm import ArmParameters, TwoLinkArm
 from fc_impedance.core.errors import ConfigurationError
 from fc_impedance.core.impedance import TargetImpedance
 from fc_impedance.core.laws import (
+    FEEDFORWARDS,
     MODES,
     AdaptiveLaw,
     AdaptiveRobustness,
@@ -209,6 +211,17 @@ CONTROLLER_SPECS = [
                   choices=('none', 'sigma', 'projection')),
     ParameterSpec('adaptive.weight_bound', 200.0, 'weight-norm bound per axis for sigma/projection', 1e-6, 1e9),
     ParameterSpec('adaptive.sigma', 1.0, 'largest leakage rate of the sigma-modification (1/s)', 1e-9, 1e6),
+    # The contact gate (core/adaptation.py); defaults: the paper's arm (free space |K e + B e'| < 11 N, contact 100+ N)
+    ParameterSpec('adaptive.contact_force_n', 15.0, "no adaptation while |K e + B e'| (translation rows, N; about the "
+                  'contact force in contact) exceeds this: set it between the free-space and the contact values; 0: '
+                  'never (the paper)', 0.0, 1e6, read_only=True),
+    ParameterSpec('adaptive.contact_hold_s', 0.2, 'and for this long after a contact (s)', 0.0, 1e3, read_only=True),
+    ParameterSpec('adaptive.contact_lookback_s', 0.1, 'on entering contact, the weights go back to those of this long '
+                  'before (s)', 0.0, 10.0, read_only=True),
+    ParameterSpec('adaptive.leak_rate', 0.01, 'while adapting, the weights relax to their initial values at this rate '
+                  '(1/s); 0: no leak (the paper)', 0.0, 100.0, read_only=True),
+    ParameterSpec('adaptive.feedforward', 'none', "none (the paper) or gravity: g(q) of the controller's model added, "
+                  'h^ learns the rest', choices=FEEDFORWARDS, read_only=True),
     ParameterSpec('singularity.threshold', 0.02, 'manipulability |det J| (m^2) below which the damped '
                   'least-squares inverse replaces J^-1', 1e-9, 10.0),
     ParameterSpec('singularity.max_damping', 0.05, 'damping lambda (m) of the damped inverse at det J = 0',
@@ -428,7 +441,15 @@ def law_from_parameters(params: dict, mode: str | None = None, arm: TwoLinkArm |
     robustness = AdaptiveRobustness(params['adaptive.robustness'], params['adaptive.weight_bound'],
                                     params['adaptive.sigma'])
     return AdaptiveLaw(arm, impedance, basis, params['adaptive.gamma'], lyapunov_q_from_parameters(params),
-                       initial_weights_from_parameters(params), robustness)
+                       initial_weights_from_parameters(params), robustness, gate_from_parameters(params, basis),
+                       params['adaptive.feedforward'])
+
+
+def gate_from_parameters(params: dict, basis: FourierBasis) -> GateSettings:
+    gate = GateSettings(params['adaptive.contact_force_n'], params['adaptive.contact_hold_s'],
+                        params['adaptive.contact_lookback_s'], params['adaptive.leak_rate'])
+    gate.check_against(1.0 / params['control_rate_hz'], basis.period)
+    return gate
 
 
 def effort_limiter_from_parameters(params: dict) -> EffortLimiter:
@@ -553,7 +574,8 @@ def task_law_from_parameters(params: dict, robot, mode: str | None = None):
                                     params['adaptive.sigma'])
     return TaskAdaptiveLaw(robot, task, impedance, basis, params['adaptive.gamma'],
                            task_lyapunov_q_from_parameters(params, task.dimension),
-                           task_initial_weights_from_parameters(params, task.axes), robustness, singularity, posture)
+                           task_initial_weights_from_parameters(params, task.axes), robustness, singularity, posture,
+                           gate_from_parameters(params, basis), params['adaptive.feedforward'])
 
 
 def pose_reference_from_parameters(params: dict):

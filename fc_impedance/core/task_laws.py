@@ -26,9 +26,10 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import lapack, solve_continuous_lyapunov
 
+from fc_impedance.core.adaptation import ContactGate, GateSettings
 from fc_impedance.core.errors import ConfigurationError, ShapeError, SingularConfigurationError
 from fc_impedance.core.impedance import TargetImpedance
-from fc_impedance.core.laws import AdaptiveRobustness, FourierBasis, SingularityDamping
+from fc_impedance.core.laws import AdaptiveRobustness, FourierBasis, SingularityDamping, check_feedforward
 from fc_impedance.core.robot import RobotModel
 from fc_impedance.core.task_space import PoseSample, TaskSpace
 from fc_impedance.core.validation import as_matrix, positive_float
@@ -223,7 +224,9 @@ class TaskAdaptiveLaw(TaskSpaceLaw):
     """Eq. (14) with update law (19) in task space: kinematics only (x, J), h(t) ≈ Ŵ^T z(t), Ŵ is β × k.
 
     Γ = gamma I, P solves A_e^T P + P A_e = -Q for the k-axis error x_e = [e; e'] (2k × 2k Q); the update is
-    Ŵ' = -Γ^-1 z x_e^T P B_e, integrated with forward Euler over each control period (as the 2-link law)."""
+    Ŵ' = -Γ^-1 z x_e^T P B_e, integrated with forward Euler over each control period (as the 2-link law).
+    ``gate`` freezes the update in contact (fc_impedance.core.adaptation); ``feedforward`` 'gravity' adds the URDF's
+    g(q), so that ĥ learns only what the URDF does not know (and the gate sees contact, not gravity)."""
 
     mode = 'adaptive'
     uses_dynamics = False
@@ -231,9 +234,12 @@ class TaskAdaptiveLaw(TaskSpaceLaw):
     def __init__(self, robot, task, impedance, basis: FourierBasis, gamma: float, lyapunov_q, initial_weights,
                  robustness: AdaptiveRobustness = AdaptiveRobustness(),
                  singularity: SingularityDamping | None = SingularityDamping(),
-                 posture: PostureImpedance = PostureImpedance()):
+                 posture: PostureImpedance = PostureImpedance(), gate: GateSettings = GateSettings(),
+                 feedforward: str = 'none'):
         self.basis = basis
         self.robustness = robustness
+        self.gate = None if gate.is_paper_law else ContactGate(gate)
+        self.feedforward = check_feedforward(feedforward)
         self.gamma = positive_float(gamma, 'adaptive gamma')
         size = 2 * task.dimension
         q_matrix = as_matrix(lyapunov_q, size, size, 'adaptive Q')
@@ -259,6 +265,8 @@ class TaskAdaptiveLaw(TaskSpaceLaw):
         super().reset()
         self._weights = self.initial_weights.copy()
         self._pending = None
+        if self.gate is not None:
+            self.gate.reset()
 
     @property
     def weights(self) -> np.ndarray:
@@ -292,13 +300,24 @@ class TaskAdaptiveLaw(TaskSpaceLaw):
             if damping or factor is None:  # (J J^T + λ² I)^-1 near a singularity
                 factor, _ = lapack.dpotrf(jacobian @ jacobian.T + damping * np.eye(len(jacobian)))
             torque += posture - jacobian.T @ lapack.dpotrs(factor, jacobian @ posture)[0]
-        self._pending = (z, np.concatenate([error, error_rate]) @ self._pb)
+        if self.feedforward == 'gravity':
+            torque += self.robot.gravity_torque(q)
+        gradient = np.concatenate([error, error_rate]) @ self._pb
+        if self.gate is None:
+            self._pending = (z, gradient)
+        else:  # |K e + B e'| over the translation rows: the impedance force of the error, about the contact force
+            linear = min(3, self.task.dimension)
+            force = impedance.stiffness[:linear] @ error + impedance.damping[:linear] @ error_rate
+            self._pending = (z, gradient, float(t), math.sqrt(float(force @ force)))
         return torque
 
     def advance(self, dt: float) -> None:
         if self._pending is None:
             return
-        z, gradient = self._pending
+        if self.gate is not None and not self._gate_allows(dt):
+            self._pending = None
+            return
+        z, gradient = self._pending[:2]
         step = np.outer(z, -dt * gradient / self.gamma)
         kind = self.robustness.kind
         if kind == 'sigma':
@@ -312,6 +331,17 @@ class TaskAdaptiveLaw(TaskSpaceLaw):
                                  1.0)
                 self._weights = self._weights * scale
         self._pending = None
+
+    def _gate_allows(self, dt: float) -> bool:
+        """Run the contact gate for the pending sample: roll back on entering contact, leak while adapting."""
+        t, impedance_force = self._pending[2:]
+        adapt, restored = self.gate.decide(t, impedance_force, self._weights.copy)
+        if restored is not None:
+            self._weights = restored.copy()
+        keep = self.gate.keep_factor(dt)
+        if adapt and keep != 1.0:
+            self._weights = keep * self._weights + (1.0 - keep) * self.initial_weights
+        return adapt
 
     def _leakage(self, column) -> float:
         bound, norm = self.robustness.bound, float(np.linalg.norm(column))
