@@ -2,12 +2,14 @@
 
 Keys (design.md § 3, SI units, plain floats): peak_contact_force_n, peak_tangential_force_n, contact_duration_s,
 tracking_error_at_0p1s_m, settling_time_s, free_space_rms_error_m (after 0.2 s, outside contact),
-max_abs_torque_nm (per joint) and, for adaptive runs, max_abs_weight.
+max_abs_torque_nm (per joint) and, for adaptive runs, max_abs_weight. With a reference period, ``periods``: the
+same figures for each whole period of the reference (``period_metrics``), what shows whether a law drifts.
 """
 
 import numpy as np
 
 from fc_impedance.analysis.timeseries import TimeSeries
+from fc_impedance.core.errors import ConfigurationError
 
 #: Free-space RMS error is taken after this time, past the start-up transient (design.md § 3).
 FREE_SPACE_AFTER_S = 0.2
@@ -19,8 +21,8 @@ def _sample_period(series: TimeSeries) -> float:
     return float(np.median(np.diff(series.t))) if len(series.t) > 1 else 0.0
 
 
-def compute_metrics(series: TimeSeries) -> dict:
-    """Metrics of one run as a JSON-ready dict."""
+def compute_metrics(series: TimeSeries, period_s: float | None = None) -> dict:
+    """Metrics of one run as a JSON-ready dict; with ``period_s`` (the reference's period) also ``periods``."""
     error = series.tracking_error
     normal_force = series.normal_force
     in_contact = normal_force > 0.0
@@ -47,7 +49,43 @@ def compute_metrics(series: TimeSeries) -> dict:
     }
     if series.weights is not None:
         metrics['max_abs_weight'] = float(np.max(np.abs(series.weights)))
+    if period_s is not None:
+        metrics['periods'] = period_metrics(series, period_s)
     return metrics
+
+
+def period_metrics(series: TimeSeries, period_s: float) -> list[dict]:
+    """One dict per whole period of the reference (a partial last period is left out): ``period`` (1-based),
+    ``peak_contact_force_n``, ``free_space_rms_error_m`` (after FREE_SPACE_AFTER_S of the run and outside contact, as
+    compute_metrics; NaN if no such sample), ``max_tracking_error_m`` and, for adaptive runs, ``max_abs_weight``.
+
+    Period p holds the samples with t in [(p - 1) T, p T), T = ``period_s``."""
+    if not (isinstance(period_s, (int, float)) and np.isfinite(period_s) and period_s > 0.0):
+        raise ConfigurationError(f'the reference period must be a finite number of seconds > 0, got {period_s!r}')
+    if len(series.t) == 0:
+        return []
+    step = _sample_period(series)
+    # Sample k (time t_k) belongs to period floor(t_k / T); the rounding guards t_k = p T computed as p T - 1e-15.
+    index = np.floor(series.t / period_s + 1e-9).astype(int)
+    whole = int(np.floor((series.t[-1] + step) / period_s + 1e-9))
+    error = series.tracking_error
+    force = np.linalg.norm(series.wrench, axis=1)
+    in_contact = series.normal_force > 0.0
+    free_after = (series.t > FREE_SPACE_AFTER_S) & ~in_contact
+    result = []
+    for period in range(whole):
+        rows = index == period
+        free = rows & free_after
+        entry = {
+            'period': period + 1,
+            'peak_contact_force_n': float(np.max(force[rows])),
+            'free_space_rms_error_m': float(np.sqrt(np.mean(error[free] ** 2))) if free.any() else float('nan'),
+            'max_tracking_error_m': float(np.max(error[rows])),
+        }
+        if series.weights is not None:
+            entry['max_abs_weight'] = float(np.max(np.abs(series.weights[rows])))
+        result.append(entry)
+    return result
 
 
 def free_space_torque_agreement(first: TimeSeries, second: TimeSeries) -> float:

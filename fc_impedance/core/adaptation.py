@@ -114,7 +114,8 @@ class ContactGate:
 
     def _remember(self, t, snapshot) -> None:
         snapshots = self._snapshots
-        if not snapshots or t - snapshots[-1][0] >= self._interval:
+        # (1 - 1e-9): sample times k T computed in floats must not skip a snapshot by a rounding error.
+        if not snapshots or t - snapshots[-1][0] >= self._interval * (1.0 - 1e-9):
             snapshots.append((t, snapshot()))
         # Keep the newest snapshot at least lookback_s old, and everything younger.
         horizon = t - self.settings.lookback_s

@@ -1,5 +1,6 @@
 """A scenario: the simulator's, controller's and trajectory's parameters from one ROS 2 parameter file."""
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -114,6 +115,40 @@ class Scenario:
     @property
     def steps(self) -> int:
         return int(round(self.simulator['duration_s'] * self.simulator['control_rate_hz']))
+
+    @property
+    def reference_period(self) -> float | None:
+        """The reference's period (s) when it repeats (a circle), else None (a fixed point)."""
+        return self.trajectory['period_s'] if self.trajectory['kind'] == 'circle' else None
+
+    @property
+    def whole_periods(self) -> int:
+        """How many whole periods of the reference the run lasts (0 without a periodic reference)."""
+        period = self.reference_period
+        return 0 if period is None else int(math.floor(self.simulator['duration_s'] / period + 1e-9))
+
+    def check_periods(self) -> None:
+        """Refuse what would make per-period figures or the adaptive basis meaningless (ConfigurationError):
+
+        - a run longer than one period of the reference that is not a whole number of periods (its figures are
+          reported per period, and a partial last period would be compared with whole ones);
+        - an adaptive law whose Fourier basis period is not the reference's: h(t) repeats with the reference, and a
+          basis of another period can represent it only by chance."""
+        period = self.reference_period
+        if period is None:
+            return
+        duration = self.simulator['duration_s']
+        periods = duration / period
+        if duration > period and abs(periods - round(periods)) > 1e-9 * max(1.0, periods):
+            below, above = math.floor(periods) * period, math.ceil(periods) * period
+            raise ConfigurationError(
+                f"simulator duration_s {duration:g} s is not a whole number of reference periods (trajectory period_s "
+                f'{period:g} s): make it {below:g} or {above:g} s, or at most one period')
+        basis_period = self.controller['adaptive.basis_period_s']
+        if self.controller['mode'] == 'adaptive' and abs(basis_period - period) > 1e-9 * period:
+            raise ConfigurationError(
+                f"adaptive.basis_period_s {basis_period:g} s is not the reference's period (trajectory period_s "
+                f'{period:g} s): h(t) repeats with the reference; set basis_period_s to {period:g}')
 
     def plant_arm(self):
         return arm_from_parameters(self.simulator, 'arm')
@@ -339,6 +374,7 @@ def load_scenario(path, check_stability: bool = True) -> Scenario:
             scenario.law()  # builds and validates the law (impedance SPD, Q SPD, basis, weights)
             scenario.effort_limiter()
         scenario.initial_state()
+        scenario.check_periods()
         if check_stability:
             scenario.check_sampled_stability()
     except FcImpedanceError as error:  # keep the specific class (UnstableSamplingError, ImpedanceError, ...)
