@@ -1,8 +1,8 @@
 # The 7-joint Franka Panda (example-robot-data's URDF) against a vertical wall, adaptive law (eq. 14, update law 19, in
-# task space, docs/task_space.md): no force sensor and no dynamic model (only the URDF's kinematics). The tool (panda_hand_tcp, pointing down) tracks a
-# vertical circle in the base x-z plane that cuts 2 cm into the wall x = 0.58 m, orientation held (task: pose).
-# The finger joints are locked closed. M = 0.5 kg is below the arm's apparent mass along x at the start (0.97 kg),
-# so, as in the paper, the force-cancel contact force exceeds Hogan's.
+# task space, docs/task_space.md) with the contact gate (docs/adaptive.md): no force sensor; the URDF's gravity as a
+# feedforward, so that h(t) learns only what the URDF does not know. The tool (panda_hand_tcp, pointing down) tracks
+# a vertical circle in the base x-z plane that cuts 2 cm into the wall x = 0.58 m, orientation held (task: pose).
+# The finger joints are locked closed. config/panda_wall_adaptive_long.yaml is this scenario for 20 periods.
 /**:
   ros__parameters:
     use_sim_time: true
@@ -42,19 +42,26 @@ impedance_controller:
       stiffness: 10.0
       damping: 2.0
     effort_limits: [87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0]   # the URDF's
-    adaptive:
+    adaptive:                      # chosen by measurement, docs/adaptive.md (the impedance is panda_wall_hogan's)
       gamma: 0.1
       # 3 values per task axis (position, cross, rate weights of Q): the paper's x axis for translations, scaled for
       # the rotation axes.
       lyapunov_q: [20000.0, 3000.0, 600.0, 20000.0, 3000.0, 600.0, 20000.0, 3000.0, 600.0,
                    200.0, 30.0, 6.0, 200.0, 30.0, 6.0, 200.0, 30.0, 6.0]
       basis_terms: 21
-      basis_period_s: 10.0
-      basis_constant: 0.1
-      # h(0): a rough guess of the arm's weight at the tool (52.5 N up, 2.4 N m about y at the start), like the
-      # paper's h(0) = [-3, 5]; the law learns the rest.
-      initial_weights_z: [525.0]
-      initial_weights_ry: [24.0]
+      basis_period_s: 10.0         # the reference's period (refused otherwise)
+      basis_constant: 1.0          # the constant term learns as fast as the harmonics (0.1: 100 times slower)
+      feedforward: gravity         # without it the free-space error (40 N of gravity) exceeds the 20 N contact force
+      initial_weights_x: [0.0]     # the feedforward holds the arm: h(0) = 0 on every axis
+      initial_weights_y: [0.0]
+      initial_weights_z: [0.0]
+      # The contact gate. Measured: free-space |K e + B e'| up to 8.5 N (MuJoCo with the mismatch of
+      # bench/model_mismatch.py, first period; 2.6 N on the builtin plant), 15 N at the median of a contact; 10 N is
+      # crossed about 0.25 s after the touch (the force builds slowly: K = 1000 N/m).
+      contact_force_n: 10.0
+      contact_hold_s: 0.3          # 5 time constants of the impedance's slow mode (62 ms)
+      contact_lookback_s: 0.3      # covers the 0.25 s between touch and detection
+      leak_rate: 0.01              # towards h(0) = 0 while adapting: a memory of 100 s (10 periods)
     stability:
       contact_stiffness: 50000.0
 

@@ -22,6 +22,7 @@ from matplotlib.lines import Line2D  # noqa: E402
 from matplotlib.patches import Rectangle  # noqa: E402
 from matplotlib.ticker import FuncFormatter, LogLocator, NullLocator  # noqa: E402
 
+from fc_impedance.analysis.periods import draw_periods  # noqa: E402
 from fc_impedance.analysis.timeseries import TimeSeries  # noqa: E402
 
 HOGAN = 'case1_hogan'
@@ -50,17 +51,22 @@ _CONTACT_SHADE = {'color': '0.85', 'alpha': 0.6, 'linewidth': 0}
 _AXIS_COLORS = ('C0', 'C1')  # x and y components
 
 
-def write_figures(runs: dict[str, TimeSeries], out_dir: Path, predictions: dict | None = None) -> list[Path]:
+def write_figures(runs: dict[str, TimeSeries], out_dir: Path, predictions: dict | None = None,
+                  periods: dict | None = None) -> list[Path]:
     """Write the PNGs of the paper's figures that ``runs`` allows, plus fig_overview.png; returns their paths.
 
     Runs of other arms (not 2 joints: the Panda) get three figures per scenario group (the file stem without its
-    mode): contact force with ``predictions[name]`` (predicted peak, N) drawn, tracking error, joint torques."""
+    mode): contact force with ``predictions[name]`` (predicted peak, N) drawn, tracking error, joint torques.
+    Runs named in ``periods`` (name: per-period metrics; the long runs) get one figure against the period instead."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
+    periods = periods or {}
+    plan: list[tuple[str, Callable[[], Figure]]] = [
+        (f'fig_{name}_periods.png', lambda name=name: draw_periods(name, periods[name])) for name in periods]
+    runs = {name: series for name, series in runs.items() if name not in periods}
     styles = _assign_styles(runs)
     case1 = [name for name in (FORCE_CANCEL, HOGAN) if name in runs]
     case2 = [ADAPTIVE] if ADAPTIVE in runs else []
-    plan: list[tuple[str, Callable[[], Figure]]] = []
     if case1:
         plan += [
             ('fig02_case1_cartesian.png',

@@ -17,6 +17,8 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from fc_impedance.analysis.periods import format_period_table
+
 HOGAN = 'case1_hogan'
 FORCE_CANCEL = 'case1_force_cancel'
 ADAPTIVE = 'case2_adaptive'
@@ -229,6 +231,11 @@ def write_report(metrics: dict[str, dict], out_path: Path, figures: list[Path], 
         if len(sources) > 1:
             parts += [f'### {title}', '']
         parts += [_metrics_table(source_metrics), '']
+    period_rows = format_period_table(metrics)
+    if period_rows:
+        parts += ['## Long runs, period by period', '',
+                  'The adaptive law left running (docs/adaptive.md): the figures of each period of the reference, '
+                  'summarized (metrics.json holds every period).', '', period_rows, '']
     arm_rows = _arm_table(metrics)
     if arm_rows and extra.get('arm_title'):
         arm_rows = f"{extra['arm_title']}:\n\n" + arm_rows
@@ -295,7 +302,7 @@ def _description(metrics: dict, columns: dict | None) -> str:
 def _metrics_table(metrics: dict) -> str:
     names = [name for name, entry in metrics.items() if isinstance(entry, dict)]
     keys = [key for key in _KEY_ORDER if any(key in metrics[n] for n in names)]
-    keys += sorted({key for n in names for key in metrics[n]} - set(keys))
+    keys += sorted({key for n in names for key in metrics[n]} - set(keys) - {'periods'})  # their own table
     lines = [_row(['metric', 'unit', *names]), _row(['---'] * (len(names) + 2))]
     for key in keys:
         lines.append(_row([key, _unit(key), *(_format_value(metrics[n].get(key)) for n in names)]))

@@ -1,7 +1,8 @@
 """fc-reproduce: run the paper's scenarios offline and write metrics.json, report.md, figures/*.png, series/*.npz.
 
 The offline runner is the reference the ROS graph is compared against (issue 3) and the bags too (issue 4).
-Scenarios run in parallel worker processes (one per core): each is an independent 10 s run.
+Scenarios run in parallel worker processes (one per core), each an independent run. Scenarios longer than one period
+of the reference (the ``*_long`` ones) also get their figures per period (metrics ``periods``, a figure, a table).
 """
 
 import argparse
@@ -43,6 +44,11 @@ def predicted_peak(scenario) -> float | None:
     from fc_impedance.analysis.inertia_tuning import predict_for_scenario
     prediction = predict_for_scenario(scenario)
     return prediction.hogan_n if mode == 'hogan' else prediction.force_n
+
+
+def period_for_metrics(scenario) -> float | None:
+    """The reference's period when the run lasts more than one of them (metrics.json then gets ``periods``)."""
+    return scenario.reference_period if scenario.whole_periods > 1 else None
 
 
 def run_all(paths, jobs: int, say=print, engine: str | None = None, predictions: dict | None = None) -> dict:
@@ -101,9 +107,10 @@ def main(argv=None) -> int:
 
     out = args.out
     (out / 'series').mkdir(parents=True, exist_ok=True)
-    metrics = {name: compute_metrics(series) for name, series in runs.items()}
+    scenarios = {path.stem: load_scenario(path) for path in paths}
+    metrics = {name: compute_metrics(series, period_for_metrics(scenarios[name])) for name, series in runs.items()}
     for name, values in metrics.items():
-        values['engine'] = args.engine or load_scenario(paths[[p.stem for p in paths].index(name)]).simulator['engine']
+        values['engine'] = args.engine or scenarios[name].simulator['engine']
         if predictions.get(name) is not None:
             values['predicted_peak_contact_force_n'] = predictions[name]
     extras = comparison_extras(runs)
@@ -115,7 +122,8 @@ def main(argv=None) -> int:
     figures = []
     if not args.no_figures:
         from fc_impedance.analysis.figures import write_figures  # matplotlib is slow to import: only when needed
-        figures = write_figures(runs, out / 'figures', predictions)
+        periods = {name: values['periods'] for name, values in metrics.items() if 'periods' in values}
+        figures = write_figures(runs, out / 'figures', predictions, periods)
     from fc_impedance.analysis.report import format_claims_table, write_report
     report = write_report(metrics, out / 'report.md', figures, extra=extras)
     total = time.perf_counter() - start
