@@ -47,6 +47,11 @@ PAPER_LAW = {'adaptive.contact_force_n': 0.0, 'adaptive.leak_rate': 0.0}
 ORACLE_GATE = {'adaptive.contact_force_n': 0.5, 'adaptive.contact_hold_s': 0.0, 'adaptive.contact_lookback_s': 0.0,
                'adaptive.leak_rate': 0.0}
 
+#: The dead zone reads |K e + B e'| from the library's gate, which it never lets close (threshold 1 MN).
+DEAD_ZONE_GATE = {'adaptive.contact_force_n': 1e6, 'adaptive.contact_hold_s': 0.0, 'adaptive.contact_lookback_s': 0.0,
+                  'adaptive.leak_rate': 0.0}
+DEAD_ZONE_N = 3.0
+
 
 def bound_for(name):
     """Weight bound of the sigma and projection variants: above what the remedy needs (|w| <= 50.6 on the paper's
@@ -72,6 +77,7 @@ VARIANTS = {
     'remedy_no_feedforward': ('the shipped law without the gravity feedforward (h(0): the arm\'s weight)',
                               lambda plant: {'adaptive.feedforward': 'none', 'adaptive.initial_weights_z': [52.5],
                                              'adaptive.initial_weights_ry': [2.4]}, None, ('panda', 'panda_mujoco')),
+    'dead_zone': ("dead zone: no update while |K e + B e'| < 3 N", lambda plant: DEAD_ZONE_GATE, 'DeadZone', None),
     'oracle': ('frozen while the wall force is > 0 (needs a sensor)', lambda plant: ORACLE_GATE, 'Oracle', None),
     'frozen': ('no adaptation (gamma 1e9): h^ = h(0)', lambda plant: {'adaptive.gamma': 1e9}, None, None),
 }
@@ -126,7 +132,21 @@ class EModificationTaskAdaptiveLaw(TaskAdaptiveLaw):
         self._pending = None
 
 
-LAW_CLASSES = {'Oracle': (OracleAdaptiveLaw, OracleTaskAdaptiveLaw),
+class DeadZoneAdaptiveLaw(AdaptiveLaw):
+    """The classic dead zone (Ioannou & Sun § 8.5.4): no update while the error is at the level of the
+    approximation error; here while |K e + B e'| < DEAD_ZONE_N."""
+
+    def _gate_allows(self, dt):
+        return self._pending[4] >= DEAD_ZONE_N
+
+
+class DeadZoneTaskAdaptiveLaw(TaskAdaptiveLaw):
+    def _gate_allows(self, dt):
+        return self._pending[3] >= DEAD_ZONE_N
+
+
+LAW_CLASSES = {'DeadZone': (DeadZoneAdaptiveLaw, DeadZoneTaskAdaptiveLaw),
+               'Oracle': (OracleAdaptiveLaw, OracleTaskAdaptiveLaw),
                'EModification': (EModificationAdaptiveLaw, EModificationTaskAdaptiveLaw)}
 
 

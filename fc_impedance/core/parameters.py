@@ -215,7 +215,8 @@ CONTROLLER_SPECS = [
     ParameterSpec('adaptive.contact_force_n', 15.0, "no adaptation while |K e + B e'| (translation rows, N; about the "
                   'contact force in contact) exceeds this: set it between the free-space and the contact values; 0: '
                   'never (the paper)', 0.0, 1e6, read_only=True),
-    ParameterSpec('adaptive.contact_hold_s', 0.2, 'and for this long after a contact (s)', 0.0, 1e3, read_only=True),
+    ParameterSpec('adaptive.contact_hold_s', 0.2, 'no adaptation either for this long after a contact (s): the '
+                  'recovery from the wall', 0.0, 1e3, read_only=True),
     ParameterSpec('adaptive.contact_lookback_s', 0.1, 'on entering contact, the weights go back to those of this long '
                   'before (s)', 0.0, 10.0, read_only=True),
     ParameterSpec('adaptive.leak_rate', 0.01, 'while adapting, the weights relax to their initial values at this rate '
