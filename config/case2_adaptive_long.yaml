@@ -1,6 +1,6 @@
 # Case 2 run for 60 laps (10 minutes), as a user leaves a controller running: the adaptive law (eq. 14, update law 19)
-# with the contact gate of fc_impedance.core.adaptation (docs/adaptive.md). Everything else is config/case2_adaptive.yaml:
-# no dynamic model, no force sensor, the paper's gains and initial weights. With the paper's law as printed the peak
+# with the contact gate of fc_impedance.core.adaptation (docs/adaptive.md). The rest is config/case2_adaptive.yaml: no
+# dynamic model, no force sensor, the paper's gains and initial weights. With the paper's law as printed the peak
 # contact force grows by about 6 N a lap (139.6 N in lap 1, 695 N in lap 60); with the gate it stays within 1 %.
 /**:
   ros__parameters:
@@ -47,11 +47,11 @@ impedance_controller:
       basis_constant: 0.1          # our reading: makes h(0) = [-3, 5] agree with w(0) = [-30 ...], [50 ...]
       initial_weights_x: [-30.0]   # w1(0) = [-30, 0, ..., 0]
       initial_weights_y: [50.0]    # w2(0) = [50, 0, ..., 0]
-      # The contact gate. Measured on this arm (docs/adaptive.md): |K e + B e'| stays below 10.7 N in free space
-      # and is 108 N at the median of a contact; 15 N is crossed within 36 ms of the touch.
+      # The contact gate. Measured on this arm (docs/adaptive.md): |K e + B e'| stays below 10.8 N in free space
+      # and is 108 N at the median of a contact; 15 N is crossed 14 ms after the touch.
       contact_force_n: 15.0        # above this the arm is taken to be in contact: no adaptation
-      contact_hold_s: 0.2          # nor for this long after (the recovery from the wall: 5 time constants, 32 ms)
-      contact_lookback_s: 0.1      # on entering contact the weights go back 0.1 s: undoes the 36 ms before detection
+      contact_hold_s: 0.2          # nor for this long after (the recovery from the wall: 5 time constants of 32 ms)
+      contact_lookback_s: 0.1      # on entering contact the weights go back 0.1 s: undoes the 14 ms before detection
       leak_rate: 0.01              # towards w(0) while adapting: a memory of 100 s (10 laps), a stationary state
     stability:
       contact_stiffness: 50000.0
