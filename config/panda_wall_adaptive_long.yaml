@@ -59,7 +59,7 @@ impedance_controller:
       # bench/model_mismatch.py, first period; 2.6 N on the builtin plant), 15 N at the median of a contact; 10 N is
       # crossed about 0.25 s after the touch (the force builds slowly: K = 1000 N/m).
       contact_force_n: 10.0
-      contact_hold_s: 0.3          # 5 time constants of the impedance's slow mode (62 ms)
+      contact_hold_s: 0.6          # the contact's tail below 10 N (0.3 s) + 5 time constants of the slow mode (62 ms)
       contact_lookback_s: 0.3      # covers the 0.25 s between touch and detection
       leak_rate: 0.01              # towards h(0) = 0 while adapting: a memory of 100 s (10 periods)
     stability:
