@@ -195,3 +195,18 @@ def test_reproduce_writes_the_periods_of_a_long_run_and_its_figure(tmp_path):
     assert (out / 'figures' / 'fig_case2_adaptive_long_periods.png').stat().st_size > 0
     report = (out / 'report.md').read_text()
     assert '| case2_adaptive_long | 2 |' in report and 'fig_case2_adaptive_long_periods.png' in report
+
+
+def test_the_gated_panda_keeps_its_contact_force_and_learns_free_space():
+    """Three periods of the Panda scenario (the paper's law with these gains diverges in its third contact,
+    bench/adaptive_long_run.py): every peak within 2 % of Hogan's prediction for the same impedance, the free-space
+    error falling, the weights small (the URDF's gravity is fed forward)."""
+    from fc_impedance.analysis.contact_prediction import predict_peak_contact_force
+    scenario = first_periods('panda_wall_adaptive_long', 3)
+    periods = period_metrics(run_scenario(scenario), 10.0)
+    hogan = predict_peak_contact_force(scenario, 'hogan')
+    print([(round(entry['peak_contact_force_n'], 3), round(entry['free_space_rms_error_m'] * 1e3, 3))
+           for entry in periods], f'Hogan {hogan:.3f} N')
+    assert all(abs(entry['peak_contact_force_n'] / hogan - 1) < 0.02 for entry in periods)  # 1.1 % below
+    assert periods[2]['free_space_rms_error_m'] < periods[0]['free_space_rms_error_m'] < 1e-3
+    assert max(entry['max_abs_weight'] for entry in periods) < 1.0
