@@ -210,3 +210,19 @@ def test_the_gated_panda_keeps_its_contact_force_and_learns_free_space():
     assert all(abs(entry['peak_contact_force_n'] / hogan - 1) < 0.02 for entry in periods)  # 1.1 % below
     assert periods[2]['free_space_rms_error_m'] < periods[0]['free_space_rms_error_m'] < 1e-3
     assert max(entry['max_abs_weight'] for entry in periods) < 1.0
+
+
+@pytest.mark.ros
+@pytest.mark.parametrize('name, duration', [('case2_adaptive_long', 4.0), ('panda_wall_adaptive_long', 2.0)])
+def test_the_gated_law_through_the_ros_graph_equals_the_offline_runner(name, duration):
+    """Simulator, trajectory and controller in lockstep, through the first contact (its detection, the look-back
+    and the hold): the same torques as the offline runner, bit for bit."""
+    from fc_impedance.tools.bringup import Graph
+    with Graph(CONFIG / f'{name}.yaml', duration=duration) as graph:
+        graph.run(timeout_sec=300)
+        through_graph = graph.time_series()
+    offline = load_scenario(CONFIG / f'{name}.yaml')
+    offline.simulator['duration_s'] = duration
+    offline = run_scenario(offline)
+    assert len(through_graph.t) == len(offline.t)
+    np.testing.assert_array_equal(through_graph.torque, offline.torque)
