@@ -149,15 +149,16 @@ def test_panda_force_cancel_presses_harder_than_hogan_as_in_the_paper():
 
 def test_panda_adaptive_runs_without_a_model_and_stays_bounded():
     """The model-free law has no target closed loop to predict its free-space error (it is h - ĥ, the
-    approximation error), so its band is the value measured once, 27.78 mm, within 10 %: the law uses neither Λ nor
-    J' q', and a change of its gains or basis must move this band with it."""
+    approximation error), so its band is the value measured once, 1.08 mm, within 10 % (with the URDF's gravity as
+    feedforward and the contact gate): the law uses neither Λ nor J' q', and a change of its gains, basis or gate must
+    move this band with it."""
     series = run_scenario(load_scenario(CONFIG / 'panda_wall_adaptive.yaml'))
     metrics = compute_metrics(series)
     print(f"panda_wall_adaptive: peak {metrics['peak_contact_force_n']:.2f} N, free-space RMS error "
           f"{metrics['free_space_rms_error_m'] * 1e3:.2f} mm, max |w| {metrics['max_abs_weight']:.1f}, largest "
           f"orientation error {np.degrees(metrics['max_orientation_error_rad']):.2f} deg")
     assert np.all(np.isfinite(series.torque)) and metrics['contact_duration_s'] > 0.5
-    assert metrics['free_space_rms_error_m'] == pytest.approx(0.02778, rel=0.10)
+    assert metrics['free_space_rms_error_m'] == pytest.approx(0.00108, rel=0.10)
 
 
 @pytest.mark.parametrize('engine', ['builtin', 'mujoco'])

@@ -280,7 +280,8 @@ def test_a_bad_parameter_set_changes_nothing_and_a_good_one_keeps_the_adaptive_w
 
 
 def test_reset_starts_an_episode_at_t_0_with_the_laws_as_built():
-    core = controller(mode='adaptive')
+    # The paper's update law (no contact gate): this start's |K e + B e'| would otherwise hold the weights.
+    core = controller(mode='adaptive', **{'adaptive.contact_force_n': 0.0, 'adaptive.leak_rate': 0.0})
     for k in range(5):
         step(core, k)
     assert not np.array_equal(core.weights, core.laws['adaptive'].initial_weights)

@@ -5,12 +5,14 @@ tracking_error_at_0p1s_m, settling_time_s, free_space_rms_error_m (after 0.2 s, 
 max_abs_torque_nm (per joint), for adaptive runs max_abs_weight and, for runs that carry the tool's orientation
 error (the pose task), max_orientation_error_rad: the largest |log(R R_d^T)|. Runs with force control add the keys of
 fc_impedance.analysis.press_metrics (their settling_time_s is the force's; the tracking one is then
-tracking_settling_time_s).
+tracking_settling_time_s). With a reference period, ``periods``: the same figures for each whole period of the
+reference (``period_metrics``), what shows whether a law drifts.
 """
 
 import numpy as np
 
 from fc_impedance.analysis.press_metrics import press_metrics
+from fc_impedance.core.errors import ConfigurationError
 from fc_impedance.core.timeseries import TimeSeries
 
 #: Free-space RMS error is taken after this time, past the start-up transient.
@@ -23,8 +25,8 @@ def _sample_period(series: TimeSeries) -> float:
     return float(np.median(np.diff(series.t))) if len(series.t) > 1 else 0.0
 
 
-def compute_metrics(series: TimeSeries) -> dict:
-    """Metrics of one run as a JSON-ready dict."""
+def compute_metrics(series: TimeSeries, period_s: float | None = None) -> dict:
+    """Metrics of one run as a JSON-ready dict; with ``period_s`` (the reference's period) also ``periods``."""
     error = series.tracking_error
     normal_force = series.normal_force
     in_contact = normal_force > 0.0
@@ -56,7 +58,43 @@ def compute_metrics(series: TimeSeries) -> dict:
     if series.force_target is not None and len(series.t):  # force control: settling_time_s is the force's then
         metrics['tracking_settling_time_s'] = metrics.pop('settling_time_s')
         metrics.update(press_metrics(series))
+    if period_s is not None:
+        metrics['periods'] = period_metrics(series, period_s)
     return metrics
+
+
+def period_metrics(series: TimeSeries, period_s: float) -> list[dict]:
+    """One dict per whole period of the reference (a partial last period is left out): ``period`` (1-based),
+    ``peak_contact_force_n``, ``free_space_rms_error_m`` (after FREE_SPACE_AFTER_S of the run and outside contact, as
+    compute_metrics; NaN if no such sample), ``max_tracking_error_m`` and, for adaptive runs, ``max_abs_weight``.
+
+    Period p holds the samples with t in [(p - 1) T, p T), T = ``period_s``."""
+    if not (isinstance(period_s, (int, float)) and np.isfinite(period_s) and period_s > 0.0):
+        raise ConfigurationError(f'the reference period must be a finite number of seconds > 0, got {period_s!r}')
+    if len(series.t) == 0:
+        return []
+    step = _sample_period(series)
+    # Sample k (time t_k) belongs to period floor(t_k / T); the rounding guards t_k = p T computed as p T - 1e-15.
+    index = np.floor(series.t / period_s + 1e-9).astype(int)
+    whole = int(np.floor((series.t[-1] + step) / period_s + 1e-9))
+    error = series.tracking_error
+    force = np.linalg.norm(series.wrench, axis=1)
+    in_contact = series.normal_force > 0.0
+    free_after = (series.t > FREE_SPACE_AFTER_S) & ~in_contact
+    result = []
+    for period in range(whole):
+        rows = index == period
+        free = rows & free_after
+        entry = {
+            'period': period + 1,
+            'peak_contact_force_n': float(np.max(force[rows])),
+            'free_space_rms_error_m': float(np.sqrt(np.mean(error[free] ** 2))) if free.any() else float('nan'),
+            'max_tracking_error_m': float(np.max(error[rows])),
+        }
+        if series.weights is not None:
+            entry['max_abs_weight'] = float(np.max(np.abs(series.weights[rows])))
+        result.append(entry)
+    return result
 
 
 def free_space_torque_agreement(first: TimeSeries, second: TimeSeries) -> float:
@@ -67,32 +105,3 @@ def free_space_torque_agreement(first: TimeSeries, second: TimeSeries) -> float:
     scale = np.maximum(np.abs(first.torque[:end]), 1e-12)
     return float(np.max(difference / scale))
 
-
-def period_metrics(series: TimeSeries, period_s: float) -> list:
-    """One dict per whole period of the reference (1-based ``period``): peak contact force, free-space RMS error
-    (after FREE_SPACE_AFTER_S of the run and outside contact, as compute_metrics), largest tracking error and, for
-    adaptive runs, the largest |weight|. A drift shows as a trend over the periods that one run's totals hide."""
-    if not (period_s > 0.0 and np.isfinite(period_s)):
-        raise ValueError(f'period_metrics needs a period > 0 s, got {period_s!r}')
-    error = series.tracking_error
-    force = np.linalg.norm(series.wrench, axis=1)
-    in_contact = series.normal_force > 0.0
-    # Whole periods only: a sample at t belongs to period floor(t / T) (a hair of tolerance for t = k T in floats).
-    index = np.floor(series.t / period_s + 1e-9).astype(int)
-    whole = int(np.floor((series.t[-1] + _sample_period(series)) / period_s + 1e-9)) if len(series.t) else 0
-    periods = []
-    for k in range(whole):
-        rows = index == k
-        if not rows.any():
-            break
-        free = rows & ~in_contact & (series.t > FREE_SPACE_AFTER_S)
-        entry = {
-            'period': k + 1,
-            'peak_contact_force_n': float(np.max(force[rows])),
-            'free_space_rms_error_m': float(np.sqrt(np.mean(error[free] ** 2))) if free.any() else float('nan'),
-            'max_tracking_error_m': float(np.max(error[rows])),
-        }
-        if series.weights is not None:
-            entry['max_abs_weight'] = float(np.max(np.abs(series.weights[rows])))
-        periods.append(entry)
-    return periods

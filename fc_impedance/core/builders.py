@@ -11,6 +11,7 @@ import math
 
 import numpy as np
 
+from fc_impedance.core.adaptation import GateSettings
 from fc_impedance.core.arm import ArmParameters, TwoLinkArm
 from fc_impedance.core.errors import ConfigurationError
 from fc_impedance.core.impedance import TargetImpedance
@@ -147,6 +148,7 @@ def law_from_parameters(params: dict, model, mode: str | None = None):
                                         params['adaptive.sigma'])
         adaptive = (basis, params['adaptive.gamma'], lyapunov_q_from_parameters(params, task.dimension),
                     initial_weights_from_parameters(params, task.axes), robustness)
+        gate = gate_from_parameters(params, basis)
     if isinstance(model, TwoLinkArm):
         if params['force_cancel.coupling'] != 'full':
             raise ConfigurationError(f"force_cancel.coupling {params['force_cancel.coupling']} separates the "
@@ -156,7 +158,8 @@ def law_from_parameters(params: dict, model, mode: str | None = None):
             return HoganLaw(model, impedance, singularity, task)
         if mode == 'force_cancel':
             return ForceCancelLaw(model, impedance, singularity, task)
-        return AdaptiveLaw(model, impedance, *adaptive, singularity=singularity, task=task)
+        return AdaptiveLaw(model, impedance, *adaptive, singularity=singularity, task=task, gate=gate,
+                           feedforward=params['adaptive.feedforward'])
     from fc_impedance.core.task_laws import PostureImpedance, TaskAdaptiveLaw, TaskForceCancelLaw, TaskHoganLaw
     posture_values = params['nullspace.posture']
     posture = PostureImpedance(params['nullspace.stiffness'], params['nullspace.damping'],
@@ -165,7 +168,16 @@ def law_from_parameters(params: dict, model, mode: str | None = None):
         return TaskHoganLaw(model, task, impedance, singularity, posture)
     if mode == 'force_cancel':
         return TaskForceCancelLaw(model, task, impedance, singularity, posture, params['force_cancel.coupling'])
-    return TaskAdaptiveLaw(model, task, impedance, *adaptive, singularity, posture)
+    return TaskAdaptiveLaw(model, task, impedance, *adaptive, singularity, posture, gate,
+                           params['adaptive.feedforward'])
+
+
+def gate_from_parameters(params: dict, basis: FourierBasis) -> GateSettings:
+    """The contact gate of the adaptive laws; refused when its times do not fit the control period and the basis."""
+    gate = GateSettings(params['adaptive.contact_force_n'], params['adaptive.contact_hold_s'],
+                        params['adaptive.contact_lookback_s'], params['adaptive.leak_rate'])
+    gate.check_against(1.0 / params['control_rate_hz'], basis.period)
+    return gate
 
 
 def effort_limiter_from_parameters(params: dict, joints: int) -> EffortLimiter:

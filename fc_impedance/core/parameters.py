@@ -16,7 +16,7 @@ import yaml
 
 from fc_impedance.core.arm import ArmParameters
 from fc_impedance.core.errors import ConfigurationError
-from fc_impedance.core.laws import MODES
+from fc_impedance.core.laws import FEEDFORWARDS, MODES
 
 PAPER_LYAPUNOV_Q = [20000.0, 0.0, 3000.0, 0.0,
                     0.0, 140000.0, 0.0, 1200.0,
@@ -201,6 +201,18 @@ CONTROLLER_SPECS = [
                   choices=('none', 'sigma', 'projection')),
     ParameterSpec('adaptive.weight_bound', 200.0, 'weight-norm bound per axis for sigma/projection', 1e-6, 1e9),
     ParameterSpec('adaptive.sigma', 1.0, 'largest leakage rate of the sigma-modification (1/s)', 1e-9, 1e6),
+    # The contact gate (core/adaptation.py); defaults: the paper's arm (free space |K e + B e'| < 11 N, contact 100+ N)
+    ParameterSpec('adaptive.contact_force_n', 15.0, "no adaptation while |K e + B e'| (translation rows, N; about the "
+                  'contact force in contact) exceeds this: set it between the free-space and the contact values; 0: '
+                  'never (the paper)', 0.0, 1e6, read_only=True),
+    ParameterSpec('adaptive.contact_hold_s', 0.2, 'no adaptation either for this long after a contact (s): the '
+                  'recovery from the wall', 0.0, 1e3, read_only=True),
+    ParameterSpec('adaptive.contact_lookback_s', 0.1, 'on entering contact, the weights go back to those of this long '
+                  'before (s)', 0.0, 10.0, read_only=True),
+    ParameterSpec('adaptive.leak_rate', 0.01, 'while adapting, the weights relax to their initial values at this rate '
+                  '(1/s); 0: no leak (the paper)', 0.0, 100.0, read_only=True),
+    ParameterSpec('adaptive.feedforward', 'none', "none (the paper) or gravity: g(q) of the controller's model added, "
+                  'h^ learns the rest', choices=FEEDFORWARDS, read_only=True),
     ParameterSpec('singularity.threshold', 0.02, 'manipulability |det J| (m^2) below which the damped '
                   'least-squares inverse replaces J^-1', 1e-9, 10.0),
     ParameterSpec('singularity.max_damping', 0.05, 'damping lambda (m) of the damped inverse at det J = 0',
