@@ -24,15 +24,22 @@ def default_config_dir() -> Path:
     return Path(__file__).resolve().parents[2] / 'config'
 
 
-def scenario_files(config_dir: Path, names=None) -> list:
-    """The scenario YAML files in ``config_dir`` (all, sorted), or those named (by stem)."""
+#: Scenario files whose stem ends so are long runs (minutes of simulated time, hundreds of MB of series): run when
+#: named or asked for (``long_runs``), not with every scenario.
+LONG_RUN_SUFFIX = '_long'
+
+
+def scenario_files(config_dir: Path, names=None, long_runs: bool = False) -> list:
+    """The scenario YAML files in ``config_dir`` (sorted; the long runs only with ``long_runs``), or those named (by
+    stem)."""
     if not config_dir.is_dir():
         raise FcImpedanceError(f'config directory {config_dir} does not exist')
     available = {path.stem: path for path in sorted(config_dir.glob('*.yaml'))}
     if not names:
-        if not available:
+        chosen = [path for stem, path in available.items() if long_runs or not stem.endswith(LONG_RUN_SUFFIX)]
+        if not chosen:
             raise FcImpedanceError(f'no scenario files (*.yaml) in {config_dir}')
-        return list(available.values())
+        return chosen
     unknown = [name for name in names if name not in available]
     if unknown:
         raise FcImpedanceError(f"unknown scenario(s) {', '.join(unknown)}; available: {', '.join(available)}")

@@ -88,6 +88,8 @@ def parse_args(argv):
     parser.add_argument('--config-dir', type=Path, default=None, help='scenario directory (default: config/)')
     parser.add_argument('--scenario', action='append', dest='scenarios', metavar='NAME',
                         help='run only this scenario (file stem); repeatable')
+    parser.add_argument('--long', action='store_true',
+                        help='with every scenario, also the long runs (*_long.yaml: tens of periods, minutes each)')
     parser.add_argument('--jobs', type=int, default=min(3, os.cpu_count() or 1), help='parallel runs')
     parser.add_argument('--no-figures', action='store_true', help='skip the PNG figures (faster)')
     parser.add_argument('--engine', choices=ENGINES, default=None,
@@ -99,7 +101,7 @@ def parse_args(argv):
 def main(argv=None) -> int:
     args = parse_args(argv)
     start = time.perf_counter()
-    paths = scenario_files(args.config_dir or default_config_dir(), args.scenarios)
+    paths = scenario_files(args.config_dir or default_config_dir(), args.scenarios, args.long)
     print(f'fc-reproduce: {len(paths)} scenario(s) from {paths[0].parent}, {args.jobs} job(s)')
     predictions = {}
     runs = run_all(paths, max(1, args.jobs), engine=args.engine, predictions=predictions)
