@@ -1,4 +1,4 @@
-"""A flood of foreign joint states against the lockstep loop in three processes (issue 12).
+"""A flood of foreign joint states against the lockstep loop in three processes.
 
     .venv/bin/python bench/bench_flood.py [--duration 30] [--rate 8000] [--json OUT]
 
@@ -9,7 +9,7 @@ joints stamped 0), ``foreign`` (a gripper's joints) and ``elsewhere`` (the same 
 read, with a do-nothing subscriber in this process: what the flood costs the two cores apart from the
 controller). Prints per run the loop's steps/s over the flood's window
 (from the simulator's status, read in this process, which subscribes no 1 kHz stream), its ratio to the baseline's,
-what the controller refused and the load average. Target (issue 12): >= 80 % of the baseline under 8 kHz.
+what the controller refused and the load average. Target: >= 80 % of the baseline under 8 kHz.
 DDS on loopback; a random ROS_DOMAIN_ID unless set.
 """
 

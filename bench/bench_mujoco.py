@@ -1,6 +1,6 @@
 """MujocoPlant: median cost of one step (a 1 ms control period in its substeps), and the integrators' accuracy.
 
-Prints figures only; no pass/fail. Issue 10's target (>= 3 000 lockstep steps/s for the whole Panda loop) leaves
+Prints figures only; no pass/fail. The target of >= 3 000 lockstep steps/s for the whole Panda loop leaves
 the plant step well under 300 us. The accuracy table throws the paper's arm at its wall (0.5 m/s along the normal,
 gravity compensated, no control) and compares the impact's peak force with a 256-substep RK4 run: what the choice
 of integrator and substeps costs in contact. Run: .venv/bin/python bench/bench_mujoco.py

@@ -1,4 +1,4 @@
-"""Three processes in real time (issue 11): simulator, trajectory and impedance_controller as separate console
+"""Three processes in real time: simulator, trajectory and impedance_controller as separate console
 scripts with timing realtime, 60 s of case1_force_cancel (six laps of the circle, each with its wall contact),
 without a delay and with a sustained 2 ms delay injected (fault_injector) from t = 1 s.
 

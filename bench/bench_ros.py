@@ -1,4 +1,4 @@
-"""Speed of the ROS graph (issues 3, 11): closed-loop steps per second of the lockstep graph at 1 kHz, in one process
+"""Speed of the ROS graph: closed-loop steps per second of the lockstep graph at 1 kHz, in one process
 (per executor) and across three processes, and in real-time mode the state -> command latency and missed cycles,
 with the default scheduler and with SCHED_FIFO side by side.
 
@@ -10,9 +10,9 @@ with the default scheduler and with SCHED_FIFO side by side.
 The in-process lockstep figures are those of ``fc-bringup CONFIG`` and ``fc-bringup CONFIG --record BAG`` as users
 run them (the command's own function, series, metrics and summary included); the bare loop (no series) is shown
 for reference; the MuJoCo rows are ``fc-bringup CONFIG --engine mujoco`` for the paper's arm and the 7-joint Panda
-(target >= 3000 steps/s for the Panda, issue 10). A benchmark, not a test: numbers depend on the machine and its
-load (printed). Targets: fc-bringup >= 4500 steps/s, with --record >= 3500 (issue 11); multi-process >= 1000
-steps/s; real-time 1 kHz p99 latency < 500 us and < 0.1 % missed cycles (issue 3).
+(target >= 3000 steps/s for the Panda). A benchmark, not a test: numbers depend on the machine and its
+load (printed). Targets: fc-bringup >= 4500 steps/s, with --record >= 3500; multi-process >= 1000
+steps/s; real-time 1 kHz p99 latency < 500 us and < 0.1 % missed cycles.
 DDS stays on loopback (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST); a random ROS_DOMAIN_ID is used unless one is set.
 """
 
@@ -175,7 +175,7 @@ def main(argv=None):
               f'{statistics.median(rates):7.0f} steps/s (trials {", ".join(f"{r:.0f}" for r in rates)}; target >= '
               f'{3500 if record else 4500})')
 
-    if not args.skip_engines:  # issue 10: the plant on MuJoCo, the paper's arm and the 7-joint Panda
+    if not args.skip_engines:  # the plant on MuJoCo: the paper's arm and the 7-joint Panda
         for scenario in (args.scenario, 'panda_wall_force_cancel'):
             rates = as_users_run_it(ROOT / 'config' / f'{scenario}.yaml', args.duration, args.trials,
                                     engine='mujoco')

@@ -1,4 +1,4 @@
-"""How each law degrades when the plant has what the controller's URDF model does not know (issue 10).
+"""How each law degrades when the plant has what the controller's URDF model does not know.
 
 The Panda scenarios run offline on MuJoCo twice: model-matched (no armature, damping or friction) and with
 joint armature, viscous damping and dry friction in MuJoCo only. Prints, per law: peak contact force, the target

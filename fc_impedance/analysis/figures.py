@@ -526,7 +526,7 @@ def _overview(runs: dict[str, TimeSeries], styles: dict) -> Figure:
     return figure
 
 
-# ---------------------------------------------------------------------------------------------- other arms (issue 9)
+# ------------------------------------------------------------------------------------------------------ other arms
 
 def _arm_contact_force(runs, names, styles, predictions, title) -> Figure:
     figure = _new_figure((10.0, 5.5))

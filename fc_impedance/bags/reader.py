@@ -32,7 +32,7 @@ STATUS = '/impedance_controller/status'
 #: Force control's set-point in use and the sensorless estimate (read when the bag has them).
 FORCE_SETPOINT = '/impedance_controller/force_setpoint'
 WRENCH_ESTIMATE = '/impedance_controller/wrench_estimate'
-#: The topics a TimeSeries is built from, with the types the ROS contract gives them (design.md § 3).
+#: The topics a TimeSeries is built from, with the types the graph publishes them as (docs/architecture.md).
 GRAPH_TOPIC_TYPES = {
     JOINT_STATES: 'sensor_msgs/msg/JointState',
     WRENCH: 'geometry_msgs/msg/WrenchStamped',

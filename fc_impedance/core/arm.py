@@ -23,7 +23,7 @@ from fc_impedance.core.model import RobotState
 from fc_impedance.core.validation import as_vector
 
 #: Below this |det J| (m²) the Cartesian model is treated as singular (q2 within about 1e-6 rad of 0 or π for the
-#: paper's links). Issue 5 adds damped handling near singularities; the core refuses to divide by ~0.
+#: paper's links): the model refuses to divide by ~0; the laws damp near singularities (laws.SingularityDamping).
 SINGULAR_DETERMINANT = 1e-6
 
 

@@ -1,4 +1,4 @@
-"""Fault injection for one message stream of the loop (issue 5): the pure logic of the ``fault_injector`` node.
+"""Fault injection for one message stream of the loop: the pure logic of the ``fault_injector`` node.
 
 ``FaultInjector.push(sample)`` takes the stream's messages in arrival order (one joint state or one wrench per
 control step) and returns what to forward in their place. Faults, each with its own rate and its own random stream

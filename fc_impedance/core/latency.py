@@ -1,4 +1,4 @@
-"""Judging the state -> command delay the way the sampled-stability analysis models it (design.md § 1).
+"""Judging the state -> command delay the way the sampled-stability analysis models it (fc_impedance.core.sampling).
 
 The analysis (fc_impedance.core.sampling.tolerated_delay_steps) asks whether the loop is stable when *every* command
 is computed from a state d periods old. With the paper's gains at 1 kHz it is for d = 1 and it is not for d = 2: a

@@ -121,7 +121,7 @@ def apply_joints_alias(params: dict) -> dict:
     params['joint_names'] = list(joints)
     return params
 def robot_parameter_specs(whose: str) -> list:
-    """The arm as a URDF (issue 9): empty robot_description and robot_description_file select the paper's closed-form
+    """The arm as a URDF: empty robot_description and robot_description_file select the paper's closed-form
     2-link arm (the ``model.*`` / ``arm.*`` parameters), the reference and fast path."""
     return [
         ParameterSpec('robot_description', '', f'{whose} URDF text (as ros2_control and robot_state_publisher take '
@@ -223,7 +223,7 @@ CONTROLLER_SPECS = [
                   'check (N/m); 0 checks free space only', 0.0, 1e9),
     ParameterSpec('stability.min_decay_rate', 1.0, 'margin of the sampled-stability check: slowest sampled mode '
                   'must decay at least this fast (1/s)', 0.0, 1e6),
-    # Fault tolerance (issue 5): what the controller does with bad, stale or late inputs.
+    # Fault tolerance: what the controller does with bad, stale or late inputs.
     ParameterSpec('state_timeout_s', 0.5, 'no valid joint state for this long (wall s): the controller stops '
                   'commanding and reports stale until states return; 0 disables', 0.0, 1e6),
     ParameterSpec('joint_states.max_lead_s', 0.01, 'a joint state stamped further ahead of the clock than this (s; '

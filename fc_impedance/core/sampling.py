@@ -8,7 +8,7 @@ where m is the arm's apparent mass along the wall normal and c_F the force-feedb
 The loop is stable when the spectral radius rho of the one-period map (``delay`` past states stacked) is < 1;
 the margin asks -ln(rho)/T >= DEFAULT_MIN_DECAY_RATE.
 With the paper's gains (M 0.15, B 100, K 3000, fast pole at -635 rad/s) it is stable at 500 Hz and 1 kHz and
-diverges at 250 Hz; at 1 kHz one period of delay is stable and two are not (design.md § 1, and test_sampling.py).
+diverges at 250 Hz; at 1 kHz one period of delay is stable and two are not (test/test_sampling.py).
 """
 
 import math
@@ -115,7 +115,7 @@ def tolerated_delay_steps(impedance, period: float, max_steps: int = 10,
                           min_decay_rate: float = DEFAULT_MIN_DECAY_RATE, **kwargs) -> int:
     """Largest whole number of control periods of state-to-command delay that keeps the margin (-1: not even 0).
 
-    With the paper's gains at 1 kHz this is 1 for force-cancel (2 ms diverges, design.md § 1): the controller
+    With the paper's gains at 1 kHz this is 1 for force-cancel (2 ms diverges, test/test_sampling.py): the controller
     compares the age of the state it acts on against it.
     """
     tolerated = -1

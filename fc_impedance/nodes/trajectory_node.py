@@ -5,8 +5,8 @@ ahead: with ``lookahead_steps`` n (default 1) the tick t_k brings the sample for
 after a jump of the clock, those from t_k on). So the reference for a step is at the controller before the
 simulator's state for it, and the trajectory node is off the state -> command path: in lockstep still one reference
 per step, across processes one hop less per step, and in real time the simulator can publish /clock t_k after the
-command for t_k is in. (design.md had the sample for t_k published on the tick t_k; that puts the trajectory node on
-the path.) It listens to /clock with its own reliable subscription (qos.CLOCK_TRIGGER_QOS); rclpy's TimeSource
+command for t_k is in. (Publishing the sample for t_k on the tick t_k would put the trajectory node on the path.)
+It listens to /clock with its own reliable subscription (qos.CLOCK_TRIGGER_QOS); rclpy's TimeSource
 reader is best effort. Off sim time it publishes on a wall timer at control_rate_hz, stamped with the wall clock and
 sampled at the time since its first tick.
 

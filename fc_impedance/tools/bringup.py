@@ -16,7 +16,7 @@ no message decoded twice, so the bring-up runs at the loop's own speed (a Python
 halved it: 2 308 against ~5 000 steps/s). 'topics' adds the Collector node, a subscriber of the loop topics, for
 tests that check what went over the wire (and the controller's status); False keeps nothing.
 
-Hook for more nodes (the recorder of issue 4): ``Graph(extra_node_factories=[...])`` or ``EXTRA_NODE_FACTORIES``;
+Hook for more nodes (the recorder): ``Graph(extra_node_factories=[...])`` or ``EXTRA_NODE_FACTORIES``;
 a factory is ``callable(context) -> rclpy.node.Node``, called after the core nodes exist and before anything spins,
 on the same context (so the node reads its section of the parameter file). ``--record BAG_DIR`` adds
 ``recorder_factory(BAG_DIR)``. When the recording stops early (a write error: the disk is full), the run goes on to
@@ -91,11 +91,11 @@ class RecorderUnavailableError(UsageError):
 
 
 def recorder_factory(bag_dir):
-    """Factory of the recorder node (issue 4) writing to ``bag_dir``; RecorderUnavailableError until it exists."""
+    """Factory of the recorder node writing to ``bag_dir``; RecorderUnavailableError until it exists."""
     try:
         recorder_node = importlib.import_module('fc_impedance.nodes.recorder_node')
     except ImportError:
-        raise RecorderUnavailableError('recording needs the recorder node (issue 4)') from None
+        raise RecorderUnavailableError('recording needs the recorder node (fc_impedance.nodes.recorder_node)') from None
     recorder_class = getattr(recorder_node, 'Recorder', None) or getattr(recorder_node, 'RecorderNode', None)
     if recorder_class is None:
         raise RecorderUnavailableError('fc_impedance.nodes.recorder_node has no Recorder node class')
@@ -194,7 +194,7 @@ class Graph:
         ros_args = ['--ros-args', '--params-file', str(self.config_path)]
         if log_level is not None:
             ros_args += ['--log-level', log_level]
-        ros_args += list(extra_ros_args)  # e.g. ['-r', 'impedance_controller:/joint_states:=/faulty'] (issue 5)
+        ros_args += list(extra_ros_args)  # e.g. ['-r', 'impedance_controller:/joint_states:=/faulty'] (fault injection)
         rclpy.init(args=ros_args, context=self.context)
         self.nodes = []
         self._detached = []

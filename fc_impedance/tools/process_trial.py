@@ -1,4 +1,4 @@
-"""Three processes in real time, as a robot driver and this controller run on a real arm (issue 11).
+"""Three processes in real time, as a robot driver and this controller run on a real arm.
 
 ``run_trial`` starts the console scripts simulator, trajectory and impedance_controller (and, for a delay, a
 fault_injector between /joint_states and the controller) with ``timing: realtime``, listens to /joint_states,

@@ -23,7 +23,7 @@ from fc_impedance.tools.cli import UsageError, default_config_dir, exits_cleanly
 
 #: A bag directory holds the parameter file it was recorded with under this name (written by fc-bringup).
 SCENARIO_FILE_IN_BAG = 'scenario.yaml'
-#: Metrics compared between the offline runner and the ROS graph (issue 3/4: within 1e-6 relative).
+#: Metrics compared between the offline runner and the ROS graph and its bags (within 1e-6 relative).
 COMPARED_METRICS = ('peak_contact_force_n', 'contact_duration_s', 'tracking_error_at_0p1s_m',
                     'free_space_rms_error_m', 'max_abs_torque_nm')
 

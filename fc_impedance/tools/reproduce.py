@@ -1,6 +1,6 @@
 """fc-reproduce: run the paper's scenarios offline and write metrics.json, report.md, figures/*.png, series/*.npz.
 
-The offline runner is the reference the ROS graph is compared against (issue 3) and the bags too (issue 4).
+The offline runner is the reference the ROS graph and its bags are compared against.
 Scenarios run in parallel worker processes (one per core), each an independent run. Scenarios longer than one period
 of the reference (the ``*_long`` ones) also get their figures per period (metrics ``periods``, a figure, a table).
 """

@@ -1,4 +1,4 @@
-"""A flood of foreign joint states, as a misconfigured or hostile node puts on a shared /joint_states (issue 12).
+"""A flood of foreign joint states, as a misconfigured or hostile node puts on a shared /joint_states.
 
     python -m fc_impedance.tools.state_flood [--rate 8000] [--stamps offgrid|zero|foreign] [--from-clock 0.2]
 
