@@ -15,7 +15,6 @@ Slow: the full table is about 45 runs of 200-600 s of simulated time (an hour or
 
 import argparse
 import json
-import math
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -33,7 +32,7 @@ from fc_impedance.core.errors import DivergenceError  # noqa: E402
 from fc_impedance.core.laws import AdaptiveLaw  # noqa: E402
 from fc_impedance.core.task_laws import TaskAdaptiveLaw  # noqa: E402
 from fc_sim.core.runner import run_scenario  # noqa: E402
-from fc_sim.core.scenario import Scenario, load_scenario  # noqa: E402
+from fc_sim.core.scenario import load_scenario  # noqa: E402
 
 MISMATCH = {'joint_armature': [0.1], 'joint_damping': [1.0], 'joint_friction': [0.5]}
 #: plant name: (scenario file, engine, simulator overrides, last-period free-space RMS target in m or None)
@@ -86,19 +85,23 @@ SLOW_PLANT_VARIANTS = ('paper', 'remedy', 'oracle', 'frozen')
 
 
 class OracleAdaptiveLaw(AdaptiveLaw):
-    """The library's gate, told by the measured wall force (what a sensorless law cannot know): the bound."""
+    """The library's gate, told by the measured wall force (what a sensorless law cannot know): the bound.
+    ``wall_force`` is set from the plant's own sample before each step (``run_variant``)."""
+
+    wall_force = 0.0
 
     def torque_scalars(self, t, q1, q2, dq1, dq2, ref, fx, fy):
         torque = super().torque_scalars(t, q1, q2, dq1, dq2, ref, fx, fy)
-        self._pending = (*self._pending[:4], 1.0 if math.hypot(fx, fy) > 0.0 else 0.0)
+        self._pending = (*self._pending[:4], 1.0 if self.wall_force > 0.0 else 0.0)
         return torque
 
 
 class OracleTaskAdaptiveLaw(TaskAdaptiveLaw):
+    wall_force = 0.0
+
     def torque(self, t, q, dq, reference, wrench=None):
         torque = super().torque(t, q, dq, reference, wrench)
-        touching = wrench is not None and float(np.linalg.norm(np.asarray(wrench)[:3])) > 0.0
-        self._pending = (*self._pending[:3], 1.0 if touching else 0.0)
+        self._pending = (*self._pending[:3], 1.0 if self.wall_force > 0.0 else 0.0)
         return torque
 
 
@@ -150,20 +153,24 @@ LAW_CLASSES = {'DeadZone': (DeadZoneAdaptiveLaw, DeadZoneTaskAdaptiveLaw),
                'EModification': (EModificationAdaptiveLaw, EModificationTaskAdaptiveLaw)}
 
 
-class VariantScenario(Scenario):
-    """A loaded scenario whose adaptive law is one of the bench's own classes (same parameters, same state)."""
+def run_variant(scenario, engine, law_class):
+    """Run ``scenario`` through the controller core with its adaptive law turned into the bench's own class (same
+    parameters, same state); the oracle is told the wall force the plant computed for the step."""
+    controller = scenario.make_controller()
+    plant = scenario.plant(engine)
+    if law_class is not None:
+        law = controller.laws['adaptive']
+        closed_form, task_space = LAW_CLASSES[law_class]
+        law.__class__ = closed_form if isinstance(law, AdaptiveLaw) else task_space
+        if law_class == 'Oracle':
+            sample = plant.sample
 
-    law_classes = None
-
-    def law(self):
-        law = super().law()
-        law.__class__ = self.law_classes[0]
-        return law
-
-    def task_law(self, robot=None):
-        law = super().task_law(robot)
-        law.__class__ = self.law_classes[1]
-        return law
+            def sample_and_tell():
+                q, dq, wrench = sample()
+                law.wall_force = float(np.linalg.norm(np.asarray(wrench, dtype=float)[:3]))
+                return q, dq, wrench
+            plant.sample = sample_and_tell
+    return run_scenario(scenario, plant=plant, controller=controller)
 
 
 def hogan_peak(scenario) -> float:
@@ -185,14 +192,10 @@ def run_one(job):
     scenario.controller.update(overrides(plant))
     if periods:
         scenario.simulator['duration_s'] = periods * scenario.reference_period
-    if law_class is not None:
-        scenario = VariantScenario(scenario.name, scenario.simulator, scenario.controller, scenario.trajectory,
-                                   scenario.path)
-        scenario.law_classes = LAW_CLASSES[law_class]
     result = {'plant': plant, 'variant': variant, 'engine': engine, 'status': 'ok'}
     start = time.perf_counter()
     try:
-        series = run_scenario(scenario, engine=engine)
+        series = run_variant(scenario, engine, law_class)
     except DivergenceError as error:
         result['status'] = f"diverged at t = {str(error).split('t = ')[1].split(' s')[0]} s"
         result['wall_s'] = time.perf_counter() - start
