@@ -180,33 +180,42 @@ def _curve_style(row, dims) -> dict:
     return style
 
 
-def period_figures(rows, periods: int, dims, names, out: Path) -> list:
-    """Per-period peak force, free-space RMS and largest |w| against the period number."""
+def period_figures(groups, periods: int, dims, names, out: Path) -> list:
+    """Per-period peak force, free-space RMS and largest |w| against the period number, one panel per base
+    scenario: a line per case, or the range and the median when a panel would hold more than PERIOD_LINES."""
     paths = []
     for key, label, factor in (('peak_contact_force_n', 'peak contact force (N)', 1.0),
                                ('free_space_rms_error_m', 'free-space RMS error (mm)', 1e3),
                                ('max_abs_weight', 'largest |w| in the period', 1.0)):
         columns = [f'period_{k}.{key}' for k in range(1, periods + 1)]
-        curves = [(row, [row.get(c) for c in columns]) for row in rows if row['status'] == 'ok']
-        curves = [(row, [np.nan if v is None else v * factor for v in values]) for row, values in curves]
-        if not any(_finite(values) for _, values in curves):
+        panels = {}
+        for scenario, rows in groups.items():
+            curves = [(row, [row.get(c) for c in columns]) for row in rows if row['status'] == 'ok']
+            curves = [(row, [np.nan if v is None else v * factor for v in values]) for row, values in curves]
+            if any(_finite(values) for _, values in curves):
+                panels[scenario] = curves
+        if not panels:
             continue
-        figure, axes = plt.subplots(figsize=(6.4, 4.0), dpi=DPI)
+        figure, axes_row = plt.subplots(1, len(panels), figsize=(6.4 * len(panels), 4.0), dpi=DPI, sharey=True,
+                                        squeeze=False)
         k = np.arange(1, periods + 1)
-        if len(curves) <= PERIOD_LINES:
-            for row, values in curves:
-                style = {'linestyle': '-', **_curve_style(row, dims)}
-                axes.plot(k, values, marker='o', markersize=3, linewidth=1.2, **style,
-                          label=', '.join(f'{n.rsplit(".", 1)[-1]}={_label(row.get(n))}' for n in names))
-            axes.legend(fontsize=6, ncol=2)
-        else:
-            stack = np.array([values for _, values in curves], dtype=float)
-            axes.fill_between(k, np.nanmin(stack, axis=0), np.nanmax(stack, axis=0), alpha=0.3, label='range')
-            axes.plot(k, np.nanmedian(stack, axis=0), 'o-', markersize=3, label=f'median of {len(curves)} cases')
-            axes.legend(fontsize=8)
-        axes.set_xlabel('period of the reference')
-        axes.set_ylabel(label)
-        axes.grid(True, alpha=0.3)
+        for axes, (scenario, curves) in zip(axes_row[0], panels.items(), strict=True):
+            if len(curves) <= PERIOD_LINES:
+                for row, values in curves:
+                    style = {'linestyle': '-', **_curve_style(row, dims)}
+                    axes.plot(k, values, marker='o', markersize=3, linewidth=1.2, **style,
+                              label=', '.join(f'{n.rsplit(".", 1)[-1]}={_label(row.get(n))}' for n in names))
+                axes.legend(fontsize=6, ncol=2)
+            else:
+                stack = np.array([values for _, values in curves], dtype=float)
+                axes.fill_between(k, np.nanmin(stack, axis=0), np.nanmax(stack, axis=0), alpha=0.3, label='range')
+                axes.plot(k, np.nanmedian(stack, axis=0), 'o-', markersize=3, label=f'median of {len(curves)} cases')
+                axes.legend(fontsize=8)
+            if len(panels) > 1:
+                axes.set_title(scenario, fontsize=9)
+            axes.set_xlabel('period of the reference')
+            axes.grid(True, alpha=0.3)
+        axes_row[0][0].set_ylabel(label)
         figure.tight_layout()
         path = out / f'periods_{key}.png'
         figure.savefig(path)
@@ -254,7 +263,7 @@ def write_sweep_report(spec, table, out: Path) -> Path:
     elif rows and len(dims) == 1:
         paths += lines(groups, dims[0], figures)
     if rows and spec.periods and spec.periods > 1:
-        paths += period_figures(rows, spec.periods, dims, [d[0] for d in dims] or spec.varied_names, figures)
+        paths += period_figures(groups, spec.periods, dims, [d[0] for d in dims] or spec.varied_names, figures)
     counts = Counter(row['status'] for row in rows)
     text = [f'# Sweep {spec.name}', '']
     if spec.description:
