@@ -301,8 +301,13 @@ class MujocoPlant:
         lever c - o = R_tool contact_offset (the contact sphere's radius lies along the wall normal, so the moment
         of a frictionless force does not depend on it)."""
         force = self.contact_force()
+        fx, fy, fz = force.tolist()
+        if fx == 0.0 and fy == 0.0 and fz == 0.0:  # free space: no force, no moment (most steps: skip the lever)
+            return np.zeros(6)
         lever = self._base_rotation.T @ (self.data.site_xmat[self._contact_site].reshape(3, 3) @ self.contact_offset)
-        return np.concatenate([force, np.cross(lever, force)])
+        lx, ly, lz = lever.tolist()
+        # lever x force by components: np.cross costs about 30 us a call, more than the step's own MuJoCo work
+        return np.array([fx, fy, fz, ly * fz - lz * fy, lz * fx - lx * fz, lx * fy - ly * fx])
 
     def step(self, torque, dt: float) -> None:
         """Hold ``torque`` for dt (which must be the control period) in ``substeps`` MuJoCo steps.

@@ -115,10 +115,14 @@ class PinocchioPlant:
 
     def contact_wrench(self) -> np.ndarray:
         force, point, _ = self._contact(self._q, self._dq)
-        force_world = force * self._normal
+        if force == 0.0:  # free space: no force, no moment (most steps: skip the tool's placement)
+            return np.zeros(6)
+        fx, fy, fz = (force * self._normal).tolist()
         origin = pin.updateFramePlacement(self.robot.model, self.data, self.robot._tool_id).translation
-        return np.concatenate([self._world_to_base @ force_world,
-                               self._world_to_base @ np.cross(point - origin, force_world)])
+        lx, ly, lz = (point - origin).tolist()
+        # lever x force by components (np.cross costs about 30 us a call)
+        moment = np.array([ly * fz - lz * fy, lz * fx - lx * fz, lx * fy - ly * fx])
+        return np.concatenate([self._world_to_base @ np.array([fx, fy, fz]), self._world_to_base @ moment])
 
     def contact_point(self) -> np.ndarray:
         _, point, _ = self._contact(self._q, self._dq)
