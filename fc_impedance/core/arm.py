@@ -275,8 +275,9 @@ class TwoLinkArm:
     def tool_positions(self, q_rows) -> np.ndarray:
         """The tool origin (N × 3, base frame) at each row of joint positions (plain-float kinematics, the same
         numbers as in the loop)."""
-        kinematics = self.kinematics_scalars
-        return np.array([(*kinematics(float(q1), float(q2), 0.0, 0.0)[:2], 0.0) for q1, q2 in q_rows])
+        cos, sin, l1, l2 = math.cos, math.sin, self.l1, self.l2  # kinematics_scalars' x and y, nothing else
+        return np.array([(l1 * cos(q1) + l2 * cos(q1 + q2), l1 * sin(q1) + l2 * sin(q1 + q2), 0.0)
+                         for q1, q2 in np.asarray(q_rows, dtype=float).tolist()]).reshape(-1, 3)
 
     def contact_mass_bound(self, samples: int = 36) -> float:
         """Smallest apparent mass along x over the workspace (q2 away from the singularities): the controller knows

@@ -8,6 +8,7 @@ controller and the plant each carry their model's fast path.
 """
 
 import math
+from itertools import chain
 
 import numpy as np
 
@@ -70,9 +71,9 @@ def run_scenario(scenario, progress=None, substeps: int | None = None, plant=Non
     if progress is not None:
         progress(1.0)
     widths = (1, joints, joints, joints, 3, 6)
-    t_all, q_all, dq_all, tau_all, xd_all, f_all = (
-        np.array(column, dtype=float).reshape(steps, width) for column, width in
-        zip(zip(*rows, strict=True) if rows else [()] * len(widths), widths, strict=True))
+    t_all, q_all, dq_all, tau_all, xd_all, f_all = (  # flattened first: numpy reads nested tuples slowly
+        np.fromiter(column if width == 1 else chain.from_iterable(column), float, steps * width).reshape(steps, width)
+        for column, width in zip(zip(*rows, strict=True) if rows else [()] * len(widths), widths, strict=True))
     t_all, xd_all, f_all = t_all[:, 0], xd_all[:, :linear], f_all[:, :linear]
     truth = scenario.plant_model()  # the tool as the plant moves it (the wall force is the plant's too)
     x_all = truth.tool_positions(q_all)[:, :linear]
