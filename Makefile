@@ -1,10 +1,10 @@
 # fc_impedance developer entry points (pip/venv workflow, no system ROS needed).
 #
 #   make venv    create .venv and install requirements + this package (editable)
-#   make demo    offline reproduction run into runs/reproduce
+#   make demo    the main job: the paper (and the Panda) offline, through the ROS graph, recorded; runs/demo
 #   make test    pytest (PYTEST_ARGS="-k foo -x" to pass options)
 #   make lint    ruff check
-#   make bench   offline benchmark
+#   make bench   offline benchmark (bench/bench_offline.py; the others: docs/benchmarks.md)
 #   make clean   remove build/test artefacts (keeps .venv; `make distclean` drops it too)
 #
 # colcon users: `colcon build --packages-select fc_impedance` works as for any

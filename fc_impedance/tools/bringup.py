@@ -87,18 +87,17 @@ class GraphError(FcImpedanceError):
 
 
 class RecorderUnavailableError(UsageError):
-    """--record without the recorder node."""
+    """--record where the recorder cannot be imported (its bag libraries, rosbags and mcap, missing)."""
 
 
 def recorder_factory(bag_dir):
-    """Factory of the recorder node writing to ``bag_dir``; RecorderUnavailableError until it exists."""
+    """Factory of the recorder node writing to ``bag_dir``, imported only when asked for (it loads the bag
+    libraries); RecorderUnavailableError with the reason when they are missing."""
     try:
-        recorder_node = importlib.import_module('fc_impedance.nodes.recorder_node')
-    except ImportError:
-        raise RecorderUnavailableError('recording needs the recorder node (fc_impedance.nodes.recorder_node)') from None
-    recorder_class = getattr(recorder_node, 'Recorder', None) or getattr(recorder_node, 'RecorderNode', None)
-    if recorder_class is None:
-        raise RecorderUnavailableError('fc_impedance.nodes.recorder_node has no Recorder node class')
+        recorder_class = importlib.import_module('fc_impedance.nodes.recorder_node').Recorder
+    except ImportError as error:
+        raise RecorderUnavailableError(f'recording needs the recorder node (fc_impedance.nodes.recorder_node): '
+                                       f'{error}') from None
 
     def make(context):
         # No start gate in one process: the graph spins nothing before every recorder subscription exists.
