@@ -1,4 +1,4 @@
-"""Robustness options of the adaptive law (issue 5): the paper's law drifts under noise; sigma/projection don't."""
+"""Robustness options of the adaptive law: the paper's law drifts under noise; sigma/projection don't."""
 
 import math
 
@@ -57,7 +57,8 @@ def test_bad_robustness_options_are_refused():
 
 
 def test_tolerated_delay_matches_the_measured_divergence():
-    """design.md § 1: at 1 kHz one period of delay still matches the paper, two periods diverge."""
+    """The sampled loop's delay limit (test_sampling.py): at 1 kHz one period of delay still matches the paper, two
+    periods diverge."""
     arm = TwoLinkArm()
     mass = arm.apparent_mass(arm.inverse_kinematics([0.95, 1.0]))
     impedance = TargetImpedance.paper()

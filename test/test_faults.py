@@ -1,4 +1,4 @@
-"""Fault tolerance through the ROS graph (issue 5): real nodes, real executors, a fault injector in the loop.
+"""Fault tolerance through the ROS graph: real nodes, real executors, a fault injector in the loop.
 
 The ``fault_injector`` node sits between the simulator and the controller (the controller's /joint_states or
 /wall/wrench is remapped onto the injector's output; no node's code changes). Lockstep keeps every run
@@ -74,7 +74,7 @@ def figures(series) -> dict:
 
 
 def report(title, values) -> None:
-    print(f'[issue 5] {title}: {json.dumps(values)}')
+    print(f'[fault] {title}: {json.dumps(values)}')
 
 
 def fault_graph(mode, duration, state_faults=None, wrench_faults=None, controller=None, trajectory=None,
@@ -148,7 +148,7 @@ def test_the_loop_stays_stable_under_dropped_delayed_and_noisy_states(fault_free
         assert controller.core.skipped_steps == counts['dropped'] > 200  # each drop: one step on the held command
     if fault.startswith('delay'):
         assert controller.core.max_age_ns == 1_000_000 and controller.core.tolerated_delay_steps == 1
-        if mode == 'force_cancel':  # design.md § 1: one period of delay still matches the paper (157.7 N)
+        if mode == 'force_cancel':  # one period of delay still matches the paper (157.7 N; test_sampling.py)
             assert faulty['peak_contact_force_n'] == pytest.approx(157.7, abs=0.1)
 
 
@@ -198,7 +198,7 @@ def test_latency_beyond_the_tolerated_delay_diverges_unchecked_and_goes_to_the_s
         'at loop step': since_step + delay, 'safe_steps': controller.core.safe_steps,
         'max |tau|': [round(v, 2) for v in np.abs(series.torque).max(axis=0)],
         'max |dq| rad/s': round(float(np.abs(series.dq).max()), 3), 'reason': controller.core.fault})
-    assert diverged_at < 300  # design.md § 1: two periods of delay diverge within 0.2 s
+    assert diverged_at < 300  # two periods of delay diverge within 0.2 s (test_sampling.py)
     assert graph.simulator.finished and since_step == math.floor(30 / delay)
     assert controller.core.safe_steps == controller.core.steps - since_step
     assert 'over the last 20 states, beyond 1.5 ms (sustained delay' in controller.core.fault

@@ -1,4 +1,4 @@
-"""Interop with a real ROS 2 system (issue 11): ros2_control's QoS, a shared /joint_states, explicit episodes, the
+"""Interop with a real ROS 2 system: ros2_control's QoS, a shared /joint_states, explicit episodes, the
 standard QoS override parameters, and the mid-run switch to hogan with a volatile wrench subscription.
 
 ros2_control's endpoints, exactly as they are created upstream: joint_state_broadcaster and
@@ -92,7 +92,7 @@ def test_hogan_works_against_ros2_control_qos_on_a_shared_joint_states(ros_nodes
     # The measured force entered the law: the same state with 40 N more on the wall commands a different torque.
     assert arm.commands[0] != arm.commands[1]
     assert all(math.isfinite(value) for command in arm.commands for value in command)
-    print(f'\n[issue 11] ros2_control QoS: commands {arm.commands}, foreign states ignored '
+    print(f'\n[interop] ros2_control QoS: commands {arm.commands}, foreign states ignored '
           f'{controller.core.foreign_states}, partial rejected {controller.core.rejections["partial"]}')
 
 
@@ -139,7 +139,7 @@ def test_a_switch_to_hogan_mid_run_takes_effect_at_the_first_step_whose_wrench_a
         controller = graph.controller
         series = graph.time_series()
     switched = controller.core.mode_switch_ns
-    print(f'\n[issue 11] switch to hogan asked at step {asked_at}, in effect from step '
+    print(f'\n[interop] switch to hogan asked at step {asked_at}, in effect from step '
           f'{None if switched is None else round(switched / 1e6)}')
     assert controller.mode == controller.core.active_mode == 'hogan' and not controller.core.pending_mode
     assert switched is not None and switched >= asked_at * 1_000_000

@@ -1,5 +1,5 @@
-"""Three processes in real time (issue 11): a sustained 2 ms state delay goes to the safe state, and the arm stays
-held (without the latency check the sampled loop diverges under it: design.md § 1, test_faults).
+"""Three processes in real time: a sustained 2 ms state delay goes to the safe state, and the arm stays
+held (without the latency check the sampled loop diverges under it: test_sampling.py, test_faults).
 
 The delay is injected by the fault_injector between /joint_states and the controller from t = 0.2 s on, after the
 simulator's real-time warm-up (its first 0.1 s step on their commands: a delay line there would hold the very
@@ -32,7 +32,7 @@ def test_a_sustained_two_millisecond_delay_across_processes_goes_to_the_safe_sta
     priority = 50 if shutil.which('chrt') else 0
     figures = run_trial(CONFIG / 'case1_force_cancel.yaml', 2.0, tmp_path, delay_steps=2, delay_from_s=0.2,
                         priority=priority)
-    print('\n[issue 11] three processes in real time, 2 ms delay from t = 0.2 s: ' + json.dumps(figures))
+    print('\n[real time] three processes in real time, 2 ms delay from t = 0.2 s: ' + json.dumps(figures))
     assert figures['simulator_exit'] == 0, (tmp_path / 'simulator.log').read_text()
     assert figures['latency_faults'] == 1 and figures['safe_steps'] > 0, figures
     assert 'safe state (hold)' in figures['first_fault'] and 'the gains tolerate 1 period(s)' in figures['first_fault']

@@ -1,4 +1,4 @@
-"""Issue 4, end to end: the paper's scenarios recorded through the ROS graph (fc-bringup --record), read back with
+"""End to end: the paper's scenarios recorded through the ROS graph (fc-bringup --record), read back with
 the bag reader by fc-report, equal the offline runner within 1e-6 relative, and bad bags fail with one line."""
 
 import json
@@ -64,7 +64,7 @@ def test_bag_errors_are_one_line(recorded, tmp_path, capsys):
 
 
 def test_a_panda_bag_on_mujoco_reads_back_as_the_offline_mujoco_run(tmp_path, capfd):
-    """Issue 10: the 7-joint Panda recorded through the graph on MuJoCo; fc-report reads 7 joints by name, takes
+    """The 7-joint Panda recorded through the graph on MuJoCo; fc-report reads 7 joints by name, takes
     the engine from the bag's parameter file, compares it with the offline MuJoCo run (difference 0) and lists it
     in the arm table with the target impedance's prediction."""
     import yaml

@@ -148,7 +148,7 @@ def test_fourier_basis_is_shared_with_the_two_link_law():
 
 @pytest.mark.parametrize('gain', ['damping', 'stiffness'])
 def test_an_impedance_that_overflows_is_refused_naming_the_values(gain):
-    """issue 12: [1e308, 1e308] was refused as 'array must not contain infs or NaNs' from deep inside."""
+    """[1e308, 1e308] used to be refused as 'array must not contain infs or NaNs' from deep inside."""
     values = {'inertia': [0.15, 0.15], 'damping': [100.0, 100.0], 'stiffness': [3000.0, 3000.0]}
     values[gain] = [1.0e308, 1.0e308]
     from fc_impedance.core.errors import ImpedanceError
@@ -171,7 +171,7 @@ def test_pose_references_as_tuples_are_the_arrays_bit_for_bit():
 
 
 def test_singular_and_near_singular_configurations_are_refused_with_the_numbers(panda, tmp_path):
-    """Issue 9, bad input: a null-space posture or a scenario start where Λ = (J D^-1 J^T)^-1 does not exist, or
+    """Bad input: a null-space posture or a scenario start where Λ = (J D^-1 J^T)^-1 does not exist, or
     where the manipulability is below the singularity threshold, is refused at load with the reason."""
     import yaml
     from conftest import CONFIG

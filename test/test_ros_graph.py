@@ -41,7 +41,7 @@ from fc_sim.nodes.simulator_node import SimulatorNode
 pytestmark = pytest.mark.ros
 
 CASES = ('case1_hogan', 'case1_force_cancel', 'case2_adaptive')
-#: The metrics compared between the graph and the offline runner (issue 3: within 1e-6 relative).
+#: The metrics compared between the graph and the offline runner (within 1e-6 relative).
 COMPARED = ('peak_contact_force_n', 'peak_tangential_force_n', 'contact_duration_s', 'first_contact_s',
             'tracking_error_at_0p1s_m', 'settling_time_s', 'free_space_rms_error_m', 'max_contact_deviation_m',
             'max_abs_torque_nm')
@@ -386,7 +386,7 @@ def test_realtime_command_timeout_applies_the_fallback_and_reports_it_once(ros_n
         assert quiet.efforts[-1] == (0.0, 0.0)  # no torque, on request: the arm falls
         return
     # Held: the last effort is the plant's gravity minus damping, and the arm barely moved (it falls 1.7 m in 0.5 s
-    # without it, issue 12).
+    # without it).
     gravity = TwoLinkArm().dynamics_scalars(plant.q1, plant.q2, 0.0, 0.0)[5:7]
     assert abs(quiet.efforts[-1][0] - gravity[0]) < 2.0 * abs(plant.dq1) + 2.0 + 1e-6
     assert abs(plant.dq1) < 0.5 and abs(plant.dq2) < 0.5

@@ -192,7 +192,7 @@ def test_lockstep_without_clock_is_refused_at_start(ros_context):
 
 
 def test_the_joints_parameter_of_ros2_control_names_the_joints(ros_nodes, tmp_path):
-    """Issue 9: ``joints`` (JointGroupEffortController's name) sets the joint list in a parameter file and on a
+    """``joints`` (JointGroupEffortController's name) sets the joint list in a parameter file and on a
     node; both set and different is refused with the reason."""
     import yaml
     document = yaml.safe_load((CONFIG / 'case1_force_cancel.yaml').read_text())
@@ -230,7 +230,7 @@ def _section_overrides(path, section):
 
 
 def test_a_singular_null_space_posture_is_refused_when_the_controller_starts(ros_nodes):
-    """Issue 9, bad input: ``nullspace.posture`` (read-only: set when the node starts) at a configuration where the
+    """Bad input: ``nullspace.posture`` (read-only: set when the node starts) at a configuration where the
     Panda's pose task is singular: the node refuses to start with the reason; a regular one is taken."""
     overrides = _section_overrides(CONFIG / 'panda_wall_force_cancel.yaml', 'impedance_controller')
     with pytest.raises(ConfigurationError, match=r"task 'pose' is singular at the null-space posture .*manipulab"):

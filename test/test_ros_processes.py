@@ -203,7 +203,7 @@ def test_the_default_lockstep_timeout_outlasts_a_controller_restarted_5_s_after_
 
 
 def test_a_second_command_publisher_is_reported_and_never_applied(launch, ros_nodes):
-    """Issue 12: a rogue node publishes [500, 500] on the command topic (and a command tagged for a step not yet
+    """A rogue node publishes [500, 500] on the command topic (and a command tagged for a step not yet
     published) from about step 300 on; the simulator applies only its paired controller's answers, counts the rest,
     names the publishers in a WARN, and the run ends where the offline run does, bit for bit."""
     config = CONFIG / 'case1_force_cancel.yaml'
@@ -233,7 +233,7 @@ def test_a_second_command_publisher_is_reported_and_never_applied(launch, ros_no
     assert spin_until(ros_nodes.executor, lambda: len(listener.states) == 1001, DEADLINE_S), len(listener.states)
     assert spin_until(ros_nodes.executor, lambda: listener.status.get('state') == 'finished', DEADLINE_S)
     status = listener.status
-    print(f"\n[issue 12] rogue commands sent {sent}; simulator: commands applied {status['commands']}, foreign "
+    print(f"\n[foreign commands] rogue commands sent {sent}; simulator: commands applied {status['commands']}, foreign "
           f"{status['foreign_commands']}, stale {status['stale_commands']}; last: {status['last_foreign_command']}")
     assert sent > 0 and int(status['foreign_commands']) > 0 and int(status['commands']) == 1000
     assert 'ignored' in log and 'foreign command(s)' in log and '/impedance_controller' in log
@@ -248,11 +248,11 @@ def test_a_second_command_publisher_is_reported_and_never_applied(launch, ros_no
 
 @pytest.mark.parametrize('flood', ['offgrid', 'zero'])
 def test_a_flood_of_foreign_states_is_refused_and_the_lockstep_run_is_the_offline_one(flood, tmp_path):
-    """Issue 12: a fourth process floods /joint_states at 8 kHz with our joints (stamps off the grid, or 0) from
+    """A fourth process floods /joint_states at 8 kHz with our joints (stamps off the grid, or 0) from
     about step 200 on: the controller refuses them (from the bytes), the lockstep run finishes and every state is
     the offline runner's, bit for bit. The speed under the flood is a benchmark (bench/bench_flood.py)."""
     figures = run_flood_trial(CONFIG / 'case1_force_cancel.yaml', 3.0, tmp_path, flood)
-    print(f'\n[issue 12] {flood} flood: ' + json.dumps(figures))
+    print(f'\n[state flood] {flood} flood: ' + json.dumps(figures))
     assert figures['simulator_exit'] == 0 and figures['simulator_state'] == 'finished', figures
     assert figures['flood_sent'] > 0 and figures['max_state_difference_rad'] == 0.0, figures
     refused = figures['second_source_states'] + figures['stamp_back']
@@ -265,7 +265,7 @@ def test_a_second_source_of_our_joints_is_a_fault_where_the_controller_acts_on_i
     the flood's own discovery of /clock can take most of a second.)"""
     figures = run_flood_trial(CONFIG / 'case1_force_cancel.yaml', 3.0, tmp_path, 'offgrid',
                               controller_args=['-p', 'impedance_controller:joint_states.second_source:=fault'])
-    print('\n[issue 12] second source, fault: ' + json.dumps(figures))
+    print('\n[second source] fault: ' + json.dumps(figures))
     assert figures['simulator_exit'] == 0 and figures['safe_steps'] > 0 and figures['controller_level'] == 2
     assert 'second source of joint1, joint2 on /joint_states' in figures['controller_fault']
     assert '/state_flood' in figures['controller_fault'] and '/simulator' in figures['controller_fault']

@@ -1,4 +1,4 @@
-"""Sampled (zero-order-hold) stability of the impedance loop: rate and delay limits (design.md § 1)."""
+"""Sampled (zero-order-hold) stability of the impedance loop: rate and delay limits."""
 
 import math
 import re

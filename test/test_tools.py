@@ -1,4 +1,4 @@
-"""The command-line tools: exit codes, one-line errors, and the files they promise (design.md § 3)."""
+"""The command-line tools: exit codes, one-line errors, and the files they promise."""
 
 import json
 import shutil

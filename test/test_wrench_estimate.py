@@ -146,7 +146,7 @@ def test_bad_settings_are_refused():
         planar_estimator(TargetImpedance.paper(), period=0.0)
 
 
-# ---- any arm from its URDF (issue 9): eq. (13) with Λ, eq. (9) with M ----------------------------------------------
+# ---- any arm from its URDF: eq. (13) with Λ, eq. (9) with M ----------------------------------------------
 
 def _task_estimate(scenario, coupling=None):
     """(series, estimate) with the law's coupling (or ``coupling``)."""
