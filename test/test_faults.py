@@ -9,122 +9,46 @@ Figures (printed per fault; run with -s to see them): tracking error, peak conta
 the safe state or to the fallback.
 """
 
-import json
 import math
-import time
 
 import numpy as np
 import pytest
 from conftest import CONFIG, DEADLINE_S
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from geometry_msgs.msg import WrenchStamped
-from rclpy.node import Node
-from rclpy.parameter import Parameter
-from rclpy.parameter_client import AsyncParameterClient
-from rosgraph_msgs.msg import Clock as ClockMsg
-from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray
-from std_srvs.srv import SetBool, Trigger
-from trajectory_msgs.msg import MultiDOFJointTrajectory
-
-from fc_impedance.analysis.metrics import compute_metrics
-from fc_impedance.core.arm import TwoLinkArm
-from fc_impedance.core.builders import law_from_parameters, model_from_parameters
-from fc_impedance.core.faults import FaultConfig, FaultInjector, StateSample
-from fc_impedance.core.parameters import CONTROLLER_SPECS, resolve_parameters
-from fc_impedance.core.stamps import step_stamp_ns
-from fc_impedance.nodes import CLOCK_TOPIC, COMMAND_TOPIC, JOINT_STATES_TOPIC, REFERENCE_TOPIC, WRENCH_TOPIC
-from fc_impedance.nodes.controller_node import ESTIMATE_QOS, ImpedanceControllerNode
-from fc_impedance.nodes.diagnostics import DIAGNOSTICS_QOS, DIAGNOSTICS_TOPIC
-from fc_impedance.nodes.fault_injector_node import FaultInjectorNode
-from fc_impedance.nodes.qos import (
-    CLOCK_PUBLISHER_QOS,
-    COMMAND_QOS,
-    JOINT_STATE_QOS,
-    REFERENCE_QOS,
-    STATUS_QOS,
-    WRENCH_QOS,
+from diagnostic_msgs.msg import DiagnosticStatus
+from fault_graphs import (
+    SCENARIOS,
+    DiagnosticsListener,
+    assert_safe_commands,
+    fault_graph,
+    figures,
+    offline,
+    report,
+    run_series,
 )
-from fc_impedance.nodes.wire import ClockCodec, JointStateCodec, ReferenceCodec, WrenchCodec
-from fc_impedance.tools.bringup import Graph, GraphError
-from fc_sim.core.runner import run_scenario
+from rclpy.node import Node
+from std_srvs.srv import SetBool, Trigger
+
+from fc_impedance.core.arm import TwoLinkArm
+from fc_impedance.core.faults import FaultConfig, FaultInjector, StateSample
+from fc_impedance.core.stamps import step_stamp_ns
+from fc_impedance.tools.bringup import GraphError
 from fc_sim.core.scenario import load_scenario
-from fc_sim.nodes.simulator_node import SimulatorNode
 
 pytestmark = pytest.mark.ros
 
-SCENARIOS = {'hogan': 'case1_hogan', 'force_cancel': 'case1_force_cancel', 'adaptive': 'case2_adaptive'}
-#: Long enough for the contact peak (about 2.47 s).
-DURATION_S = 2.6
 FAULTS = {
     'drop 10 %': {'drop_rate': 0.1, 'seed': 1},
     'delay 1 period': {'delay_steps': 1},
     'noise 1 mrad': {'noise_std': 1e-3, 'seed': 1},
 }
-TOPICS = {'joint_states': JOINT_STATES_TOPIC, 'wrench': WRENCH_TOPIC}
-
-
-def figures(series) -> dict:
-    metrics = compute_metrics(series)
-    free = (series.t > 0.2) & (series.wrench[:, 0] <= 0.0)
-    return {'free_space_rms_error_mm': round(metrics['free_space_rms_error_m'] * 1e3, 4),
-            'max_free_space_error_mm': round(float(series.tracking_error[free].max()) * 1e3, 3),
-            'peak_contact_force_n': round(metrics['peak_contact_force_n'], 2),
-            'max_abs_torque_nm': [round(v, 1) for v in metrics['max_abs_torque_nm']]}
-
-
-def report(title, values) -> None:
-    print(f'[fault] {title}: {json.dumps(values)}')
-
-
-def fault_graph(mode, duration, state_faults=None, wrench_faults=None, controller=None, trajectory=None,
-                simulator=(), name=None):
-    """The scenario of ``mode`` with a fault injector on the joint states and/or the wrench, and parameter
-    overrides for the controller and the trajectory (``-p node:name:=value``)."""
-    ros_args, factories = [], []
-    for stream, faults in (('joint_states', state_faults), ('wrench', wrench_faults)):
-        if faults is None:
-            continue
-        ros_args += ['-r', f'impedance_controller:{TOPICS[stream]}:={TOPICS[stream]}_faulty']
-        overrides = [Parameter('stream', value=stream)] + [Parameter(k, value=v) for k, v in faults.items()]
-        factories.append(lambda context, o=overrides, s=stream: FaultInjectorNode(
-            f'fault_injector_{s}', context=context, parameter_overrides=o))
-    for node, values in (('impedance_controller', controller or {}), ('trajectory', trajectory or {})):
-        ros_args += [arg for key, value in values.items() for arg in ('-p', f'{node}:{key}:={json.dumps(value)}')]
-    # The collector and, with a state injector, the injector (connected once the controller is) on /joint_states.
-    subscribers = 1 + (state_faults is not None)
-    return Graph(CONFIG / f'{name or SCENARIOS[mode]}.yaml', duration=duration, extra_node_factories=factories,
-                 collect='topics', extra_ros_args=ros_args,
-                 simulator_overrides=[('wait_for_subscribers', subscribers), *simulator])
-
-
-class Run:
-    """What a finished graph leaves for the checks (its nodes are destroyed, their counters stay readable)."""
-
-    def __init__(self, graph):
-        self.simulator, self.controller = graph.simulator, graph.controller
-        self.injectors = {n.stream: n for n in graph.nodes if isinstance(n, FaultInjectorNode)}
-        self.steps_per_second = graph.steps_per_second
-
-    def injector(self, stream='joint_states'):
-        return self.injectors[stream]
-
-
-def run_series(mode, duration=DURATION_S, **kwargs):
-    with fault_graph(mode, duration, **kwargs) as graph:
-        graph.run(timeout_sec=120)
-        return graph.time_series(), Run(graph)
-
-
-def assert_safe_commands(series, limits=(1000.0, 1000.0)):
-    assert np.all(np.isfinite(series.torque)) and np.all(np.isfinite(series.q))
-    assert np.all(np.abs(series.torque) <= np.asarray(limits) + 1e-12)
 
 
 @pytest.fixture(scope='module')
 def fault_free():
     """Each mode's run without faults (the reference for the figures)."""
     return {mode: run_series(mode)[0] for mode in SCENARIOS}
+
+
 
 
 # ---- the loop under dropped, delayed and noisy joint states ---------------------------------------------------
@@ -362,225 +286,7 @@ def test_singularities_give_no_nan_and_no_torque_beyond_the_limits(mode, case):
     assert series.tracking_error[-100:].max() < 1e-3  # on target at the end
 
 
-# ---- bad input to running nodes -------------------------------------------------------------------------------
-
-class FakeSimulator(Node):
-    """Hand-made joint states, references and wrenches for a controller; counts its commands."""
-
-    def __init__(self, context):
-        super().__init__('fake_simulator', context=context)
-        self.commands = []
-        self.states = self.create_publisher(JointState, JOINT_STATES_TOPIC, JOINT_STATE_QOS)
-        self.references = self.create_publisher(MultiDOFJointTrajectory, REFERENCE_TOPIC, REFERENCE_QOS)
-        self.wrenches = self.create_publisher(WrenchStamped, WRENCH_TOPIC, WRENCH_QOS)
-        self.clock = self.create_publisher(ClockMsg, CLOCK_TOPIC, CLOCK_PUBLISHER_QOS)
-        self.command_subscription = self.create_subscription(
-            Float64MultiArray, COMMAND_TOPIC, lambda msg: self.commands.append(tuple(msg.data)), COMMAND_QOS)
-        self._state = JointStateCodec(['joint1', 'joint2'])
-        self._reference = ReferenceCodec('base_link')
-        self._wrench = WrenchCodec('base_link')
-        self._clock = ClockCodec()
-
-    def matched(self, wrench=False):
-        return (self.states.get_subscription_count() >= 1 and self.references.get_subscription_count() >= 1
-                and self.command_subscription.get_publisher_count() >= 1 and self.clock.get_subscription_count() >= 1
-                and (not wrench or self.wrenches.get_subscription_count() >= 1))
-
-    def reference(self, ns, sample=(0.8, 0.8, 0.0, 0.0, 0.0, 0.0)):
-        """The reference (x_d, y_d, x_d', y_d', x_d'', y_d'') in the plane z = 0."""
-        self.references.publish(self._reference.write(ns, (*sample[0:2], 0.0), (0.0, 0.0, 0.0, 1.0),
-                                                      (*sample[2:4], 0.0), (*sample[4:6], 0.0)))
-
-    def state(self, ns, names=('joint1', 'joint2'), position=(0.0022, 1.5019), velocity=(0.0, 0.0), clock=None):
-        """A joint state stamped ``ns``, after /clock at ``clock`` (default: ``ns``, as a simulator in lockstep)."""
-        self.clock.publish(self._clock.write(ns if clock is None else clock))
-        if names == ('joint1', 'joint2') and len(position) == len(velocity) == 2:
-            self.states.publish(self._state.write(ns, position, velocity, (0.0, 0.0)))
-        else:
-            msg = JointState(name=list(names), position=list(position), velocity=list(velocity))
-            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ns, 1_000_000_000)
-            self.states.publish(msg)
-
-    def wrench(self, ns, fx, fy=0.0):
-        self.wrenches.publish(self._wrench.write(ns, (fx, fy, 0.0)))
-
-
-MS = 1_000_000
-BAD_STATES = [  # (what, state kwargs, rejection kind)
-    ('a missing joint', {'names': ('joint1',), 'position': (0.0,), 'velocity': (0.0,)}, 'partial'),
-    ('an unknown joint in place of one', {'names': ('joint1', 'elbow'), 'position': (0.0, 1.5),
-                                          'velocity': (0.0, 0.0)}, 'partial'),
-    ('a repeated joint', {'names': ('joint1', 'joint2', 'joint1'), 'position': (0.0, 1.5, 0.0),
-                          'velocity': (0.0, 0.0, 0.0)}, 'names'),
-    ('too few positions', {'names': ('joint1', 'joint2'), 'position': (0.0,), 'velocity': (0.0, 0.0)}, 'length'),
-    ('too many velocities', {'velocity': (0.0, 0.0, 0.0), 'names': ('joint1', 'joint2')}, 'length'),
-    ('a NaN position', {'position': (math.nan, 1.5)}, 'non_finite'),
-    ('an infinite velocity', {'velocity': (0.0, -math.inf)}, 'non_finite'),
-]
-
-
-def test_every_bad_joint_state_is_rejected_and_the_next_valid_one_is_answered(ros_nodes):
-    controller = ros_nodes.add(ImpedanceControllerNode(context=ros_nodes.context, parameter_overrides=[
-        Parameter('mode', value='force_cancel'), Parameter('use_sim_time', value=True),
-        Parameter('effort_limits', value=[40.0, 20.0])]))
-    fake = ros_nodes.add(FakeSimulator(ros_nodes.context))
-    assert ros_nodes.spin_until(fake.matched)
-    fake.reference(0)
-    fake.state(0)
-    assert ros_nodes.spin_until(lambda: len(fake.commands) == 1)
-    k = 1
-    cases = [*BAD_STATES, ('a stamp that jumps 1000 s ahead', {'ns': 1000 * 10**9 + MS}, 'stamp_jump')]
-    for what, kwargs, kind in cases:
-        ns = kwargs.pop('ns', k * MS)
-        fake.reference(k * MS)
-        fake.state(ns, clock=k * MS, **kwargs)
-        before = controller.core.rejections[kind]
-        assert ros_nodes.spin_until(lambda kind=kind, n=before: controller.core.rejections[kind] > n), what
-        fake.state(k * MS)  # the next valid state is answered as usual
-        assert ros_nodes.spin_until(lambda k=k: len(fake.commands) == k + 1), what
-        k += 1
-    fake.state((k - 3) * MS, clock=k * MS)  # a stamp older than the last answered (not t = 0: that would be a restart)
-    assert ros_nodes.spin_until(lambda: controller.core.rejections['stamp_back'] == 1)
-    fake.reference(k * MS, (math.nan, 0.8, 0.0, 0.0, 0.0, 0.0))  # a non-finite reference: refused too
-    assert ros_nodes.spin_until(lambda: controller.core.rejected_inputs == 1)
-    assert len(fake.commands) == k and controller.core.rejected_states == len(cases) + 1
-    level, message, values = controller.health()
-    assert level == DiagnosticStatus.WARN and 'rejected' in message
-    assert values['rejected_names'] == 1 and values['rejected_partial'] == 2
-    assert values['rejected_length'] == 2 and values['rejected_non_finite'] == 2
-    assert all(math.isfinite(v) and abs(v) <= limit for command in fake.commands
-               for v, limit in zip(command, (40.0, 20.0), strict=True))
-    # Only invalid states for longer than state_timeout_s: stale, no command; valid ones again: answered.
-    assert controller.set_parameters([Parameter('state_timeout_s', value=0.1)])[0].successful
-    deadline = time.monotonic() + 0.3
-    while time.monotonic() < deadline:
-        fake.state(k * MS, position=(math.nan, 0.0))
-        ros_nodes.spin_until(lambda: False, 0.02)
-    assert controller.core.stale and len(fake.commands) == k
-    fake.reference(k * MS)
-    fake.state(k * MS)
-    assert ros_nodes.spin_until(lambda: len(fake.commands) == k + 1) and not controller.core.stale
-
-
-def test_a_non_finite_wrench_makes_hogan_fall_back_at_once(ros_nodes):
-    controller = ros_nodes.add(ImpedanceControllerNode(context=ros_nodes.context, parameter_overrides=[
-        Parameter('use_sim_time', value=True)]))
-    fake = ros_nodes.add(FakeSimulator(ros_nodes.context))
-    assert ros_nodes.spin_until(lambda: fake.matched(wrench=True))
-    for k, fx in enumerate((0.0, math.nan, 0.0)):
-        fake.reference(k * MS)
-        fake.wrench(k * MS, fx)
-        fake.state(k * MS)
-        assert ros_nodes.spin_until(lambda k=k: len(fake.commands) == k + 1)
-    assert controller.core.wrench_fallback and controller.core.wrench_fallback_since_ns == MS
-    assert 'non-finite wrench [nan, 0.0, 0.0' in controller.core.wrench_fallback_reason
-    assert all(math.isfinite(v) for command in fake.commands for v in command)
-    client = Node('test_reset', context=ros_nodes.context)
-    ros_nodes.add(client)
-    reset = client.create_client(Trigger, '/impedance_controller/reset_fault')
-    assert reset.wait_for_service(timeout_sec=DEADLINE_S)
-    response = ros_nodes.wait(reset.call_async(Trigger.Request()))
-    assert response.success and 'wrench fallback' in response.message and not controller.core.wrench_fallback
-
-
-def test_after_stale_states_the_adaptive_law_integrates_one_period_not_the_gap(ros_nodes):
-    """In real time a stale stretch is a gap in sim time too: the weights must not take a 2 s Euler step."""
-    controller = ros_nodes.add(ImpedanceControllerNode(context=ros_nodes.context, parameter_overrides=[
-        Parameter('mode', value='adaptive'), Parameter('use_sim_time', value=True),
-        Parameter('state_timeout_s', value=0.1)]))
-    fake = ros_nodes.add(FakeSimulator(ros_nodes.context))
-    assert ros_nodes.spin_until(fake.matched)
-    params = resolve_parameters(CONTROLLER_SPECS, {'mode': 'adaptive'}, 'impedance_controller')
-    law = law_from_parameters(params, model_from_parameters(params))
-    sample, q, dq = (0.8, 0.8, 0.0, 0.0, 0.0, 0.0), (0.0022, 1.5019), (0.01, -0.02)
-    for i, k in enumerate((0, 1, 2000)):
-        if i == 2:
-            assert ros_nodes.spin_until(lambda: controller.core.stale, DEADLINE_S)
-        fake.reference(k * MS, sample)
-        fake.state(k * MS, position=q, velocity=dq)
-        assert ros_nodes.spin_until(lambda i=i: len(fake.commands) == i + 1)
-        law.torque_scalars(k * 1e-3, *q, *dq, sample, 0.0, 0.0)
-        law.advance(1e-3)  # one period each time, the first after the gap included
-    assert not controller.core.stale and controller.core.stale_episodes == 1 and controller.core.skipped_steps == 0
-    np.testing.assert_array_equal(controller.core.weights, law.weights)
-
-
-def test_effort_limits_and_the_rate_limit_hold_on_every_command_and_saturation_is_reported():
-    limits, rate = [100.0, 50.0], 20000.0  # at most 20 N m of change per 1 ms period
-    series, graph = run_series('force_cancel', 0.5, controller={'effort_limits': limits, 'max_effort_rate': rate})
-    controller = graph.controller
-    values = controller.status_values()
-    steps = np.abs(np.diff(series.torque, axis=0)).max(axis=0)
-    report('force_cancel, limits [100, 50] N m and 20000 N m/s', {
-        'saturations': values['saturations'], 'largest change per period (N m)': steps.round(3).tolist(),
-        **figures(series)})
-    assert_safe_commands(series, limits)
-    assert np.all(steps <= rate * 1e-3 + 1e-9)
-    assert values['saturations'] > 0 and values['effort_limits'] == limits
-    level, message, _ = controller.health()
-    assert level == DiagnosticStatus.WARN and 'effort saturated' in message
-
-
-class FakeController(Node):
-    def __init__(self, context):
-        super().__init__('fake_controller', context=context)
-        self.states = []
-        self.publisher = self.create_publisher(Float64MultiArray, COMMAND_TOPIC, COMMAND_QOS)
-        self.create_subscription(JointState, JOINT_STATES_TOPIC, lambda msg: self.states.append(msg), JOINT_STATE_QOS)
-
-
-def test_the_simulator_rejects_malformed_commands_and_steps_on_the_next_valid_one(ros_nodes):
-    simulator = ros_nodes.add(SimulatorNode(context=ros_nodes.context))
-    fake = ros_nodes.add(FakeController(ros_nodes.context))
-    assert ros_nodes.spin_until(lambda: len(fake.states) >= 1)
-    fake.publisher.publish(Float64MultiArray(data=[1.0, 0.5]))  # the handshake: running
-    assert ros_nodes.spin_until(lambda: simulator.k == 1)
-    for bad in ([1.0], [1.0, 2.0, 3.0], [math.nan, 0.0], [0.0, math.inf], []):
-        rejected = simulator.rejected_commands
-        fake.publisher.publish(Float64MultiArray(data=bad))
-        assert ros_nodes.spin_until(lambda r=rejected: simulator.rejected_commands == r + 1), bad
-        assert simulator.k == 1 and not simulator.failed  # still waiting for a valid command for step 1
-    level, message, _ = simulator.health()
-    assert level == DiagnosticStatus.WARN and 'rejected' in message
-    fake.publisher.publish(Float64MultiArray(data=[2.0, 1.0]))
-    assert ros_nodes.spin_until(lambda: fake.states[-1].header.stamp.nanosec == 2 * MS)
-    assert simulator.k == 2 and list(fake.states[-1].effort) == [2.0, 1.0]
-    assert np.all(np.isfinite(simulator.plant.state))
-
-
-@pytest.mark.parametrize('name, value, reason', [
-    ('impedance.stiffness', [3000.0, -1.0], 'positive definite'),
-    ('impedance.damping', [0.0, 100.0], 'positive definite'),
-    ('impedance.inertia', [1e-6, 0.15], 'too slow for the target impedance'),
-    ('mode', 'sensorless', 'must be one of'),
-    ('state_timeout_s', -1.0, 'state_timeout_s'),
-    ('wrench.timeout_s', -0.01, 'wrench.timeout_s'),
-    ('effort_limits', [-1.0, 10.0], 'effort limits must be > 0'),
-    ('max_effort_rate', -5.0, 'max_effort_rate'),
-    ('latency.recover_steps', -1, 'latency.recover_steps'),
-    ('safe_state', 'brake', 'must be one of hold, zero'),
-    ('wrench_estimate.cutoff_hz', 800.0, 'Nyquist'),
-])
-def test_invalid_safety_parameters_are_rejected_with_a_reason(ros_nodes, name, value, reason):
-    node = ros_nodes.add(ImpedanceControllerNode(context=ros_nodes.context))
-    client_node = ros_nodes.add(Node('test_parameters', context=ros_nodes.context))
-    client = AsyncParameterClient(client_node, 'impedance_controller')
-    assert client.wait_for_services(timeout_sec=DEADLINE_S)
-    before = node.get_parameter(name).value
-    (result,) = ros_nodes.wait(client.set_parameters([Parameter(name, value=value)])).results
-    assert not result.successful and reason in result.reason, result.reason
-    assert node.get_parameter(name).value == before
-
-
 # ---- adaptive robustness over a long noisy run ----------------------------------------------------------------
-
-def offline(name, duration, **controller):
-    """The offline runner's series of a scenario (what the lockstep graph must reproduce)."""
-    scenario = load_scenario(CONFIG / f'{name}.yaml')
-    scenario.simulator['duration_s'] = duration
-    scenario.controller.update(controller)
-    return run_scenario(scenario)
-
 
 def offline_noisy_adaptive(duration, noise_std, seed=1, **controller):
     """The offline loop (fc_sim.core.runner's sequence: the same ImpedanceController step) with the fault injector's
@@ -640,84 +346,3 @@ def test_adaptive_weights_stay_bounded_over_60_s_of_noise_and_repeated_contact()
     assert norms_on.max() < 1.25 * bound and norms_on[-1].max() <= bound
     assert norms_off[-1, 0] > 1.8 * bound and norms_off[-1, 0] > norms_off[-20, 0] + 20  # drifting, still growing
     assert_safe_commands(series)
-
-
-# ---- health on /diagnostics and the sensorless wrench estimate ------------------------------------------------
-
-class DiagnosticsListener:
-    """Latest DiagnosticStatus per node name from /diagnostics."""
-
-    def __init__(self):
-        self.latest = {}
-        self.earliest = {}
-
-    def first(self, node):
-        return self.earliest.get(f'fc_impedance: {node}')
-
-    def attach(self, graph):
-        node = Node('test_diagnostics', context=graph.context)
-        node.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, self._on_array, DIAGNOSTICS_QOS)
-        graph.add_node(node)
-
-    def _on_array(self, msg):
-        for status in msg.status:
-            self.latest[status.name] = status
-            self.earliest.setdefault(status.name, status)
-
-    def _get(self, node):
-        return self.latest.get(f'fc_impedance: {node}')
-
-    def level(self, node):
-        status = self._get(node)
-        return None if status is None else status.level
-
-    def message(self, node):
-        status = self._get(node)
-        return '' if status is None else status.message
-
-
-def test_every_node_reports_its_health_on_diagnostics_and_the_estimate_tracks_the_force():
-    listener = DiagnosticsListener()
-    estimates = {}
-
-    def on_estimate(msg):
-        ns, _, values = WrenchCodec.read_message(msg)
-        estimates[ns] = values[0]
-    names = ('simulator', 'impedance_controller', 'trajectory', 'fault_injector_joint_states')
-    with fault_graph('force_cancel', DURATION_S, state_faults={}, controller={'state_timeout_s': 0.0}) as graph:
-        listener.attach(graph)
-        node = Node('test_estimate', context=graph.context)
-        subscription = node.create_subscription(WrenchStamped, '/impedance_controller/wrench_estimate', on_estimate,
-                                                ESTIMATE_QOS)
-        graph.add_node(node)
-        assert graph.spin_until(lambda: subscription.get_publisher_count() >= 1, DEADLINE_S)
-        graph.run(timeout_sec=120)
-        series = graph.time_series()
-        assert graph.spin_until(lambda: all(listener.first(name) is not None for name in names), 5.0)
-    first = {name: (int.from_bytes(listener.first(name).level, 'little'), listener.first(name).message)
-             for name in names}
-    report('/diagnostics, first status of each node', first)
-    for name in names:
-        assert listener.first(name).level == DiagnosticStatus.OK, first[name]
-        assert listener.first(name).hardware_id and listener.first(name).values
-    peak_index = int(np.argmax(series.wrench[:, 0]))
-    at_peak = estimates[round(series.t[peak_index] * 1e9)]
-    report('sensorless estimate, force_cancel', {'peak force (N)': round(float(series.wrench[peak_index, 0]), 2),
-                                                 'estimate at the peak (N)': round(float(at_peak), 2),
-                                                 'estimates': len(estimates)})
-    assert len(estimates) >= 0.9 * len(series.t)
-    assert at_peak == pytest.approx(series.wrench[peak_index, 0], rel=0.05)
-
-
-def test_the_controller_status_is_latched_on_its_topic(ros_nodes):
-    node = ros_nodes.add(ImpedanceControllerNode(context=ros_nodes.context))
-    seen = []
-    listener = ros_nodes.add(Node('test_status', context=ros_nodes.context))
-    listener.create_subscription(DiagnosticStatus, '/impedance_controller/status', seen.append, STATUS_QOS)
-    assert ros_nodes.spin_until(lambda: seen)
-    values = {kv.key: kv.value for kv in seen[-1].values}
-    assert seen[-1].level == DiagnosticStatus.OK and 'waiting for joint states' in seen[-1].message
-    for key in ('rejected_names', 'stale', 'state_age_ms', 'tolerated_delay_steps', 'latency_fault',
-                'wrench_fallback', 'saturations', 'singular_steps'):
-        assert key in values, key
-    assert values['tolerated_delay_steps'] == '1' and node.core.tolerated_delay_steps == 1

@@ -288,7 +288,7 @@ def test_description_takes_urdf_path_and_refuses_what_is_not_a_urdf(ros_context,
 
 
 def test_recorder_visualizer_and_description_report_health_on_diagnostics(ros_nodes, tmp_path):
-    """Every node's health on /diagnostics (the loop nodes are covered in test_faults.py)."""
+    """Every node's health on /diagnostics (the loop nodes are covered in test_node_inputs.py)."""
     from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.node import Node as RclpyNode
     from rclpy.parameter import Parameter as RclpyParameter
