@@ -27,6 +27,9 @@ SCENARIOS = {'hogan': 'case1_hogan', 'force_cancel': 'case1_force_cancel', 'adap
 #: Long enough for the contact peak (about 2.47 s).
 DURATION_S = 2.6
 TOPICS = {'joint_states': JOINT_STATES_TOPIC, 'wrench': WRENCH_TOPIC}
+#: hogan's wait for the wrench of a step (wall s): long enough never to run out on a loaded machine, so that a
+#: fallback comes only from the wrench fault a test injects (the default, 50 ms, is what a real sensor allows).
+WRENCH_TIMEOUT_S = 1.0
 
 
 def figures(series) -> dict:
@@ -54,7 +57,8 @@ def fault_graph(mode, duration, state_faults=None, wrench_faults=None, controlle
         overrides = [Parameter('stream', value=stream)] + [Parameter(k, value=v) for k, v in faults.items()]
         factories.append(lambda context, o=overrides, s=stream: FaultInjectorNode(
             f'fault_injector_{s}', context=context, parameter_overrides=o))
-    for node, values in (('impedance_controller', controller or {}), ('trajectory', trajectory or {})):
+    controller = {'wrench.timeout_s': WRENCH_TIMEOUT_S, **(controller or {})}
+    for node, values in (('impedance_controller', controller), ('trajectory', trajectory or {})):
         ros_args += [arg for key, value in values.items() for arg in ('-p', f'{node}:{key}:={json.dumps(value)}')]
     # The collector and, with a state injector, the injector (connected once the controller is) on /joint_states.
     subscribers = 1 + (state_faults is not None)

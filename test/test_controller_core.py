@@ -201,6 +201,18 @@ def test_hogan_waits_for_the_wrench_of_its_step_and_falls_back_when_it_does_not_
     assert step(core, 3, wall=1.2, wrench=(5.0, 0.0, 0.0)).mode == 'hogan'
 
 
+def test_a_state_sent_again_while_its_step_waits_for_the_wrench_does_not_restart_the_wait():
+    """In lockstep the simulator re-sends a step left unanswered (every 0.25 s): the wait for its wrench runs from
+    the first copy, else a wrench.timeout_s above the re-send period would never run out."""
+    core = controller(mode='hogan', wrench__timeout_s=0.5)
+    assert step(core, 0, wrench=(10.0, 0.0, 0.0)).mode == 'hogan'
+    assert step(core, 1, wall=1.0) is None  # waits for the wrench of t = 1 ms
+    assert core.on_state(MS, Q0, DQ0, MS, 1.25) is None and core.tick(1.3) is None  # the same state again
+    assert core.on_state(MS, Q0, DQ0, MS, 1.5) is None
+    command = core.tick(1.51)  # 0.51 s after the first copy
+    assert command.mode == 'force_cancel' and command.ns == MS and core.wrench_fallback_since_ns == MS
+
+
 def test_a_non_finite_wrench_falls_back_at_once_and_recovers_when_told_to():
     core = controller(mode='hogan', wrench__recover=True)
     step(core, 0, wrench=(1.0, 0.0, 0.0))

@@ -178,6 +178,9 @@ def test_a_latency_fault_is_latched_until_reset_or_recovers_after_young_states()
 
 @pytest.mark.parametrize('failure', ['wrench lost', 'wrench NaN'])
 def test_wrench_failure_in_contact_falls_back_to_force_cancel(fault_free, failure):
+    """The fallback comes at the step whose wrench failed, whatever the machine's speed: a lost wrench is noticed
+    after wrench.timeout_s of wall time, which the fault graph sets long (1 s) so that it never runs out on a wrench
+    that is merely late; which step falls back is then decided by the injector's sim-time onset alone."""
     onset = 1.6  # in contact since 1.35 s
     faults = ({'drop_rate': 1.0, 'start_s': onset} if failure == 'wrench lost'
               else {'corrupt_rate': 1.0, 'corruptions': ['nan'], 'start_s': onset})
@@ -200,8 +203,11 @@ def test_wrench_failure_in_contact_falls_back_to_force_cancel(fault_free, failur
     assert controller.core.wrench_fallback_steps == len(series.t) + 1 - fallback_step  # and every step after
     assert abs(peak - peak_fc) <= 0.2 * peak_fc and deviation.max() < 0.2
     assert_safe_commands(series)
-    expected = 'no wrench for t = ' if failure == 'wrench lost' else 'non-finite wrench'
-    assert expected in controller.core.wrench_fallback_reason and controller.health()[0] == DiagnosticStatus.WARN
+    expected = (f'no wrench for t = {onset:.6f} s within 1 s' if failure == 'wrench lost'
+                else f'at t = {onset:.6f} s')
+    reason = controller.core.wrench_fallback_reason
+    assert expected in reason and controller.health()[0] == DiagnosticStatus.WARN, reason
+    assert failure == 'wrench lost' or reason.startswith('non-finite wrench [nan'), reason
 
 
 def test_hogan_returns_from_the_fallback_when_configured_and_the_sensor_recovers(fault_free):

@@ -171,8 +171,9 @@ class Supervisor:
         self._last_valid_wall = wall
         if self.stale:
             self._end_stale(ns)
+        if self._state is None or self._state[0] != ns:  # a copy of the waiting state (a lockstep re-send) keeps
+            self._state_wall = wall                       # the wait for its wrench running from the first one
         self._state = (ns, q, dq)
-        self._state_wall = wall
         if clock_ns > 0 and (self._last_ns is not None or self.episodes == 1):  # after a reset the clock may still
             self._check_age(clock_ns - ns, ns)                                   # be the old episode's
         return self._try_step(wall)
