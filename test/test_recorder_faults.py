@@ -25,6 +25,7 @@ import yaml
 from mcap.reader import make_reader
 
 from fc_impedance.bags.reader import read_bag
+from fc_impedance.nodes.recorder_node import PACED_STREAMS
 
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 
@@ -137,8 +138,10 @@ def _full_disk(tmp_path, size_kib, method):
 @pytest.mark.parametrize('method', [
     pytest.param('tmpfs', marks=pytest.mark.skipif(not IS_ROOT, reason='mounting a tmpfs needs root')), 'fsize'])
 def test_a_full_disk_stops_the_recording_with_one_line_and_leaves_a_bag_rosbags_opens(tmp_path, method):
-    duration_s = 6.0
+    duration_s = 4.0
     steps = int(duration_s * 1000)
+    # Uncompressed, about 0.75 KiB a step, written in chunks of 1 MiB: the first chunk fits beside the writer's
+    # reserve (128 KiB), the second, at about step 2800, does not.
     bag, preexec, how, cleanup = _full_disk(tmp_path, 1536, method)
     try:
         codes = _run_graph(tmp_path, duration_s, ['-p', f'output:={bag}', '-p', 'compression:=none'],
@@ -158,8 +161,17 @@ def test_a_full_disk_stops_the_recording_with_one_line_and_leaves_a_bag_rosbags_
           f'{on_disk} bytes on disk; error line: {errors}')
     assert codes['recorder'] == 3, log
     assert codes['simulator'] == 0 and codes['impedance_controller'] == 0 and codes['trajectory'] == 0
-    assert len(errors) == 1 and 'recording stopped' in errors[0] and 'Traceback' not in log, log
-    assert ('(ENOSPC)' if method == 'tmpfs' else '(EFBIG)') in errors[0]
+    # One 'recording stopped' line; the only other ERROR lines a run may log are losses the middleware reported.
+    stopped = [line for line in errors if 'recording stopped' in line]
+    assert len(stopped) == 1 and 'Traceback' not in log, log
+    assert ('(ENOSPC)' if method == 'tmpfs' else '(EFBIG)') in stopped[0]
+    assert all('the middleware lost' in line for line in errors if line not in stopped), errors
+    # While it records, the recorder paces the lockstep run: none of the step streams lost a message before the
+    # disk was full (a wall-clock stream, a node's ~/status, may lose some on a busy machine).
+    until_stopped = log.split(stopped[0])[0]
+    lost_steps = [line for line in until_stopped.splitlines() if 'the middleware lost' in line
+                  and line.split(']: ')[-1].split(':')[0] in PACED_STREAMS]
+    assert not lost_steps, lost_steps
     assert 0 < info['message_count'] == sum(counts.values()) == mcap_messages
     assert 'fc_impedance.write_error' in info['custom_data']
     for topic in ('/joint_states', '/wall/wrench', '/clock'):
@@ -212,8 +224,8 @@ def test_an_unwritable_output_is_one_line_and_exit_2(tmp_path, make_output):
                     "Fast DDS's shared-memory transport)")
 def test_fc_bringup_record_on_a_full_disk_runs_to_its_end_and_exits_3(tmp_path):
     """In one process: the recorder's write error must not stop the composed graph."""
-    duration_s = 8.0
-    bag, preexec, how, cleanup = _full_disk(tmp_path, 384, 'tmpfs')  # zstd: ~230 KB a 1000 steps
+    duration_s = 3.0
+    bag, preexec, how, cleanup = _full_disk(tmp_path, 384, 'tmpfs')  # zstd: ~230 KB a 1000 steps, full at ~1500
     try:
         result = subprocess.run([str(BIN / 'fc-bringup'), str(CONFIG), '--record', str(bag), '--duration',
                                  str(duration_s)], capture_output=True, text=True, timeout=RUN_TIMEOUT_S,
@@ -227,7 +239,7 @@ def test_fc_bringup_record_on_a_full_disk_runs_to_its_end_and_exits_3(tmp_path):
           f'{result.stdout.splitlines()[:1]}; reason: {reason}')
     assert result.returncode == 3, result.stderr
     assert len(reason) == 1 and 'recording stopped early' in reason[0] and 'Traceback' not in result.stderr
-    assert '8000 steps' in result.stdout + result.stderr  # the simulator finished the whole run
+    assert '3000 steps' in result.stdout + result.stderr  # the simulator finished the whole run
     for topic in ('/joint_states', '/clock'):
         recorded = np.unique(_steps(data, topic))
         assert 0 < len(recorded) < duration_s * 1000
