@@ -298,7 +298,8 @@ def offline_noisy_adaptive(duration, noise_std, seed=1, **controller):
     """The offline loop (fc_sim.core.runner's sequence: the same ImpedanceController step) with the fault injector's
     position noise between plant and controller: what the graph computes with a noise-only injector, without the
     middleware. The graph's controller also answers the final state (t = duration), so the law advances once more
-    here. Returns the weight-column norms at the end of every second, the final weights and the peak contact force."""
+    here. Returns the weight-column norms at the end of every second, the final weights, the peak contact force and
+    the laps (10 s each) with a contact."""
     scenario = load_scenario(CONFIG / 'case2_adaptive.yaml')
     scenario.simulator['duration_s'] = duration
     scenario.controller.update(controller)
@@ -306,7 +307,7 @@ def offline_noisy_adaptive(duration, noise_std, seed=1, **controller):
     core, trajectory, plant = scenario.make_controller(), scenario.pose_reference(), scenario.plant()
     period, steps, rate = scenario.control_period, scenario.steps, scenario.simulator['control_rate_hz']
     law = core.laws['adaptive']
-    norms, peak = [], 0.0
+    norms, peak, laps = [], 0.0, set()
     for k in range(steps + 1):
         q, dq = plant.joint_state()
         (measured,) = noise.push(StateSample(k, ('joint1', 'joint2'), q, dq)).emit
@@ -314,41 +315,56 @@ def offline_noisy_adaptive(duration, noise_std, seed=1, **controller):
         command = core.update(step_stamp_ns(k, rate), measured.position, measured.velocity, reference)
         if k < steps:
             plant.step(command.efforts, period)
-            peak = max(peak, plant.contact_wrench_scalars()[0])
+            force = plant.contact_wrench_scalars()[0]
+            peak = max(peak, force)
+            if force > 0.0:
+                laps.add(k // 10_000)
         if k % 1000 == 999:
             norms.append(np.linalg.norm(law.weights, axis=0))
-    return np.array(norms), law.weights, peak
+    return np.array(norms), law.weights, peak, len(laps)
+
+
+#: 1 mrad of position noise and a faster adaptation (gamma 0.01, so that the drift shows within a minute).
+NOISY_ADAPTATION = {'adaptive.gamma': 0.01, 'adaptive.robustness': 'sigma', 'adaptive.sigma': 1.0}
+
+
+def test_the_sigma_modification_through_the_graph_is_the_offline_loop():
+    """6 s through the graph (the first contact, the adaptation it drives) with a bound the weights pass there
+    (40; the first contact lifts the column norm to about 57), so that the sigma leak acts in the run: the graph's
+    weights are the offline loop's to 1e-9. The minute-long figures then come from the offline loop alone."""
+    duration, settings = 6.0, {**NOISY_ADAPTATION, 'adaptive.weight_bound': 40.0}
+    with fault_graph('adaptive', duration, state_faults={'noise_std': 1e-3, 'seed': 1}, controller=settings) as graph:
+        graph.run(timeout_sec=120)
+        series = graph.time_series()
+        # The controller answers the final state (t = 6 s) too: its weights once it has.
+        assert graph.spin_until(lambda: graph.controller.core.steps >= graph.simulator.k + 1, DEADLINE_S)
+        weights = graph.controller.core.weights
+    norms_on, weights_on, _, _ = offline_noisy_adaptive(duration, 1e-3, **settings)
+    norms_off, _, _, _ = offline_noisy_adaptive(duration, 1e-3, **{**settings, 'adaptive.robustness': 'none'})
+    report('adaptive through the graph, 6 s, bound 40', {
+        'sigma: column norms every second': norms_on.max(axis=1).round(1).tolist(),
+        'none: column norms every second': norms_off.max(axis=1).round(1).tolist()})
+    np.testing.assert_allclose(weights, weights_on, rtol=0, atol=1e-9)  # graph == offline loop
+    assert norms_off[-1].max() > 1.3 * 40.0 > norms_on[-1].max()  # the leak acted: the run tests the sigma path
+    assert_safe_commands(series)
 
 
 def test_adaptive_weights_stay_bounded_over_60_s_of_noise_and_repeated_contact():
-    """60 s (six laps, six contacts) with 1 mrad of position noise and a faster adaptation (gamma 0.01, so that the
-    drift shows within the run): the paper's law lets the weights drift; the sigma-modification keeps them near its
-    bound. The remedy runs through the graph; the plain law's figure comes from the same loop offline (identical
-    numbers, as the lockstep graph is the offline loop; checked on the remedy run)."""
+    """60 s (six laps, six contacts) of the offline loop that the graph reproduces (the test above): the paper's
+    law lets the weights drift; the sigma-modification keeps them near its bound."""
     duration, bound = 60.0, 100.0
-    settings = {'adaptive.gamma': 0.01, 'adaptive.robustness': 'sigma', 'adaptive.weight_bound': bound,
-                'adaptive.sigma': 1.0}
-    with fault_graph('adaptive', duration, state_faults={'noise_std': 1e-3, 'seed': 1}, controller=settings) as graph:
-        graph.run(timeout_sec=300)
-        series = graph.time_series()
-        # The controller answers the final state (t = 60 s) too: its weights once it has.
-        assert graph.spin_until(lambda: graph.controller.core.steps >= graph.simulator.k + 1, DEADLINE_S)
-        weights, peak = graph.controller.core.weights, graph.controller.core.peak_abs_weight
-        steps_per_s = graph.steps_per_second
-    norms_on, weights_on, _ = offline_noisy_adaptive(duration, 1e-3, **settings)
-    norms_off, _, peak_force_off = offline_noisy_adaptive(duration, 1e-3, **{**settings, 'adaptive.robustness': 'none'})
-    contacts = len(set((series.t[series.wrench[:, 0] > 0.0] // 10.0).astype(int)))  # laps with a contact
+    settings = {**NOISY_ADAPTATION, 'adaptive.weight_bound': bound}
+    norms_on, _, peak_force_on, contacts = offline_noisy_adaptive(duration, 1e-3, **settings)
+    norms_off, _, peak_force_off, _ = offline_noisy_adaptive(duration, 1e-3,
+                                                             **{**settings, 'adaptive.robustness': 'none'})
     report('adaptive, 60 s, noise 1 mrad, gamma 0.01', {
-        'contacts': contacts, 'graph steps/s': round(steps_per_s),
+        'contacts': contacts,
         'sigma: weight-column norms every 10 s': norms_on[9::10].round(1).tolist(),
         'none: weight-column norms every 10 s': norms_off[9::10].round(1).tolist(),
-        'sigma: largest column norm': round(float(norms_on.max()), 1), 'sigma: peak |w|': round(peak, 2),
-        'sigma: peak force (N)': round(float(series.wrench[:, 0].max()), 1),
-        'none: peak force (N)': round(peak_force_off, 1)})
-    np.testing.assert_allclose(weights, weights_on, rtol=0, atol=1e-9)  # graph == offline loop
+        'sigma: largest column norm': round(float(norms_on.max()), 1),
+        'sigma: peak force (N)': round(peak_force_on, 1), 'none: peak force (N)': round(peak_force_off, 1)})
     assert contacts == 6
     # Bounded: the switching sigma leaks above the bound (fully at twice it): each contact lifts the norm about 17 %
     # over it, free space brings it back under.
     assert norms_on.max() < 1.25 * bound and norms_on[-1].max() <= bound
     assert norms_off[-1, 0] > 1.8 * bound and norms_off[-1, 0] > norms_off[-20, 0] + 20  # drifting, still growing
-    assert_safe_commands(series)
