@@ -87,3 +87,28 @@ def ros_nodes(ros_context):
     nodes = NodeSet(ros_context)
     yield nodes
     nodes.close()
+
+
+#: The paper's three scenarios, run full length through the graph by test_ros_graph.py and test_report_from_bags.py.
+PAPER_SCENARIOS = ('case1_hogan', 'case1_force_cancel', 'case2_adaptive')
+
+
+@pytest.fixture(scope='session')
+def paper_runs(tmp_path_factory):
+    """Each of the paper's scenarios once, full length, lockstep, in this process, with the recorder node in the
+    graph as ``fc-bringup --record`` runs it: {'series': {name: what the graph's topics carried}, 'bags': the
+    directory of the bags (one per name, the scenario file beside each)}. Shared: one run serves the graph-vs-offline
+    checks and the report from the bags."""
+    from fc_impedance.tools.bringup import Graph, recorder_factory, save_scenario_beside_bag
+
+    bags = tmp_path_factory.mktemp('paper_runs') / 'bags'
+    bags.mkdir()
+    series = {}
+    for name in PAPER_SCENARIOS:
+        config, bag = CONFIG / f'{name}.yaml', bags / name
+        with Graph(config, timing='lockstep', extra_node_factories=[recorder_factory(bag)]) as graph:
+            graph.run(timeout_sec=300)
+            series[name] = graph.time_series()
+            assert not [r.write_error for r in graph.recorders() if getattr(r, 'write_error', '')]
+        save_scenario_beside_bag(config, bag)
+    return {'series': series, 'bags': bags}

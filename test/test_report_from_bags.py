@@ -1,27 +1,29 @@
-"""End to end: the paper's scenarios recorded through the ROS graph (fc-bringup --record), read back with
-the bag reader by fc-report, equal the offline runner within 1e-6 relative, and bad bags fail with one line."""
+"""End to end: the paper's scenarios recorded through the ROS graph (its recorder node, as fc-bringup --record runs
+it: conftest's paper_runs), read back with the bag reader by fc-report, equal the offline runner within 1e-6
+relative, and bad bags fail with one line."""
 
 import json
 import shutil
 from pathlib import Path
 
 import pytest
+from conftest import PAPER_SCENARIOS
 
 from fc_impedance.tools import bringup, report, reproduce
 
 CONFIG = Path(__file__).resolve().parents[1] / 'config'
-SCENARIOS = ('case1_hogan', 'case1_force_cancel', 'case2_adaptive')
+SCENARIOS = PAPER_SCENARIOS
 
 pytestmark = pytest.mark.ros
 
 
 @pytest.fixture(scope='module')
-def recorded(tmp_path_factory):
-    """Bags of the three scenarios (full 10 s, lockstep) and the offline reproduction beside them."""
+def recorded(paper_runs, tmp_path_factory):
+    """Bags of the three scenarios (full 10 s, lockstep) and the offline reproduction of the same three beside them."""
     root = tmp_path_factory.mktemp('demo')
-    for name in SCENARIOS:
-        assert bringup.main([str(CONFIG / f'{name}.yaml'), '--record', str(root / 'bags' / name)]) == 0
-    assert reproduce.main(['--out', str(root / 'offline'), '--no-figures', '--jobs', '1']) == 0
+    (root / 'bags').symlink_to(paper_runs['bags'], target_is_directory=True)
+    named = [arg for name in SCENARIOS for arg in ('--scenario', name)]
+    assert reproduce.main(['--out', str(root / 'offline'), *named, '--no-figures', '--jobs', '1']) == 0
     return root
 
 

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 import rclpy
 import yaml
-from conftest import CONFIG, DEADLINE_S, NodeSet
+from conftest import CONFIG, DEADLINE_S, PAPER_SCENARIOS, NodeSet
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
@@ -33,14 +33,14 @@ from fc_impedance.nodes.qos import COMMAND_QOS, JOINT_STATE_QOS, REFERENCE_QOS
 from fc_impedance.nodes.trajectory_node import TrajectoryNode
 from fc_impedance.nodes.wire import JointStateCodec, ReferenceCodec
 from fc_impedance.tools import bringup
-from fc_impedance.tools.bringup import Collector, Graph, run_graph
+from fc_impedance.tools.bringup import Collector, Graph
 from fc_sim.core.runner import run_scenario
 from fc_sim.core.scenario import load_scenario
 from fc_sim.nodes.simulator_node import SimulatorNode
 
 pytestmark = pytest.mark.ros
 
-CASES = ('case1_hogan', 'case1_force_cancel', 'case2_adaptive')
+CASES = PAPER_SCENARIOS
 #: The metrics compared between the graph and the offline runner (within 1e-6 relative).
 COMPARED = ('peak_contact_force_n', 'peak_tangential_force_n', 'contact_duration_s', 'first_contact_s',
             'tracking_error_at_0p1s_m', 'settling_time_s', 'free_space_rms_error_m', 'max_contact_deviation_m',
@@ -64,9 +64,10 @@ def relative_difference(first, second) -> float:
 # ---- the paper's cases through the graph ----------------------------------------------------------------------
 
 @pytest.fixture(scope='module')
-def graph_runs():
-    """Each case once, full length, lockstep, in-process: {name: (graph series, offline series)}."""
-    return {name: (run_graph(CONFIG / f'{name}.yaml', timeout_sec=300), offline(name)) for name in CASES}
+def graph_runs(paper_runs):
+    """Each case once, full length, lockstep, in-process (conftest's paper_runs, recorded too): {name: (graph
+    series, offline series)}."""
+    return {name: (paper_runs['series'][name], offline(name)) for name in CASES}
 
 
 @pytest.mark.parametrize('name', CASES)
