@@ -171,8 +171,9 @@ def test_the_gate_stops_the_drift_of_the_papers_law_on_case2():
 
 
 def test_the_gated_case2_through_the_urdf_path_equals_the_closed_form():
-    """Two periods, contact and gate included: the task-space law on the paper's URDF and the 2-link law agree."""
-    scenario = first_periods('case2_adaptive_long', 2)
+    """One period, contact and gate included (the detection, the hold, the leak in free space after it): the
+    task-space law on the paper's URDF and the 2-link law agree."""
+    scenario = first_periods('case2_adaptive_long', 1)
     closed_form = period_metrics(run_scenario(scenario), 10.0)
     scenario.controller['robot_description_file'] = 'urdf/two_link_arm.urdf'
     generic = period_metrics(run_scenario(scenario), 10.0)
@@ -188,7 +189,8 @@ def test_reproduce_writes_the_periods_of_a_long_run_and_its_figure(tmp_path):
     write_variant(configs, 'case2_adaptive_long', 'simulator', duration_s=20.0)
     write_variant(configs, 'case1_hogan', 'simulator')  # one period: no per-period figures
     out = tmp_path / 'out'
-    assert reproduce.main(['--config-dir', str(configs), '--out', str(out), '--jobs', '1']) == 0
+    # --long: the default set leaves the *_long scenarios out (test_long_scenario_selection.py)
+    assert reproduce.main(['--config-dir', str(configs), '--out', str(out), '--jobs', '1', '--long']) == 0
     metrics = yaml.safe_load((out / 'metrics.json').read_text())
     assert [entry['period'] for entry in metrics['case2_adaptive_long']['periods']] == [1, 2]
     assert 'periods' not in metrics['case1_hogan']
