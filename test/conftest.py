@@ -11,6 +11,9 @@ the context). Waiting is always on a condition with a deadline (``spin_until``),
 
 import os
 import random
+import shutil
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -112,3 +115,28 @@ def paper_runs(tmp_path_factory):
             assert not [r.write_error for r in graph.recorders() if getattr(r, 'write_error', '')]
         save_scenario_beside_bag(config, bag)
     return {'series': series, 'bags': bags}
+
+
+#: What a copy of the checkout for a colcon build leaves out (environments, builds, outputs, caches).
+COPY_IGNORE = ('.venv', '.git', 'build', 'install', 'log', 'runs', 'bags', '__pycache__', '*.egg-info', '.pytest_cache',
+               '.ruff_cache')
+
+
+@pytest.fixture(scope='session')
+def colcon_build(tmp_path_factory):
+    """This checkout copied to src/fc_impedance of a new workspace and built there with ``colcon build`` once for the
+    session (test_colcon.py checks the install, test_ros2_cli.py runs it): (workspace root, the environment of the
+    build: the venv first on PATH and as AMENT_PREFIX_PATH, no PYTHONPATH). Skipped where colcon is missing."""
+    venv_bin = Path(sys.executable).parent
+    colcon = shutil.which('colcon', path=str(venv_bin)) or shutil.which('colcon')
+    if colcon is None:
+        pytest.skip('colcon is not installed (make venv installs it from requirements.txt)')
+    root = tmp_path_factory.mktemp('ws')
+    shutil.copytree(CONFIG.parent, root / 'src' / 'fc_impedance', ignore=shutil.ignore_patterns(*COPY_IGNORE))
+    environment = dict(os.environ, PATH=f"{venv_bin}{os.pathsep}{os.environ.get('PATH', '')}",
+                       AMENT_PREFIX_PATH=str(venv_bin.parent), PYTHONUNBUFFERED='1')
+    environment.pop('PYTHONPATH', None)
+    built = subprocess.run([colcon, 'build', '--packages-select', 'fc_impedance'], cwd=root, env=environment,
+                           capture_output=True, text=True, timeout=600)
+    assert built.returncode == 0, built.stdout + built.stderr
+    return root, environment

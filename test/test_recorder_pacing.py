@@ -22,6 +22,7 @@ import pytest
 from conftest import CONFIG, DEADLINE_S, spin_until
 from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.node import Node
+from std_srvs.srv import SetBool
 
 from fc_impedance.bags.reader import read_bag
 from fc_impedance.core.stamps import NS_PER_S
@@ -198,14 +199,25 @@ def test_a_recorder_that_stops_releases_the_run_at_once(graph, ros_nodes, tmp_pa
 
 def test_a_recorder_started_mid_run_is_waited_for_from_then_on_and_misses_nothing_after_its_first_step(
         graph, ros_nodes, tmp_path):
+    """The run is paused from step 100 until the new recorder subscribed to the step streams: its start-up (imports,
+    discovery: seconds on a loaded machine) is not raced against the rest of the run."""
     listener = ros_nodes.add(StatusListener(ros_nodes.context))
+    pause = listener.create_client(SetBool, '/simulator/pause')
     graph('impedance_controller', *ROS_ARGS)
     graph('trajectory', *ROS_ARGS)
     simulator = graph('simulator', *ROS_ARGS, '-p', 'simulator:duration_s:=4.0', '-p',
                       'simulator:pacing_timeout_s:=600.0')
     assert ros_nodes.spin_until(lambda: int(listener.status.get('step', '0') or 0) >= 100), _log(tmp_path,
                                                                                                  'simulator')
+    assert pause.wait_for_service(timeout_sec=DEADLINE_S)
+    assert ros_nodes.wait(pause.call_async(SetBool.Request(data=True))).success
     recorder = graph('recorder', *ROS_ARGS, '-p', f'output:={tmp_path / "bag"}')
+
+    def recorder_subscribed():
+        return all(any(info.node_name == 'recorder' for info in listener.get_subscriptions_info_by_topic(topic))
+                   for topic in STEP_TOPICS)
+    assert ros_nodes.spin_until(recorder_subscribed), _log(tmp_path, 'recorder')
+    assert ros_nodes.wait(pause.call_async(SetBool.Request(data=False))).success
     assert spin_until(ros_nodes.executor, lambda: simulator.poll() is not None, 240.0), _log(tmp_path, 'simulator')
     assert simulator.returncode == 0 and 'finished at t = 4 s after 4000 steps' in _log(tmp_path, 'simulator')
     os.killpg(recorder.pid, signal.SIGINT)

@@ -11,7 +11,6 @@ takes 0-2.7 s here); every `ros2 run` / `ros2 launch` in its own process group, 
 
 import os
 import re
-import shutil
 import signal
 import subprocess
 import sys
@@ -39,18 +38,10 @@ if not COLCON.exists():
 
 
 @pytest.fixture(scope='module')
-def workspace(tmp_path_factory):
-    """The package built with colcon, and the environment of its install/setup.bash (over AMENT_PREFIX_PATH=venv)."""
-    root = tmp_path_factory.mktemp('ws')
-    shutil.copytree(ROOT, root / 'src' / 'fc_impedance', ignore=shutil.ignore_patterns(
-        '.venv', '.git', 'build', 'install', 'log', 'runs', 'bags', '__pycache__', '*.egg-info', '.pytest_cache',
-        '.ruff_cache'))
-    environment = dict(os.environ, PATH=f"{VENV_BIN}{os.pathsep}{os.environ.get('PATH', '')}",
-                       AMENT_PREFIX_PATH=str(VENV_BIN.parent), PYTHONUNBUFFERED='1')
-    environment.pop('PYTHONPATH', None)
-    built = subprocess.run([str(COLCON), 'build', '--packages-select', 'fc_impedance'], cwd=root, env=environment,
-                           capture_output=True, text=True, timeout=600)
-    assert built.returncode == 0, built.stdout + built.stderr
+def workspace(colcon_build):
+    """The package built with colcon (conftest), and the environment of its install/setup.bash (over
+    AMENT_PREFIX_PATH=venv)."""
+    root, environment = colcon_build
     sourced = subprocess.run(['bash', '-c', 'source install/setup.bash && env -0'], cwd=root, env=environment,
                              capture_output=True, text=True, timeout=60, check=True)
     environment = dict(entry.split('=', 1) for entry in sourced.stdout.split('\0') if '=' in entry)
