@@ -18,7 +18,9 @@ from fc_sim.core.scenario import load_scenario
 
 @pytest.mark.parametrize('name', ['case1_hogan', 'case1_force_cancel', 'case2_adaptive'])
 def test_papers_scenarios_through_the_urdf_path_equal_the_closed_form(name):
+    """The first 4 s: free space, the impact (1.35 s), the contact and its peak, the release (3.6 s), free space."""
     scenario = load_scenario(CONFIG / f'{name}.yaml')
+    scenario.simulator['duration_s'] = 4.0
     closed_form = compute_metrics(run_scenario(scenario))
     scenario.controller['robot_description_file'] = 'urdf/two_link_arm.urdf'
     assert scenario.uses_urdf
