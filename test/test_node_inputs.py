@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from conftest import DEADLINE_S
 from diagnostic_msgs.msg import DiagnosticStatus
-from fault_graphs import DURATION_S, DiagnosticsListener, assert_safe_commands, fault_graph, figures, report, run_series
+from fault_graphs import DURATION_S, DiagnosticsListener, assert_safe_commands, fault_graph, figures, report
 from geometry_msgs.msg import WrenchStamped
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -181,10 +181,20 @@ def test_after_stale_states_the_adaptive_law_integrates_one_period_not_the_gap(r
 
 
 def test_effort_limits_and_the_rate_limit_hold_on_every_command_and_saturation_is_reported():
+    """The saturation is in the health for HEALTH_MEMORY_S of wall time from the status that first counts it: the
+    test waits for that status on ~/status rather than asking the health after the run, however long that took."""
     limits, rate = [100.0, 50.0], 20000.0  # at most 20 N m of change per 1 ms period
-    series, graph = run_series('force_cancel', 0.5, controller={'effort_limits': limits, 'max_effort_rate': rate})
-    controller = graph.controller
-    values = controller.status_values()
+    statuses = []
+    with fault_graph('force_cancel', 0.5, controller={'effort_limits': limits, 'max_effort_rate': rate}) as graph:
+        node = Node('test_status', context=graph.context)
+        node.create_subscription(DiagnosticStatus, '/impedance_controller/status', statuses.append, STATUS_QOS)
+        graph.add_node(node)
+        graph.run(timeout_sec=120)
+        series = graph.time_series()
+        controller = graph.controller
+        values = controller.status_values()
+        assert graph.spin_until(lambda: any(s.level == DiagnosticStatus.WARN and 'effort saturated' in s.message
+                                            for s in statuses), DEADLINE_S), [s.message for s in statuses]
     steps = np.abs(np.diff(series.torque, axis=0)).max(axis=0)
     report('force_cancel, limits [100, 50] N m and 20000 N m/s', {
         'saturations': values['saturations'], 'largest change per period (N m)': steps.round(3).tolist(),
@@ -192,8 +202,6 @@ def test_effort_limits_and_the_rate_limit_hold_on_every_command_and_saturation_i
     assert_safe_commands(series, limits)
     assert np.all(steps <= rate * 1e-3 + 1e-9)
     assert values['saturations'] > 0 and values['effort_limits'] == limits
-    level, message, _ = controller.health()
-    assert level == DiagnosticStatus.WARN and 'effort saturated' in message
 
 
 class FakeController(Node):

@@ -11,6 +11,7 @@ a recorder that does not run for longer than its period loses statuses (reported
 """
 
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -42,6 +43,9 @@ BIN = Path(sys.executable).parent
 ROS_ARGS = ['--ros-args', '--params-file', str(CONFIG / 'case1_force_cancel.yaml')]
 MS = 1_000_000
 STEP_TOPICS = ('/joint_states', '/wall/wrench', '/clock')
+#: Start-up deadline of the four processes (wall s): imports and discovery take over a minute on a machine loaded
+#: enough (seen: the simulator's default 60 s ran out with the recorder not yet subscribed).
+STARTUP_S = 300.0
 
 
 class StatusListener(Node):
@@ -92,8 +96,20 @@ def _start_graph(graph, tmp_path, duration_s, *simulator_args):
     graph('impedance_controller', *ROS_ARGS)
     graph('trajectory', *ROS_ARGS)
     simulator = graph('simulator', *ROS_ARGS, '-p', f'simulator:duration_s:={duration_s}',
-                      '-p', 'simulator:wait_for_subscribers:=2', *simulator_args)
+                      '-p', 'simulator:wait_for_subscribers:=2', '-p', f'simulator:startup_timeout_s:={STARTUP_S}',
+                      *simulator_args)
     return recorder, simulator
+
+
+def _wait_for_step(ros_nodes, listener, tmp_path, step=100):
+    """Until the simulator's status says it reached ``step`` (the start-up of four processes is given STARTUP_S)."""
+    assert ros_nodes.spin_until(lambda: int(listener.status.get('step', '0') or 0) >= step, STARTUP_S), \
+        _log(tmp_path, 'simulator')
+
+
+def _pause(ros_nodes, client, paused: bool):
+    assert client.wait_for_service(timeout_sec=DEADLINE_S)
+    assert ros_nodes.wait(client.call_async(SetBool.Request(data=paused))).success
 
 
 def _steps(data, topic):
@@ -140,9 +156,11 @@ def test_a_recorder_that_does_not_run_for_a_while_loses_nothing_of_a_lockstep_ru
     listener = ros_nodes.add(StatusListener(ros_nodes.context))
     duration_s, steps = 2.0, 2000
     recorder, simulator = _start_graph(graph, tmp_path, duration_s, '-p', 'simulator:pacing_timeout_s:=600.0')
-    assert ros_nodes.spin_until(lambda: int(listener.status.get('step', '0') or 0) >= 100), _log(tmp_path,
-                                                                                                 'simulator')
+    pause = listener.create_client(SetBool, '/simulator/pause')
+    _wait_for_step(ros_nodes, listener, tmp_path)
+    _pause(ros_nodes, pause, True)  # the stop comes mid-run however late this process sees step 100
     os.killpg(recorder.pid, signal.SIGSTOP)
+    _pause(ros_nodes, pause, False)
     stopped_at = int(listener.status['step'])  # as of the simulator's last status (2 Hz): a little behind
     # The simulator holds the step once the stopped recorder is a window behind: its status says so (WARN).
     assert ros_nodes.spin_until(lambda: 'waits for pacer(s) /recorder' in listener.message), listener.message
@@ -171,8 +189,7 @@ def test_a_recorder_that_does_not_run_for_a_while_loses_nothing_of_a_lockstep_ru
 def test_a_killed_recorder_holds_the_run_for_the_pacing_timeout_only(graph, ros_nodes, tmp_path):
     listener = ros_nodes.add(StatusListener(ros_nodes.context))
     recorder, simulator = _start_graph(graph, tmp_path, 2.0, '-p', 'simulator:pacing_timeout_s:=1.0')
-    assert ros_nodes.spin_until(lambda: int(listener.status.get('step', '0') or 0) >= 100), _log(tmp_path,
-                                                                                                 'simulator')
+    _wait_for_step(ros_nodes, listener, tmp_path)
     os.killpg(recorder.pid, signal.SIGKILL)
     assert spin_until(ros_nodes.executor, lambda: simulator.poll() is not None, 240.0), _log(tmp_path, 'simulator')
     log = _log(tmp_path, 'simulator')
@@ -185,8 +202,10 @@ def test_a_killed_recorder_holds_the_run_for_the_pacing_timeout_only(graph, ros_
 def test_a_recorder_that_stops_releases_the_run_at_once(graph, ros_nodes, tmp_path):
     listener = ros_nodes.add(StatusListener(ros_nodes.context))
     recorder, simulator = _start_graph(graph, tmp_path, 2.0, '-p', 'simulator:pacing_timeout_s:=600.0')
-    assert ros_nodes.spin_until(lambda: int(listener.status.get('step', '0') or 0) >= 100), _log(tmp_path,
-                                                                                                 'simulator')
+    _wait_for_step(ros_nodes, listener, tmp_path)
+    # SIGINT to a recorder that records (one still importing would end with a KeyboardInterrupt: another test's case)
+    assert ros_nodes.spin_until(lambda: re.search(r'recording \d+ topics', _log(tmp_path, 'recorder'))), \
+        _log(tmp_path, 'recorder')
     os.killpg(recorder.pid, signal.SIGINT)
     assert recorder.wait(timeout=DEADLINE_S) == 0, _log(tmp_path, 'recorder')
     stopped = time.monotonic()
@@ -207,17 +226,15 @@ def test_a_recorder_started_mid_run_is_waited_for_from_then_on_and_misses_nothin
     graph('trajectory', *ROS_ARGS)
     simulator = graph('simulator', *ROS_ARGS, '-p', 'simulator:duration_s:=4.0', '-p',
                       'simulator:pacing_timeout_s:=600.0')
-    assert ros_nodes.spin_until(lambda: int(listener.status.get('step', '0') or 0) >= 100), _log(tmp_path,
-                                                                                                 'simulator')
-    assert pause.wait_for_service(timeout_sec=DEADLINE_S)
-    assert ros_nodes.wait(pause.call_async(SetBool.Request(data=True))).success
+    _wait_for_step(ros_nodes, listener, tmp_path)
+    _pause(ros_nodes, pause, True)
     recorder = graph('recorder', *ROS_ARGS, '-p', f'output:={tmp_path / "bag"}')
 
     def recorder_subscribed():
         return all(any(info.node_name == 'recorder' for info in listener.get_subscriptions_info_by_topic(topic))
                    for topic in STEP_TOPICS)
     assert ros_nodes.spin_until(recorder_subscribed), _log(tmp_path, 'recorder')
-    assert ros_nodes.wait(pause.call_async(SetBool.Request(data=False))).success
+    _pause(ros_nodes, pause, False)
     assert spin_until(ros_nodes.executor, lambda: simulator.poll() is not None, 240.0), _log(tmp_path, 'simulator')
     assert simulator.returncode == 0 and 'finished at t = 4 s after 4000 steps' in _log(tmp_path, 'simulator')
     os.killpg(recorder.pid, signal.SIGINT)

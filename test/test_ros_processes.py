@@ -267,8 +267,7 @@ def test_a_second_source_of_our_joints_is_a_fault_where_the_controller_acts_on_i
     controller in its safe state with an ERROR naming the topic's publishers, the offender among them; the run goes
     on held. The flood begins before the simulator starts (flood_from_s 0: once it reaches the controller), so the
     fault is there at the first step whatever the speed of the processes: every step is answered by the safe state.
-    (2 s: the fault's text names the publishers as discovery knows them, refreshed once a second while the flood
-    goes on; the flooded run takes longer than that, so the simulator's name is in it by the end.)"""
+    """
     figures = run_flood_trial(CONFIG / 'case1_force_cancel.yaml', 2.0, tmp_path, 'offgrid', flood_from_s=0.0,
                               controller_args=['-p', 'impedance_controller:joint_states.second_source:=fault'])
     print('\n[second source] fault: ' + json.dumps(figures))
@@ -279,7 +278,9 @@ def test_a_second_source_of_our_joints_is_a_fault_where_the_controller_acts_on_i
     fault = figures['controller_fault']
     assert fault.startswith('second source of joint1, joint2 on /joint_states'), fault
     assert 'is off the 1000 Hz grid of the state source' in fault and 'safe state (hold)' in fault, fault
-    assert '/state_flood' in fault and '/simulator' in fault, fault
+    # The offender by name. The list of the topic's publishers is the graph cache's when the text was made: the
+    # simulator's entry can reach it seconds after its first state on a loaded machine (seen: only /state_flood).
+    assert '/state_flood' in fault and 'publisher(s): ' in fault, fault
 
 
 def test_the_controller_takes_its_model_from_the_robot_description_topic(launch, ros_nodes):
