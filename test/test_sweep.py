@@ -357,14 +357,19 @@ def test_ray_stays_on_loopback_with_workers_at_normal_priority(ray_session):
     def niceness():
         return os.nice(0)
     assert ray.get([niceness.remote() for _ in range(2)]) == [0, 0]  # Ray's own default would be 15
-    addresses = set()
+    addresses, owners = set(), {}
     for child in [psutil.Process(), *psutil.Process().children(recursive=True)]:
         try:
-            addresses |= {c.laddr.ip for c in child.net_connections('inet')}
-            addresses |= {c.raddr.ip for c in child.net_connections('inet') if c.raddr}
+            found = ({c.laddr.ip for c in child.net_connections('inet')}
+                     | {c.raddr.ip for c in child.net_connections('inet') if c.raddr})
+            command = ' '.join(child.cmdline())[:120]
         except (psutil.NoSuchProcess, psutil.AccessDenied):
             continue
-    assert addresses and addresses <= {'127.0.0.1', '::ffff:127.0.0.1'}, addresses
+        addresses |= found
+        for address in found:
+            owners.setdefault(address, set()).add(f'{child.pid}: {command}')
+    loopback = {'127.0.0.1', '::ffff:127.0.0.1'}
+    assert addresses and addresses <= loopback, {a: owners[a] for a in addresses - loopback}  # who holds which
 
 
 def test_four_cases_on_ray_equal_the_serial_loop(tmp_path, ray_session):
