@@ -11,6 +11,9 @@ the context). Waiting is always on a condition with a deadline (``spin_until``),
 
 import os
 import random
+import shutil
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -87,3 +90,53 @@ def ros_nodes(ros_context):
     nodes = NodeSet(ros_context)
     yield nodes
     nodes.close()
+
+
+#: The paper's three scenarios, run full length through the graph by test_ros_graph.py and test_report_from_bags.py.
+PAPER_SCENARIOS = ('case1_hogan', 'case1_force_cancel', 'case2_adaptive')
+
+
+@pytest.fixture(scope='session')
+def paper_runs(tmp_path_factory):
+    """Each of the paper's scenarios once, full length, lockstep, in this process, with the recorder node in the
+    graph as ``fc-bringup --record`` runs it: {'series': {name: what the graph's topics carried}, 'bags': the
+    directory of the bags (one per name, the scenario file beside each)}. Shared: one run serves the graph-vs-offline
+    checks and the report from the bags."""
+    from fc_impedance.tools.bringup import Graph, recorder_factory, save_scenario_beside_bag
+
+    bags = tmp_path_factory.mktemp('paper_runs') / 'bags'
+    bags.mkdir()
+    series = {}
+    for name in PAPER_SCENARIOS:
+        config, bag = CONFIG / f'{name}.yaml', bags / name
+        with Graph(config, timing='lockstep', extra_node_factories=[recorder_factory(bag)]) as graph:
+            graph.run(timeout_sec=300)
+            series[name] = graph.time_series()
+            assert not [r.write_error for r in graph.recorders() if getattr(r, 'write_error', '')]
+        save_scenario_beside_bag(config, bag)
+    return {'series': series, 'bags': bags}
+
+
+#: What a copy of the checkout for a colcon build leaves out (environments, builds, outputs, caches).
+COPY_IGNORE = ('.venv', '.git', 'build', 'install', 'log', 'runs', 'bags', '__pycache__', '*.egg-info', '.pytest_cache',
+               '.ruff_cache')
+
+
+@pytest.fixture(scope='session')
+def colcon_build(tmp_path_factory):
+    """This checkout copied to src/fc_impedance of a new workspace and built there with ``colcon build`` once for the
+    session (test_colcon.py checks the install, test_ros2_cli.py runs it): (workspace root, the environment of the
+    build: the venv first on PATH and as AMENT_PREFIX_PATH, no PYTHONPATH). Skipped where colcon is missing."""
+    venv_bin = Path(sys.executable).parent
+    colcon = shutil.which('colcon', path=str(venv_bin)) or shutil.which('colcon')
+    if colcon is None:
+        pytest.skip('colcon is not installed (make venv installs it from requirements.txt)')
+    root = tmp_path_factory.mktemp('ws')
+    shutil.copytree(CONFIG.parent, root / 'src' / 'fc_impedance', ignore=shutil.ignore_patterns(*COPY_IGNORE))
+    environment = dict(os.environ, PATH=f"{venv_bin}{os.pathsep}{os.environ.get('PATH', '')}",
+                       AMENT_PREFIX_PATH=str(venv_bin.parent), PYTHONUNBUFFERED='1')
+    environment.pop('PYTHONPATH', None)
+    built = subprocess.run([colcon, 'build', '--packages-select', 'fc_impedance'], cwd=root, env=environment,
+                           capture_output=True, text=True, timeout=600)
+    assert built.returncode == 0, built.stdout + built.stderr
+    return root, environment
