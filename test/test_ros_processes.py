@@ -10,6 +10,7 @@ command-line ones).
 """
 
 import json
+import re
 import signal
 import subprocess
 import sys
@@ -72,12 +73,22 @@ class Listener(Node):
     def __init__(self, context):
         super().__init__('test_listener', context=context)
         self.states = {}
+        self.commands = {}
         self.status = {}
         self._reader = JointStateCodec(['joint1', 'joint2'])
         # Test equipment must not lose a state when this process falls behind on a loaded machine: a reader queue
         # that holds the whole run (DDS acknowledges what is queued, so the simulator's history never overflows).
         self.create_subscription(JointState, JOINT_STATES_TOPIC, self._on_state, LISTENER_QOS)
         self.create_subscription(DiagnosticStatus, '/simulator/status', self._on_status, STATUS_QOS)
+        # The controller's answers, by the stamp they answer: a second witness of the run. After a kill -9 of a
+        # reader of /joint_states, Fast DDS may stop delivering that topic to the other readers (shared-memory
+        # ports of the dead process), but a topic the dead process only wrote still arrives.
+        self.create_subscription(Float64MultiArray, COMMAND_TOPIC, self._on_command, LISTENER_QOS)
+
+    def _on_command(self, msg):
+        data, tag = CommandCodec.read_message(msg)
+        if tag is not None and tag[0] == 'answer':
+            self.commands[tag[1]] = data
 
     def _on_state(self, msg):
         try:
@@ -178,12 +189,19 @@ def _kill_and_restart_the_controller(launch, ros_nodes, gap_s, *simulator_args):
           f"{waiting.get('message', waiting.get('state'))}; exit {simulator.returncode}")
     assert simulator.returncode == 0, log
     assert 'finished at t = 1 s after 1000 steps' in log and 're-sending it until a controller answers' in log
-    assert spin_until(ros_nodes.executor, lambda: len(listener.states) == 1001, DEADLINE_S), len(listener.states)
+    # Where the run ended, from the simulator's own log (no subscriber needed: after a kill -9 of a reader of the
+    # loop's topics, Fast DDS may stop delivering them to this process's readers), against the offline run.
+    final = re.search(r"final state: q = \[(.*?)\] rad, q' = \[(.*?)\] rad/s", log)
+    assert final, log
     scenario = load_scenario(config)
     scenario.simulator['duration_s'] = 1.0
-    expected = run_scenario(scenario)
-    last = listener.states[999_000_000]
-    np.testing.assert_allclose(last[:4], [*expected.q[-1], *expected.dq[-1]], rtol=0, atol=1e-12)
+    plant = scenario.plant()
+    run_scenario(scenario, plant=plant)  # leaves the plant at t = 1 s, the simulator's final state
+    q_end, dq_end, _ = plant.sample()
+    q, dq = ([float(value) for value in group.split(',')] for group in final.groups())
+    np.testing.assert_allclose([*q, *dq], [*q_end, *dq_end], rtol=0, atol=1e-12)
+    if 1_000_000_000 in listener.states:  # and as this process received it, when DDS kept the topic flowing
+        np.testing.assert_allclose(listener.states[1_000_000_000][:4], [*q, *dq], rtol=0, atol=0)
     _stop_cleanly([replacement, trajectory])
     return log
 

@@ -358,11 +358,15 @@ def test_ray_stays_on_loopback_with_workers_at_normal_priority(ray_session):
         return os.nice(0)
     assert ray.get([niceness.remote() for _ in range(2)]) == [0, 0]  # Ray's own default would be 15
     addresses, owners = set(), {}
-    for child in [psutil.Process(), *psutil.Process().children(recursive=True)]:
+    # Ray's processes only: this process and the nodes other tests start hold the middleware's own sockets (DDS
+    # binds 0.0.0.0 and the host's address for its unicast locators whatever the discovery range).
+    for child in psutil.Process().children(recursive=True):
         try:
+            command = ' '.join(child.cmdline())[:120]
+            if 'ray' not in command:
+                continue
             found = ({c.laddr.ip for c in child.net_connections('inet')}
                      | {c.raddr.ip for c in child.net_connections('inet') if c.raddr})
-            command = ' '.join(child.cmdline())[:120]
         except (psutil.NoSuchProcess, psutil.AccessDenied):
             continue
         addresses |= found

@@ -224,6 +224,10 @@ class SimulatorNode(Node):
         self._publish_step()
         if finished:
             self._stop_ticks()
+            q, dq, _ = self.plant.sample()
+            # The final state to the last digit (repr): a record of where the run ended that needs no subscriber.
+            self.get_logger().info(f"final state: q = [{', '.join(map(repr, q))}] rad, "
+                                   f"q' = [{', '.join(map(repr, dq))}] rad/s")
             self.publish_status()
             self.done_future.set_result(FINISHED)
         elif start_ticks:
