@@ -436,8 +436,10 @@ def test_a_killed_worker_is_retried_and_the_sweep_completes(tmp_path, ray_sessio
 
 
 def test_an_interrupted_ray_sweep_keeps_its_rows_and_resumes(tmp_path, ray_session):
+    # Cases long enough (about a second each) that the sweep cannot end between its first row reaching the disk
+    # (at most a second after the case) and the interrupt: 5 s cases once all finished before it, on a quiet machine.
     spec = load_sweep_spec(write_spec(tmp_path, {
-        **FOUR_CASES, 'set': {'simulator.duration_s': 5.0},
+        **FOUR_CASES, 'set': {'simulator.duration_s': 20.0},
         'vary': {**FOUR_CASES['vary'], 'impedance_controller.impedance.damping': {'values': [90.0, 110.0]}}}))
     out = tmp_path / 'out'
 
