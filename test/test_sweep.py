@@ -436,10 +436,8 @@ def test_a_killed_worker_is_retried_and_the_sweep_completes(tmp_path, ray_sessio
 
 
 def test_an_interrupted_ray_sweep_keeps_its_rows_and_resumes(tmp_path, ray_session):
-    # Cases long enough (about a second each) that the sweep cannot end between its first row reaching the disk
-    # (at most a second after the case) and the interrupt: 5 s cases once all finished before it, on a quiet machine.
     spec = load_sweep_spec(write_spec(tmp_path, {
-        **FOUR_CASES, 'set': {'simulator.duration_s': 20.0},
+        **FOUR_CASES, 'set': {'simulator.duration_s': 5.0},
         'vary': {**FOUR_CASES['vary'], 'impedance_controller.impedance.damping': {'values': [90.0, 110.0]}}}))
     out = tmp_path / 'out'
 
@@ -450,11 +448,17 @@ def test_an_interrupted_ray_sweep_keeps_its_rows_and_resumes(tmp_path, ray_sessi
                 os.kill(os.getpid(), signal.SIGINT)  # Ctrl-C, delivered to the main thread
                 return
             time.sleep(0.01)
-    watcher = threading.Thread(target=interrupt_after_first_row)
-    watcher.start()
-    with pytest.raises(KeyboardInterrupt):
-        sweep.execute(spec, out, session=ray_session, progress=False, say=lambda _: None)
-    watcher.join()
+    # Ctrl-C as a fresh fc-sweep process takes it (Python's KeyboardInterrupt): a node run in this test process
+    # earlier (run_node) leaves its own SIGINT handler installed, which only asks the node to stop.
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        watcher = threading.Thread(target=interrupt_after_first_row)
+        watcher.start()
+        with pytest.raises(KeyboardInterrupt):
+            sweep.execute(spec, out, session=ray_session, progress=False, say=lambda _: None)
+        watcher.join()
+    finally:
+        signal.signal(signal.SIGINT, previous)
     kept = pq.read_table(out / 'rows.parquet').to_pylist()
     assert 1 <= len(kept) < 8 and all(row['status'] == 'ok' for row in kept)
     summary = sweep.execute(spec, out, session=ray_session, progress=False, say=lambda _: None)
