@@ -26,6 +26,7 @@ from rclpy.utilities import remove_ros_args
 
 from fc_impedance.core.errors import FcImpedanceError
 from fc_impedance.core.parameters import ROS_BUILTIN_PARAMETERS, load_parameter_file
+from fc_impedance.core.supervision import Throttle
 from fc_impedance.stop import STOP, Stopped
 
 JOINT_STATES_TOPIC = '/joint_states'
@@ -69,25 +70,24 @@ class PublisherNames:
         return self._text
 
 
-class LineThrottle:
-    """At most one log line per ``period_s`` (wall): rclpy's ``throttle_duration_sec`` inspects the caller's frame
-    on every call, 159 us a call here (bench/bench_state_screen.py), which a flood of refused messages turns into
-    the node's whole budget."""
-
-    def __init__(self, period_s: float = 1.0):
-        self.period_s = period_s
-        self._last = -float('inf')
+class LineThrottle(Throttle):
+    """At most one log line per ``period_s`` of the wall clock, read here: rclpy's ``throttle_duration_sec`` inspects
+    the caller's frame on every call (159 us a call here), which a flood of refused messages turns into the node's
+    whole budget."""
 
     def ready(self) -> bool:
-        now = time.monotonic()
-        if now - self._last < self.period_s:
-            return False
-        self._last = now
-        return True
+        return super().ready(time.monotonic())
 
-    def reset(self) -> None:
-        """The next ``ready`` is True."""
-        self._last = -float('inf')
+
+def log_at(logger, level: str, text: str) -> None:
+    """``text`` at ``level`` ('error', 'warn' or 'info'): the core's log callback for a node's logger. One call site
+    per severity: rclpy refuses a call site whose severity changes between calls."""
+    if level == 'error':
+        logger.error(text)
+    elif level == 'warn':
+        logger.warning(text)
+    else:
+        logger.info(text)
 
 
 def clock_now_ns(clock) -> int:

@@ -41,6 +41,7 @@ from fc_impedance.nodes import (
     WRENCH_TOPIC,
     PublisherNames,
     clock_now_ns,
+    log_at,
     run_node,
 )
 from fc_impedance.nodes.diagnostics import ERROR, OK, WARN, DiagnosticsPublisher, key_values
@@ -145,13 +146,7 @@ class ImpedanceControllerNode(Node):
 
     # ---- glue -------------------------------------------------------------------------------------------------------
     def _log(self, level: str, text: str) -> None:
-        # One call site per severity: rclpy refuses a call site whose severity changes between calls.
-        if level == 'error':
-            self._logger.error(text)
-        elif level == 'warn':
-            self._logger.warning(text)
-        else:
-            self._logger.info(text)
+        log_at(self._logger, level, text)
 
     def _describe_state_source(self) -> str:
         return f'{self._state_sub.topic_name} ({self._state_publishers.describe()})'

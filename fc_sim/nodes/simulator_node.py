@@ -39,6 +39,7 @@ from fc_impedance.nodes import (
     PROGRESS_TOPIC,
     WRENCH_TOPIC,
     PublisherNames,
+    log_at,
     run_node,
     wait_for_acks,
 )
@@ -147,13 +148,7 @@ class SimulatorNode(Node):
             self.series_log = {}
 
     def _log(self, level: str, text: str) -> None:
-        # One call site per severity: rclpy refuses a call site whose severity changes between calls.
-        if level == 'error':
-            self._logger.error(text)
-        elif level == 'warn':
-            self._logger.warning(text)
-        else:
-            self._logger.info(text)
+        log_at(self._logger, level, text)
 
     # ---- what the bring-up, tests and the executable read ----------------------------------------------------------
     @property
