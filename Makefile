@@ -2,7 +2,7 @@
 #
 #   make venv    create .venv and install requirements + this package (editable)
 #   make demo    the main job: the paper (and the Panda) offline, through the ROS graph, recorded; runs/demo
-#   make test    pytest (PYTEST_ARGS="-k foo -x" to pass options)
+#   make test    pytest, two workers (PYTEST_ARGS="-k foo -x" to pass options, TEST_WORKERS=0 for one process)
 #   make lint    ruff check
 #   make bench   offline benchmark (bench/bench_offline.py; the others: docs/benchmarks.md)
 #   make clean   remove build/test artefacts (keeps .venv; `make distclean` drops it too)
@@ -88,9 +88,12 @@ demo: venv
 	$(VENV)/bin/fc-report $(addprefix $(DEMO)/bags/,$(SCENARIOS) $(ARM_SCENARIOS)) --offline $(DEMO)/offline \
 	  --mujoco $(DEMO)/offline_mujoco --out $(DEMO)/report
 
+# Two pytest-xdist workers: most tests wait on processes and discovery, so two keep both cores busy. Each worker
+# talks on its own ROS domain (the session's + its index, test/conftest.py). TEST_WORKERS=0 runs in this process.
+TEST_WORKERS ?= 2
 test: venv
 	@echo "ROS_DOMAIN_ID=$(ROS_DOMAIN_ID) ROS_AUTOMATIC_DISCOVERY_RANGE=$(ROS_AUTOMATIC_DISCOVERY_RANGE)"
-	$(VPY) -m pytest $(PYTEST_ARGS)
+	$(VPY) -m pytest -n $(TEST_WORKERS) --dist loadgroup $(PYTEST_ARGS)
 
 lint: venv
 	$(VENV)/bin/ruff check .

@@ -2,7 +2,8 @@
 
 DDS stays on loopback (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, always) and on a domain of this session (a random
 ROS_DOMAIN_ID unless one is set, e.g. by `make test`), so concurrent sessions on the host never see each other's
-nodes. Both are set at import, before any test initialises rclpy, and are inherited by the subprocesses.
+nodes. Both are set at import, before any test initialises rclpy, and are inherited by the subprocesses; each
+pytest-xdist worker (``make test`` runs two) shifts the domain by its index.
 
 Each ROS test gets a private rclpy Context (``ros_context``: ``rclpy.init(context=ctx)`` ... ``ctx.try_shutdown()``)
 and an executor on it; ``ros_nodes`` destroys the nodes it made in a fixed order (executor first, then nodes, then
@@ -19,11 +20,39 @@ from pathlib import Path
 
 import pytest
 
+
+def worker_domain(domain: int, worker: str | None) -> int:
+    """The ROS_DOMAIN_ID of one pytest-xdist worker (``gw0``, ``gw1``, ...): the session's domain shifted by the
+    worker's index within 1..101, so parallel workers, whose tests use the same node and topic names, never meet."""
+    if not worker or not worker.startswith('gw'):
+        return domain
+    return (domain - 1 + int(worker[2:])) % 101 + 1
+
+
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 if not os.environ.get('ROS_DOMAIN_ID', '').strip():
     os.environ['ROS_DOMAIN_ID'] = str(random.SystemRandom().randint(1, 101))  # valid with the default port map
+os.environ['ROS_DOMAIN_ID'] = str(worker_domain(int(os.environ['ROS_DOMAIN_ID']),
+                                                os.environ.get('PYTEST_XDIST_WORKER')))
 
 CONFIG = Path(__file__).resolve().parents[1] / 'config'
+
+#: Session fixtures that tests share: the tests using one run in one pytest-xdist worker (``--dist loadgroup``), so
+#: it is made once.
+SHARED_FIXTURE_GROUPS = {'paper_runs': 'paper_runs', 'colcon_build': 'colcon_build'}
+#: Modules whose tests run in one worker: Ray's local clusters, one at a time.
+SERIAL_MODULES = {'test_sweep.py': 'ray'}
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        groups = [group for fixture, group in SHARED_FIXTURE_GROUPS.items()
+                  if fixture in getattr(item, 'fixturenames', ())]
+        groups += [SERIAL_MODULES[item.path.name]] if item.path.name in SERIAL_MODULES else []
+        if groups:
+            item.add_marker(pytest.mark.xdist_group(groups[0]))
+
+
 #: Generous deadline for conditions that depend on discovery or on a loaded machine (s).
 DEADLINE_S = 60.0
 

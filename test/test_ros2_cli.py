@@ -75,10 +75,11 @@ class Commands:
         process.log.flush()
         return (self.tmp_path / f'{process.label}.log').read_text()
 
-    def interrupt(self, process, timeout=DEADLINE_S) -> int:
-        """SIGINT to the process group (ros2 run does not forward signals); the group is empty afterwards."""
+    def interrupt(self, process, timeout=DEADLINE_S, group=True) -> int:
+        """SIGINT to the process group (ros2 run does not forward signals), or with ``group=False`` to the process
+        alone (ros2 launch forwards it to each node); the group is empty afterwards."""
         if process.poll() is None:
-            os.killpg(process.pid, signal.SIGINT)
+            (os.killpg if group else os.kill)(process.pid, signal.SIGINT)
         code = process.wait(timeout=timeout)
         deadline = time.monotonic() + timeout
         while _group_alive(process.pid) and time.monotonic() < deadline:
@@ -248,7 +249,10 @@ def test_ros2_launch_starts_the_graph_with_its_arguments_and_sigint_stops_every_
     assert ros2.param_get('/impedance_controller', 'mode') == 'String value is: adaptive'
     assert ros2.param_get('/simulator', 'timing') == 'String value is: lockstep'
     assert ros2.param_get('/recorder', 'output') == f'String value is: {bag}'
-    assert ros2.interrupt(launch) == 0, ros2.log(launch)
+    # To launch alone, which signals each node: a SIGINT to the whole group reaches a node and launch at once, and
+    # launch's own SIGINT to a node that has just exited reaps it in Popen.send_signal (CPython 3.11), so that the
+    # asyncio child watcher reports a clean exit as "exit code 255" (seen once in a parallel make test).
+    assert ros2.interrupt(launch, group=False) == 0, ros2.log(launch)
     log = ros2.log(launch)
     assert log.count('process started with pid') == len(names), log
     assert log.count('process has finished cleanly') == len(names), log
