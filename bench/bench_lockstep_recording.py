@@ -14,7 +14,6 @@ import argparse
 import os
 import random
 import re
-import signal
 import subprocess
 import sys
 import tempfile
@@ -22,6 +21,8 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+from fc_impedance.tools.process_trial import stop_processes
 
 ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
@@ -60,16 +61,7 @@ def run_once(config: Path, duration: float, directory: Path) -> dict:
     try:
         simulator.wait(timeout=600)
     finally:
-        for process in processes:
-            if process.poll() is None:
-                os.killpg(process.pid, signal.SIGINT)
-        for process in processes:
-            try:
-                process.wait(timeout=60)
-            except subprocess.TimeoutExpired:
-                os.killpg(process.pid, signal.SIGKILL)
-                process.wait()
-            process.log.close()
+        stop_processes(processes, timeout_s=60.0, group=True)
     simulator_log = (directory / 'simulator.log').read_text()
     recorder_log = (directory / 'recorder.log').read_text()
     rate = re.findall(r'finished at t = \S+ s after (\d+) steps', simulator_log)

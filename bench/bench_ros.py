@@ -21,7 +21,6 @@ import gc
 import json
 import os
 import random
-import signal
 import statistics
 import subprocess
 import sys
@@ -40,6 +39,7 @@ from fc_impedance.core.realtime import current_scheduling, restore_default_sched
 from fc_impedance.nodes import make_executor, spin_while  # noqa: E402
 from fc_impedance.nodes.qos import STATUS_QOS  # noqa: E402
 from fc_impedance.tools.bringup import Graph, bringup, parse_args  # noqa: E402
+from fc_impedance.tools.process_trial import stop_processes  # noqa: E402
 
 
 def as_users_run_it(config, duration, trials, record=False, engine=None):
@@ -132,15 +132,7 @@ def multi_process(config, duration, executor, timing='lockstep'):
             raise SystemExit(f'multi-process run did not finish: status {status}')
         processes[2].wait(timeout=30)
     finally:
-        for process in processes:
-            if process.poll() is None:
-                process.send_signal(signal.SIGINT)
-        for process in processes:
-            try:
-                process.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                process.kill()
-                process.wait()
+        stop_processes(processes, timeout_s=10.0)
         executor_.shutdown()
         node.destroy_node()
         context.try_shutdown()

@@ -26,6 +26,7 @@ from mcap.reader import make_reader
 
 from fc_impedance.bags.reader import read_bag
 from fc_impedance.nodes.recorder_node import PACED_STREAMS
+from fc_impedance.tools.process_trial import stop_processes
 
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 
@@ -47,16 +48,7 @@ def _start(name, args, log_dir, preexec_fn=None):
 
 def _stop_all(processes):
     """SIGINT to each process group still running, then wait; kill what does not end."""
-    for process in processes:
-        if process.poll() is None:
-            os.killpg(process.pid, signal.SIGINT)
-    for process in processes:
-        try:
-            process.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            os.killpg(process.pid, signal.SIGKILL)
-            process.wait()
-        process.log.close()
+    stop_processes(processes, timeout_s=30.0, group=True)
 
 
 def _log(log_dir, name) -> str:

@@ -36,6 +36,7 @@ from fc_impedance.nodes.progress import (
 )
 from fc_impedance.nodes.qos import STATUS_QOS
 from fc_impedance.nodes.wire import CommandCodec, time_ns
+from fc_impedance.tools.process_trial import stop_processes
 
 pytestmark = pytest.mark.ros
 
@@ -74,17 +75,7 @@ def graph(tmp_path):
         return process
 
     yield start
-    for process in processes.values():
-        if process.poll() is None:
-            os.killpg(process.pid, signal.SIGCONT)
-            os.killpg(process.pid, signal.SIGINT)
-    for process in processes.values():
-        try:
-            process.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            os.killpg(process.pid, signal.SIGKILL)
-            process.wait()
-        process.log.close()
+    stop_processes(processes.values(), timeout_s=30.0, group=True, resume=True)  # a test may leave one stopped
 
 
 def _log(tmp_path, name) -> str:

@@ -31,7 +31,7 @@ from fc_impedance.core.errors import FcImpedanceError
 from fc_impedance.nodes import COMMAND_TOPIC, JOINT_STATES_TOPIC
 from fc_impedance.nodes.qos import COMMAND_QOS, STATUS_QOS
 from fc_impedance.nodes.wire import CommandCodec, JointStateCodec
-from fc_impedance.tools.process_trial import run_flood_trial
+from fc_impedance.tools.process_trial import run_flood_trial, stop_processes
 from fc_sim.core.runner import run_scenario
 from fc_sim.core.scenario import load_scenario
 
@@ -57,16 +57,7 @@ def launch(tmp_path):
         return process
 
     yield start
-    for process in processes:
-        if process.poll() is None:
-            process.send_signal(signal.SIGINT)
-    for process in processes:
-        try:
-            process.wait(timeout=15)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            process.wait()
-        process.log.close()
+    stop_processes(processes)
 
 
 class Listener(Node):

@@ -93,7 +93,7 @@ class TrialListener(Node):
 
 def _start(name, args, log_dir, prefix=(), script=True):
     """Start console script ``name`` (or, ``script`` false, the command ``prefix`` alone) logging to log_dir."""
-    log = open(Path(log_dir) / f'{name}.log', 'w')  # noqa: SIM115 (closed in _stop)
+    log = open(Path(log_dir) / f'{name}.log', 'w')  # noqa: SIM115 (closed in stop_processes)
     command = [*prefix, str(BIN / name), *args] if script else [*prefix, *args]
     process = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, text=True, start_new_session=True)
     process.log = log
@@ -101,17 +101,25 @@ def _start(name, args, log_dir, prefix=(), script=True):
     return process
 
 
-def _stop(processes):
+def stop_processes(processes, timeout_s: float = 15.0, group: bool = False, resume: bool = False) -> None:
+    """SIGINT to each process still running (``group``: to its process group, for processes started in a session
+    of their own; ``resume``: SIGCONT first, for one that was stopped), then wait for all of them (SIGKILL after
+    ``timeout_s``); the log a process was started with (its ``log`` attribute, if any) is closed."""
+    def send(process, number):
+        os.killpg(process.pid, number) if group else process.send_signal(number)
     for process in processes:
         if process.poll() is None:
-            process.send_signal(signal.SIGINT)
+            if resume:
+                send(process, signal.SIGCONT)
+            send(process, signal.SIGINT)
     for process in processes:
         try:
-            process.wait(timeout=15)
+            process.wait(timeout=timeout_s)
         except subprocess.TimeoutExpired:
-            process.kill()
+            send(process, signal.SIGKILL)
             process.wait()
-        process.log.close()
+        if getattr(process, 'log', None) is not None:
+            process.log.close()
 
 
 def _listen(joint_names, listen_states: bool = True):
@@ -173,7 +181,7 @@ def run_trial(config, duration_s: float, log_dir, delay_steps: int = 0, delay_fr
         limit = timeout_s if timeout_s is not None else duration_s * 3 + 90
         finished, controller_status = _wait_for_the_end(executor, listener, simulator, context, limit)
     finally:
-        _stop(processes)
+        stop_processes(processes)
         _close(executor, listener, context)
     return _figures(scenario, listener, controller_status, finished, simulator, time.monotonic() - started,
                     delay_steps, delay_from_s)
@@ -223,7 +231,7 @@ def run_flood_trial(config, duration_s: float, log_dir, flood: str | None = None
         window_from = time.monotonic() + FLOOD_SETTLE_S  # without a flood: as long after the same step
         finished, controller = _wait_for_the_end(executor, listener, simulator, context, timeout_s)
     finally:
-        _stop(processes)
+        stop_processes(processes)
         _close(executor, listener, context)
     scenario.simulator['duration_s'] = float(duration_s)
     offline = run_scenario(scenario)
