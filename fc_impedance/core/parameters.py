@@ -366,17 +366,23 @@ class ParameterFile:
         return values, own
 
 
+def read_yaml_file(path: Path, loader, what: str, error=ConfigurationError):
+    """The document of a YAML file read with ``loader`` (a SafeLoader subclass); ``error`` with one line a user
+    can act on (the path, and the line of a syntax error) when it cannot be read or is not YAML."""
+    try:
+        return yaml.load(path.read_text(), Loader=loader)  # noqa: S506 (a SafeLoader subclass)
+    except OSError as failure:
+        raise error(f'cannot read {what} {path}: {failure.strerror}') from None
+    except yaml.YAMLError as failure:
+        mark = getattr(failure, 'problem_mark', None)
+        where = f' at line {mark.line + 1}' if mark is not None else ''
+        raise error(f'{path} is not valid YAML{where}: {getattr(failure, "problem", failure)}') from None
+
+
 def load_parameter_file(path) -> ParameterFile:
     """Read a ROS 2 parameter YAML file (``node: {ros__parameters: {...}}``, nested keys become dotted names)."""
     path = Path(path)
-    try:
-        document = yaml.load(path.read_text(), Loader=_RosYamlLoader)  # noqa: S506 (a SafeLoader subclass)
-    except OSError as error:
-        raise ConfigurationError(f'cannot read parameter file {path}: {error.strerror}') from None
-    except yaml.YAMLError as error:
-        mark = getattr(error, 'problem_mark', None)
-        where = f' at line {mark.line + 1}' if mark is not None else ''
-        raise ConfigurationError(f'{path} is not valid YAML{where}: {getattr(error, "problem", error)}') from None
+    document = read_yaml_file(path, _RosYamlLoader, 'parameter file')
     if not isinstance(document, dict):
         raise ConfigurationError(f'{path} must map node names to {{ros__parameters: ...}}, '
                                  f'got {type(document).__name__}')

@@ -46,6 +46,7 @@ from fc_impedance.core.parameters import (
     TRAJECTORY_SPECS,
     ParameterFile,
     load_parameter_file,
+    read_yaml_file,
     resolve_parameters,
 )
 from fc_sim.core.scenario import NODE_NAMES, SIMULATOR_SPECS
@@ -340,14 +341,7 @@ def _draw(entry: RandomParameter, rng):
 def load_sweep_spec(path) -> SweepSpec:
     """Read, check and expand a SPEC; every case is validated against the nodes' tables (SweepSpecError)."""
     path = Path(path)
-    try:
-        document = yaml.load(path.read_text(), Loader=_SpecLoader)  # noqa: S506 (SafeLoader)
-    except OSError as error:
-        raise SweepSpecError(f'cannot read SPEC {path}: {error.strerror}') from None
-    except yaml.YAMLError as error:
-        mark = getattr(error, 'problem_mark', None)
-        where = f' at line {mark.line + 1}' if mark is not None else ''
-        raise SweepSpecError(f'{path} is not valid YAML{where}: {getattr(error, "problem", error)}') from None
+    document = read_yaml_file(path, _SpecLoader, 'SPEC', SweepSpecError)
     if not isinstance(document, dict):
         _fail(path, f"a SPEC is a mapping with keys {', '.join(SPEC_KEYS)}")
     unknown = sorted(set(document) - set(SPEC_KEYS))
