@@ -16,22 +16,21 @@ import pytest
 import rclpy
 import yaml
 from conftest import CONFIG, DEADLINE_S, PAPER_SCENARIOS, NodeSet
+from fake_simulator import FakeSimulator
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 from std_srvs.srv import SetBool, Trigger
-from trajectory_msgs.msg import MultiDOFJointTrajectory
 
 from fc_impedance.analysis.metrics import compute_metrics
 from fc_impedance.core.arm import TwoLinkArm
 from fc_impedance.core.supervision import RESEND_AFTER_S
-from fc_impedance.nodes import COMMAND_TOPIC, JOINT_STATES_TOPIC, REFERENCE_TOPIC, WRENCH_TOPIC
+from fc_impedance.nodes import COMMAND_TOPIC, JOINT_STATES_TOPIC, WRENCH_TOPIC
 from fc_impedance.nodes.controller_node import ImpedanceControllerNode
-from fc_impedance.nodes.qos import COMMAND_QOS, JOINT_STATE_QOS, REFERENCE_QOS
+from fc_impedance.nodes.qos import COMMAND_QOS, JOINT_STATE_QOS
 from fc_impedance.nodes.trajectory_node import TrajectoryNode
-from fc_impedance.nodes.wire import JointStateCodec, ReferenceCodec
 from fc_impedance.tools import bringup
 from fc_impedance.tools.bringup import Collector, Graph
 from fc_sim.core.runner import run_scenario
@@ -202,50 +201,29 @@ def test_step_zero_is_re_sent_until_answered_and_the_run_still_matches():
     np.testing.assert_array_equal(series.torque, offline('case1_force_cancel', duration).torque)
 
 
-class FakeSimulator(Node):
-    """Publishes hand-made joint states and references, counts the commands."""
-
-    def __init__(self, context):
-        super().__init__('fake_simulator', context=context)
-        self.commands = []
-        self.states = self.create_publisher(JointState, JOINT_STATES_TOPIC, JOINT_STATE_QOS)
-        self.references = self.create_publisher(MultiDOFJointTrajectory, REFERENCE_TOPIC, REFERENCE_QOS)
-        self.command_subscription = self.create_subscription(
-            Float64MultiArray, COMMAND_TOPIC, lambda msg: self.commands.append(tuple(msg.data)), COMMAND_QOS)
-        self._state = JointStateCodec(['joint1', 'joint2'])
-        self._reference = ReferenceCodec('base_link')
-
-    def publish(self, ns, names=None):
-        self.references.publish(self._reference.write(ns, (0.8, 0.8, 0.0), (0.0, 0.0, 0.0, 1.0), (0.0,) * 3,
-                                                      (0.0,) * 3))
-        if names is None:
-            self.states.publish(self._state.write(ns, (0.0022, 1.5019), (0.0, 0.0), (0.0, 0.0)))
-        else:  # the joints in another order (or another joint)
-            msg = JointState(name=names, position=[1.5019, 0.0022], velocity=[0.0, 0.0])
-            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(ns, 1_000_000_000)
-            self.states.publish(msg)
-
-
 def test_the_controller_answers_each_stamp_once_and_re_sends_a_lost_answer(ros_nodes):
     controller = ros_nodes.add(ImpedanceControllerNode(context=ros_nodes.context, parameter_overrides=[
         Parameter('mode', value='force_cancel'), Parameter('use_sim_time', value=True)]))
     fake = ros_nodes.add(FakeSimulator(ros_nodes.context))
-    assert ros_nodes.spin_until(lambda: fake.states.get_subscription_count() >= 1
-                                and fake.references.get_subscription_count() >= 1
-                                and fake.command_subscription.get_publisher_count() >= 1)
-    fake.publish(0)
+    assert ros_nodes.spin_until(fake.matched)
+
+    def publish(ns, names=('joint1', 'joint2')):
+        fake.reference(ns)
+        fake.state(ns, names, (0.0022, 1.5019) if names == ('joint1', 'joint2') else (1.5019, 0.0022))
+
+    publish(0)
     assert ros_nodes.spin_until(lambda: len(fake.commands) == 1)
-    fake.publish(0)  # a repeat at once: ignored (the answer is on its way)
+    publish(0)  # a repeat at once: ignored (the answer is on its way)
     assert ros_nodes.spin_until(lambda: controller.core.ignored_duplicates == 1)
     answered = time.monotonic()
     ros_nodes.spin_until(lambda: time.monotonic() - answered > RESEND_AFTER_S)
-    fake.publish(0)  # still repeated after RESEND_AFTER_S: the answer was lost, send it again
+    publish(0)  # still repeated after RESEND_AFTER_S: the answer was lost, send it again
     assert ros_nodes.spin_until(lambda: len(fake.commands) == 2)
     assert fake.commands[0] == fake.commands[1] and controller.core.resent_commands == 1
-    fake.publish(1_000_000, names=['joint2', 'joint1'])  # next step, joints in the other order: read by name
+    publish(1_000_000, names=('joint2', 'joint1'))  # next step, joints in the other order: read by name
     assert ros_nodes.spin_until(lambda: len(fake.commands) == 3)
     assert controller.core.steps == 2
-    fake.publish(2_000_000, names=['joint1', 'elbow'])  # a state without joint2 is rejected, not answered
+    publish(2_000_000, names=('joint1', 'elbow'))  # a state without joint2 is rejected, not answered
     assert ros_nodes.spin_until(lambda: controller.core.rejected_states == 1)
     assert len(fake.commands) == 3
 
