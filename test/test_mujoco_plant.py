@@ -243,7 +243,7 @@ def test_paper_scenarios_on_mujoco_peak_like_the_builtin_plant(name, paper_peak)
 
 # --- bad input --------------------------------------------------------------------------------------------------
 def test_refuses_urdf_that_does_not_parse():
-    with pytest.raises(ConfigurationError, match='does not parse'):
+    with pytest.raises(ConfigurationError, match='not well-formed XML'):
         MujocoPlant('<robot><link', PAPER_JOINTS, 'base_link', 'tool0')
 
 

@@ -124,13 +124,19 @@ def _parse(path_or_text):
             text = path.read_bytes()
         except OSError as error:
             raise ConfigurationError(f'cannot read URDF {path}: {error.strerror}') from None
+    return robot_element(text, source), source
+
+
+def robot_element(text, source: str) -> ET.Element:
+    """The <robot> element of URDF ``text`` (str or bytes); ConfigurationError naming ``source`` and the fault
+    when it is not well-formed XML or its root is another element."""
     try:
         root = ET.fromstring(text)
     except ET.ParseError as error:
         raise ConfigurationError(f'{source} is not well-formed XML: {error}') from None
     if root.tag != 'robot':
         raise ConfigurationError(f'{source}: the root element must be <robot>, got <{root.tag}>')
-    return root, source
+    return root
 
 
 class _Joint:

@@ -13,7 +13,6 @@ robot_state_publisher running this node is not needed; it is for graphs without 
 RViz").
 """
 
-import xml.etree.ElementTree as ET
 from pathlib import Path
 
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
@@ -22,6 +21,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from std_msgs.msg import String
 
 from fc_impedance.core.errors import ConfigurationError
+from fc_impedance.core.urdf_model import robot_element
 from fc_impedance.nodes import run_node
 from fc_impedance.nodes.diagnostics import OK, DiagnosticsPublisher
 
@@ -72,12 +72,7 @@ def read_urdf(path) -> str:
             from None
     except UnicodeDecodeError:
         raise ConfigurationError(f'URDF {path} is not UTF-8 text') from None
-    try:
-        root = ET.fromstring(text)
-    except ET.ParseError as error:
-        raise ConfigurationError(f'URDF {path} is not well-formed XML: {error}') from None
-    if root.tag != 'robot':
-        raise ConfigurationError(f'URDF {path}: the root element must be <robot>, got <{root.tag}>')
+    robot_element(text, f'URDF {path}')
     return text
 
 

@@ -11,6 +11,7 @@ import xml.etree.ElementTree as ET
 import numpy as np
 
 from fc_impedance.core.errors import ConfigurationError
+from fc_impedance.core.urdf_model import robot_element
 
 #: URDF joint types with one degree of freedom.
 MOVABLE_JOINT_TYPES = ('revolute', 'continuous', 'prismatic')
@@ -58,13 +59,7 @@ def parse_urdf(urdf_text: str) -> ET.Element:
     """The <robot> element of a URDF string; ConfigurationError naming the parse error otherwise."""
     if not isinstance(urdf_text, str) or not urdf_text.strip():
         raise ConfigurationError('the URDF text is empty; pass the robot_description string')
-    try:
-        root = ET.fromstring(urdf_text)
-    except ET.ParseError as error:
-        raise ConfigurationError(f'the URDF does not parse as XML: {error}') from None
-    if root.tag != 'robot':
-        raise ConfigurationError(f'the URDF root element must be <robot>, got <{root.tag}>')
-    return root
+    return robot_element(urdf_text, 'the URDF')
 
 
 def movable_joints(root: ET.Element) -> dict:
