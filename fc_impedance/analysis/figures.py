@@ -250,6 +250,16 @@ def _torque_limits(runs: dict[str, TimeSeries], names: Sequence[str], joint: int
     return lo, hi, spike
 
 
+def _tracking_error_panel(ax, runs, names, styles, first, title) -> None:
+    """|x - x_d| of each run on a log scale, contact shaded."""
+    _shade_contact(ax, first)
+    for name in names:
+        ax.semilogy(runs[name].t, _error_mm(runs[name], ERROR_FLOOR_MM), **styles[name])
+    _finish_time_axis(ax, first, r'$|x - x_d|$ (mm, log scale)')
+    _log_error_axis(ax)
+    ax.set_title(title)
+
+
 def _log_error_axis(ax: Axes) -> None:
     """Readable log ticks: 1-2-5 steps when the axis spans few decades, plain decades otherwise; no minor ticks
     (they cost more drawing time than they add)."""
@@ -341,13 +351,7 @@ def _joints(runs: dict[str, TimeSeries], names: Sequence[str], styles: dict, tit
             ax.plot(runs[name].t, runs[name].q[:, joint], **styles[name])
         _finish_time_axis(ax, first, f'$q_{joint + 1}$ (rad)')
         ax.set_title(f'joint {joint + 1} angle')
-    ax = figure.add_subplot(grid[1, 0])
-    _shade_contact(ax, first)
-    for name in names:
-        ax.semilogy(runs[name].t, _error_mm(runs[name], ERROR_FLOOR_MM), **styles[name])
-    _finish_time_axis(ax, first, r'$|x - x_d|$ (mm, log scale)')
-    _log_error_axis(ax)
-    ax.set_title('Cartesian tracking error')
+    _tracking_error_panel(figure.add_subplot(grid[1, 0]), runs, names, styles, first, 'Cartesian tracking error')
     ax = figure.add_subplot(grid[1, 1])
     end = float(first.t[0]) + TRANSIENT_WINDOW_S
     for name in names:
@@ -502,13 +506,8 @@ def _overview(runs: dict[str, TimeSeries], styles: dict) -> Figure:
                                                                        f'{np.max(runs[n].wrench[:, 0]):.1f} N'))
                for n in order]
     forces.legend(handles=handles, loc='upper right', fontsize='small')
-    ax = figure.add_subplot(grid[1, 0])
-    _shade_contact(ax, first)
-    for name in order:
-        ax.semilogy(runs[name].t, _error_mm(runs[name], ERROR_FLOOR_MM), **styles[name])
-    _finish_time_axis(ax, first, r'$|x - x_d|$ (mm, log scale)')
-    _log_error_axis(ax)
-    ax.set_title('Cartesian tracking error (Figs. 3, 7)')
+    _tracking_error_panel(figure.add_subplot(grid[1, 0]), runs, order, styles, first,
+                          'Cartesian tracking error (Figs. 3, 7)')
     ax = figure.add_subplot(grid[1, 1])
     _shade_contact(ax, first, label=False)
     for name in order:
