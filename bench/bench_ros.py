@@ -17,6 +17,7 @@ DDS stays on loopback (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST); a random ROS_DO
 """
 
 import argparse
+import functools
 import gc
 import json
 import os
@@ -38,20 +39,27 @@ from rclpy.node import Node  # noqa: E402
 from fc_impedance.core.realtime import current_scheduling, restore_default_scheduling  # noqa: E402
 from fc_impedance.nodes import make_executor, spin_while  # noqa: E402
 from fc_impedance.nodes.qos import STATUS_QOS  # noqa: E402
+from fc_impedance.tools import bringup as bringup_module  # noqa: E402
 from fc_impedance.tools.bringup import Graph, bringup, parse_args  # noqa: E402
 from fc_impedance.tools.process_trial import stop_processes  # noqa: E402
 
 
-def as_users_run_it(config, duration, trials, record=False, engine=None):
+def as_users_run_it(config, duration, trials, record=False, engine=None, paced=True):
     """steps/s of ``fc-bringup CONFIG --duration D [--record BAG] [--engine E]`` through the command's own
-    function."""
+    function; ``paced`` false: the same with a recorder that does not pace the lockstep run (what pacing costs)."""
     rates = []
     for _ in range(trials):
         with tempfile.TemporaryDirectory(prefix='bench_ros_') as tmp:
             argv = [str(config), '--duration', str(duration)] + (['--record', f'{tmp}/bag'] if record else [])
             argv += ['--engine', engine] if engine else []
-            with open(os.devnull, 'w') as sink:
-                code, figures = bringup(parse_args(argv), out=sink)
+            factory = bringup_module.recorder_factory
+            if not paced:  # fc-bringup has no switch for it: the command's recorder, pacing off
+                bringup_module.recorder_factory = functools.partial(factory, pace_lockstep=False)
+            try:
+                with open(os.devnull, 'w') as sink:
+                    code, figures = bringup(parse_args(argv), out=sink)
+            finally:
+                bringup_module.recorder_factory = factory
             if code != 0:
                 raise SystemExit(f'fc-bringup {" ".join(argv)} failed')
             rates.append(figures['steps_per_s'])
@@ -166,6 +174,15 @@ def main(argv=None):
         print(f'  fc-bringup {"--record " if record else "":9}as users run it: median '
               f'{statistics.median(rates):7.0f} steps/s (trials {", ".join(f"{r:.0f}" for r in rates)}; target >= '
               f'{3500 if record else 4500})')
+    paced, unpaced = [], []  # what the recorder's pacing costs: paced and unpaced runs alternate, one trial each
+    for _ in range(args.trials):
+        paced += as_users_run_it(config, args.duration, 1, record=True)
+        unpaced += as_users_run_it(config, args.duration, 1, record=True, paced=False)
+    report['fc_bringup_record_pacing'] = {'paced': paced, 'unpaced': unpaced}
+    print(f'  fc-bringup --record, the recorder pacing the run / not pacing it, alternating: median '
+          f'{statistics.median(paced):.0f} / {statistics.median(unpaced):.0f} steps/s, ratio '
+          f'{statistics.median(paced) / statistics.median(unpaced):.3f} (trials {", ".join(f"{r:.0f}" for r in paced)}'
+          f' / {", ".join(f"{r:.0f}" for r in unpaced)})')
 
     if not args.skip_engines:  # the plant on MuJoCo: the paper's arm and the 7-joint Panda
         for scenario in (args.scenario, 'panda_wall_force_cancel'):

@@ -90,9 +90,10 @@ class RecorderUnavailableError(UsageError):
     """--record where the recorder cannot be imported (its bag libraries, rosbags and mcap, missing)."""
 
 
-def recorder_factory(bag_dir):
+def recorder_factory(bag_dir, pace_lockstep: bool = True):
     """Factory of the recorder node writing to ``bag_dir``, imported only when asked for (it loads the bag
-    libraries); RecorderUnavailableError with the reason when they are missing."""
+    libraries); RecorderUnavailableError with the reason when they are missing. ``pace_lockstep`` false: a recorder
+    that does not pace the run (what pacing costs, bench/bench_ros.py)."""
     try:
         recorder_class = importlib.import_module('fc_impedance.nodes.recorder_node').Recorder
     except ImportError as error:
@@ -102,7 +103,7 @@ def recorder_factory(bag_dir):
     def make(context):
         # No start gate in one process: the graph spins nothing before every recorder subscription exists.
         return recorder_class(context=context, parameter_overrides=[
-            Parameter('output', value=str(bag_dir)),
+            Parameter('output', value=str(bag_dir)), Parameter('pace_lockstep', value=pace_lockstep),
             Parameter('start_gate_topics', value=[''])])  # [''] is 'none': rclpy types [] as bytes
     return make
 
