@@ -156,11 +156,7 @@ def lines(groups, dim, out: Path) -> list:
         axes.grid(True, alpha=0.3)
         if len(groups) > 1:
             axes.legend(fontsize=8)
-        figure.tight_layout()
-        path = out / f'{column}.png'
-        figure.savefig(path)
-        plt.close(figure)
-        paths.append(path)
+        paths.append(_save(figure, out / f'{column}.png'))
     return paths
 
 
@@ -216,12 +212,15 @@ def period_figures(groups, periods: int, dims, names, out: Path) -> list:
             axes.set_xlabel('period of the reference')
             axes.grid(True, alpha=0.3)
         axes_row[0][0].set_ylabel(label)
-        figure.tight_layout()
-        path = out / f'periods_{key}.png'
-        figure.savefig(path)
-        plt.close(figure)
-        paths.append(path)
+        paths.append(_save(figure, out / f'periods_{key}.png'))
     return paths
+
+
+def _save(figure, path: Path) -> Path:
+    figure.tight_layout()
+    figure.savefig(path)
+    plt.close(figure)
+    return path
 
 
 def stability_agreement(rows, dims) -> dict | None:
