@@ -68,6 +68,7 @@ class ImpedanceController(Supervisor, Pressing):
         self._throttles = {name: Throttle() for name in ('state', 'input', 'second_source', 'behind', 'law')}
         # Latest inputs: stamps in integer ns.
         self._state = None            # (ns, q, dq), not yet answered
+        self._state_t = 0.0           # its time (s)
         self._state_wall = 0.0
         self._references = {}         # ns -> PoseSample (sim time: a sample may arrive before its state)
         self._reference = None        # the latest (wall time)
@@ -145,6 +146,16 @@ class ImpedanceController(Supervisor, Pressing):
         self._rate, self._period, self._limiter = config.rate, config.period, config.limiter
         self._max_advance = MAX_ADVANCE_PERIODS * config.period
         self._steps_per_ns, self._ns_per_step = config.rate / 1e9, 1e9 / config.rate
+        state = getattr(self, '_state', None)
+        if state is not None:  # a state waiting for an input: its time on the new grid
+            t = self._grid_time(state[0])
+            self._state_t = state[0] / 1e9 if t is None else t
+
+    def _grid_time(self, ns: int) -> float | None:
+        """The time of step k, k T (the very float the offline runner uses), when ``ns`` is step k's stamp; None for
+        a stamp off the control-rate grid (its time is then ns / 1e9)."""
+        k = round(ns * self._steps_per_ns)
+        return k * self._period if round(k * self._ns_per_step) == ns else None
 
     def check(self, params: dict) -> None:
         """Raise ConfigurationError (the reason) if ``params`` cannot be applied; change nothing."""
@@ -269,8 +280,7 @@ class ImpedanceController(Supervisor, Pressing):
 
     def _step(self, state, law, reference, wrench, wall: float):
         ns, q, dq = state
-        k = round(ns * self._steps_per_ns)  # stamp_time, inline: the step's time exactly as the runner's
-        t = k * self._period if round(k * self._ns_per_step) == ns else ns / 1e9
+        t = self._state_t  # the step's time exactly as the runner's (on_state read it from the stamp)
         period = self._period
         if self._last_ns is None:
             dt = period
@@ -374,7 +384,7 @@ class ImpedanceController(Supervisor, Pressing):
                               'command within one period)')
 
     def _track_weights(self, law) -> None:
-        peak = max(max(map(abs, column)) for column in law.weight_columns)
+        peak = max(max(max(column), -min(column)) for column in law.weight_columns)  # max |w|, without abs per w
         if peak > self.peak_abs_weight:
             self.peak_abs_weight = peak
 

@@ -139,9 +139,10 @@ class ControlLaw:
             dq1, dq2 = dq
         except (TypeError, ValueError):
             raise ShapeError(f'q and dq need 2 values each, got {q!r} and {dq!r}') from None
-        vectors = getattr(reference, 'vectors', None)
-        position, velocity, acceleration = vectors if vectors is not None else (
-            reference.position, reference.velocity, reference.acceleration)
+        try:  # a PoseSample's floats as given, else any sample's arrays
+            position, velocity, acceleration = reference.vectors
+        except AttributeError:
+            position, velocity, acceleration = reference.position, reference.velocity, reference.acceleration
         ref = (position[0], position[1], velocity[0], velocity[1], acceleration[0], acceleration[1])
         if wrench is None:
             if self.needs_wrench:
@@ -340,7 +341,8 @@ class AdaptiveLaw(ControlLaw):
 
     @property
     def weight_columns(self):
-        """(w1, w2) as the law's own lists of floats, without a copy: read, don't modify."""
+        """(w1, w2) as the law's own lists of floats, without a copy: read, don't modify. Every update makes new
+        lists (none is changed in place), so a loop may keep these as the record of this step's weights."""
         return self._wx, self._wy
 
     def estimate(self, t: float) -> np.ndarray:

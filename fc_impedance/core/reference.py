@@ -125,6 +125,7 @@ class PoseReference:
     def __init__(self, path, rotation=None):
         self.path = path
         self.rotation = np.eye(3) if rotation is None else np.asarray(rotation, dtype=float)
+        self._quaternion = None  # the rotation's, once asked for
 
     def sample_pose(self, t: float):
         position, velocity, acceleration = self.path(float(t))
@@ -138,7 +139,7 @@ class PoseReference:
     @property
     def quaternion(self) -> tuple:
         """The held orientation as a unit quaternion (x, y, z, w), as a reference message carries it."""
-        if getattr(self, '_quaternion', None) is None:
+        if self._quaternion is None:
             if np.array_equal(self.rotation, IDENTITY_ROTATION):
                 self._quaternion = (0.0, 0.0, 0.0, 1.0)
             else:
@@ -150,7 +151,8 @@ class PoseReference:
         """(position, quaternion, velocity, acceleration) at time t as tuples of floats: what the trajectory node
         publishes and the offline runner hands the controller, so that both take the same path."""
         position, velocity, acceleration = self.path.tuples(float(t))
-        return position, self.quaternion, velocity, acceleration
+        quaternion = self._quaternion
+        return position, self.quaternion if quaternion is None else quaternion, velocity, acceleration
 
 
 class CirclePath3D:
@@ -188,9 +190,10 @@ class CirclePath3D:
         if self._scalars is None:
             self._scalars = (tuple(self.center.tolist()), tuple(self.u.tolist()), tuple(self.w.tolist()))
             self._in_xy_plane = self._scalars[1:] == ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0))
-        (c0, c1, c2), (u0, u1, u2), (w0, w1, w2) = self._scalars
         if self._in_xy_plane:  # the paper's plane: the products by 1 and 0 change no value
+            c0, c1, c2 = self._scalars[0]
             return (c0 + a, c1 + b, c2), (va, vb, 0.0), (aa, ab, 0.0)
+        (c0, c1, c2), (u0, u1, u2), (w0, w1, w2) = self._scalars
         return ((c0 + a * u0 + b * w0, c1 + a * u1 + b * w1, c2 + a * u2 + b * w2),
                 (va * u0 + vb * w0, va * u1 + vb * w1, va * u2 + vb * w2),
                 (aa * u0 + ab * w0, aa * u1 + ab * w1, aa * u2 + ab * w2))

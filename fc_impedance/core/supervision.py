@@ -159,7 +159,8 @@ class Supervisor:
             if ns < last:
                 self._reject_stamp_back(ns, last, wall)
                 return None
-        if self.sim_time and round(round(ns * self._steps_per_ns) * self._ns_per_step) != ns:  # off the grid
+        t = self._grid_time(ns)
+        if t is None and self.sim_time:  # off the grid
             self._second_source(f'stamp {ns / 1e9:.9f} s is off the {self._rate:g} Hz grid of the state source',
                                 wall)
             return None
@@ -174,6 +175,7 @@ class Supervisor:
         if self._state is None or self._state[0] != ns:  # a copy of the waiting state (a lockstep re-send) keeps
             self._state_wall = wall                       # the wait for its wrench running from the first one
         self._state = (ns, q, dq)
+        self._state_t = ns / 1e9 if t is None else t
         if clock_ns > 0 and (self._last_ns is not None or self.episodes == 1):  # after a reset the clock may still
             self._check_age(clock_ns - ns, ns)                                   # be the old episode's
         return self._try_step(wall)
