@@ -22,10 +22,9 @@ from fc_sim.core.scenario import load_scenario
 
 
 def _run_one(job):
-    """Worker: load, validate and run one scenario file; returns (name, TimeSeries, seconds, prediction)."""
-    path, engine = job
+    """Worker: run one scenario (loaded and validated by run_all); returns (name, TimeSeries, seconds, prediction)."""
+    scenario, engine = job
     start = time.perf_counter()
-    scenario = load_scenario(path)
     series = run_scenario(scenario, engine=engine)
     return series.name, series, time.perf_counter() - start, predicted_peak(scenario)
 
@@ -51,15 +50,20 @@ def period_for_metrics(scenario) -> float | None:
     return scenario.reference_period if scenario.whole_periods > 1 else None
 
 
-def run_all(paths, jobs: int, say=print, engine: str | None = None, predictions: dict | None = None) -> dict:
+def run_all(paths, jobs: int, say=print, engine: str | None = None, predictions: dict | None = None,
+            scenarios: dict | None = None) -> dict:
     """Run scenario files, ``jobs`` at a time; returns {name: TimeSeries} in the order of ``paths``.
 
-    ``engine`` overrides each scenario's simulator engine; ``predictions`` (a dict) receives the predicted peaks."""
-    for path in paths:  # validate everything before starting any work, so a typo fails in milliseconds
-        load_scenario(path)
+    ``engine`` overrides each scenario's simulator engine; ``predictions`` (a dict) receives the predicted peaks,
+    ``scenarios`` (a dict) the loaded Scenarios by name."""
+    # Validate everything before starting any work, so a typo fails in milliseconds; the runs take these Scenarios
+    # (a worker process gets a copy), so each file is loaded and validated once.
+    loaded = {path.stem: load_scenario(path) for path in paths}
+    if scenarios is not None:
+        scenarios.update(loaded)
     results = {}
     predictions = {} if predictions is None else predictions
-    jobs_list = [(str(path), engine) for path in paths]
+    jobs_list = [(loaded[path.stem], engine) for path in paths]
     if jobs <= 1 or len(paths) == 1:
         outputs = map(_run_one, jobs_list)
         for name, series, seconds, predicted in outputs:
@@ -103,13 +107,12 @@ def main(argv=None) -> int:
     start = time.perf_counter()
     paths = scenario_files(args.config_dir or default_config_dir(), args.scenarios, args.long)
     print(f'fc-reproduce: {len(paths)} scenario(s) from {paths[0].parent}, {args.jobs} job(s)')
-    predictions = {}
-    runs = run_all(paths, max(1, args.jobs), engine=args.engine, predictions=predictions)
+    predictions, scenarios = {}, {}
+    runs = run_all(paths, max(1, args.jobs), engine=args.engine, predictions=predictions, scenarios=scenarios)
     simulated = time.perf_counter() - start
 
     out = args.out
     (out / 'series').mkdir(parents=True, exist_ok=True)
-    scenarios = {path.stem: load_scenario(path) for path in paths}
     metrics = {name: compute_metrics(series, period_for_metrics(scenarios[name])) for name, series in runs.items()}
     for name, values in metrics.items():
         values['engine'] = args.engine or scenarios[name].simulator['engine']
