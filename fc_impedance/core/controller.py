@@ -146,6 +146,7 @@ class ImpedanceController(Supervisor, Pressing):
         self._rate, self._period, self._limiter = config.rate, config.period, config.limiter
         self._max_advance = MAX_ADVANCE_PERIODS * config.period
         self._steps_per_ns, self._ns_per_step = config.rate / 1e9, 1e9 / config.rate
+        self._grid_ns = None  # the stamp _grid_time last read (the rate may have changed)
         state = getattr(self, '_state', None)
         if state is not None:  # a state waiting for an input: its time on the new grid
             t = self._grid_time(state[0])
@@ -153,9 +154,14 @@ class ImpedanceController(Supervisor, Pressing):
 
     def _grid_time(self, ns: int) -> float | None:
         """The time of step k, k T (the very float the offline runner uses), when ``ns`` is step k's stamp; None for
-        a stamp off the control-rate grid (its time is then ns / 1e9)."""
+        a stamp off the control-rate grid (its time is then ns / 1e9). The last answer is kept: the node screens a
+        state's stamp (``screen_stamp``) before it reads the whole state."""
+        if ns == self._grid_ns:
+            return self._grid_t
         k = round(ns * self._steps_per_ns)
-        return k * self._period if round(k * self._ns_per_step) == ns else None
+        t = k * self._period if round(k * self._ns_per_step) == ns else None
+        self._grid_ns, self._grid_t = ns, t
+        return t
 
     def check(self, params: dict) -> None:
         """Raise ConfigurationError (the reason) if ``params`` cannot be applied; change nothing."""

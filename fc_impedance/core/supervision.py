@@ -28,8 +28,6 @@ mode change ends the fallback.
 import math
 from dataclasses import dataclass
 
-from fc_impedance.core.stamps import on_grid
-
 #: A repeated stamp this long (wall s) after its answer means the answer was lost: send it again.
 RESEND_AFTER_S = 0.5
 #: References and wrenches kept for states still to come (sim time).
@@ -138,7 +136,7 @@ class Supervisor:
         if last is not None and ns < last:
             self._reject_stamp_back(ns, last, wall)
             return False
-        if self.sim_time and not on_grid(ns, self.config.rate):
+        if self.sim_time and self._grid_time(ns) is None:
             self._second_source(f'stamp {ns / 1e9:.9f} s is off the {self.config.rate:g} Hz grid of the state '
                                 'source', wall)
             return False
