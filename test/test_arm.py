@@ -165,6 +165,13 @@ def test_the_tools_x_and_its_rate_are_the_kinematics_bit_for_bit(arm):
         assert arm.tool_x_scalars(*q, *dq) == (x, j11 * dq[0] + j12 * dq[1])
 
 
+def test_the_control_terms_are_the_kinematics_and_dynamics_bit_for_bit(arm):
+    """control_scalars (the model-based laws' one call a step) repeats the operations of kinematics_scalars and
+    dynamics_scalars: the same floats, so the laws' torques do not depend on which of them computed it."""
+    for q, dq in random_states(11, count=200):
+        assert arm.control_scalars(*q, *dq) == arm.kinematics_scalars(*q, *dq) + arm.dynamics_scalars(*q, *dq)
+
+
 def test_initial_configuration_is_the_papers_start_point(paper_arm):
     np.testing.assert_allclose(paper_arm.forward_kinematics(PAPER_Q0), [0.80, 0.75], atol=1e-3)
 

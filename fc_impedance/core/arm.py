@@ -113,6 +113,24 @@ class TwoLinkArm:
         jdq_y = -l1 * s1 * dq1 * dq1 - l2 * s12 * w12 * w12
         return l1 * c1 + l2 * c12, l1 * s1 + l2 * s12, j11, j12, j21, j22, jdq_x, jdq_y
 
+    def control_scalars(self, q1, q2, dq1, dq2):
+        """``kinematics_scalars`` and ``dynamics_scalars`` in one pass (the same operations, so the same floats): the
+        15 values the model-based laws read every step, with the trigonometry of both computed once."""
+        l1, l2 = self.l1, self.l2
+        c1, s1 = math.cos(q1), math.sin(q1)
+        q12 = q1 + q2
+        c12, s12 = math.cos(q12), math.sin(q12)
+        c2 = math.cos(q2)
+        h = self._coupling * math.sin(q2)
+        w12 = dq1 + dq2
+        g12 = self._g2 * c12
+        return (l1 * c1 + l2 * c12, l1 * s1 + l2 * s12,
+                -l1 * s1 - l2 * s12, -l2 * s12, l1 * c1 + l2 * c12, l2 * c12,
+                -l1 * c1 * dq1 * dq1 - l2 * c12 * w12 * w12, -l1 * s1 * dq1 * dq1 - l2 * s12 * w12 * w12,
+                self._d11_const + self._d11_cos * c2, self._d12_const + self._coupling * c2, self._d22,
+                -h * dq2 * dq1 - h * (dq1 + dq2) * dq2, h * dq1 * dq1,
+                self._g1 * c1 + g12, g12)
+
     def tool_x_scalars(self, q1, q2, dq1, dq2):
         """(x, x') of the tool as floats, the same operations as ``kinematics_scalars``: what a wall x = const
         needs to know."""

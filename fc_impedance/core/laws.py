@@ -169,10 +169,11 @@ class ForceCancelLaw(ControlLaw):
     needs_wrench = False
 
     def _computed_torque(self, q1, q2, dq1, dq2, ref):
-        """Torque of eq. (12) and the pieces Hogan's force term reuses: (tau1, tau2, kin, dyn, det J)."""
+        """Torque of eq. (12) and the pieces Hogan's force term reuses: (tau1, tau2, the arm's control_scalars,
+        det J)."""
         xd, yd, vxd, vyd, axd, ayd = ref
-        kin = self.arm.kinematics_scalars(q1, q2, dq1, dq2)
-        x, y, j11, j12, j21, j22, jdq_x, jdq_y = kin
+        terms = self.arm.control_scalars(q1, q2, dq1, dq2)
+        x, y, j11, j12, j21, j22, jdq_x, jdq_y, d11, d12, d22, cdq1, cdq2, g1, g2 = terms
         det = j11 * j22 - j12 * j21
         ex, ey = x - xd, y - yd
         evx, evy = j11 * dq1 + j12 * dq2 - vxd, j21 * dq1 + j22 * dq2 - vyd
@@ -180,12 +181,10 @@ class ForceCancelLaw(ControlLaw):
         ax = axd - (self._mib11 * evx + self._mib12 * evy) - (self._mik11 * ex + self._mik12 * ey) - jdq_x
         ay = ayd - (self._mib21 * evx + self._mib22 * evy) - (self._mik21 * ex + self._mik22 * ey) - jdq_y
         qdd1, qdd2 = self._solve_jacobian(j11, j12, j21, j22, det, ax, ay, (q1, q2))
-        dyn = self.arm.dynamics_scalars(q1, q2, dq1, dq2)
-        d11, d12, d22, cdq1, cdq2, g1, g2 = dyn
-        return d11 * qdd1 + d12 * qdd2 + cdq1 + g1, d12 * qdd1 + d22 * qdd2 + cdq2 + g2, kin, dyn, det
+        return d11 * qdd1 + d12 * qdd2 + cdq1 + g1, d12 * qdd1 + d22 * qdd2 + cdq2 + g2, terms, det
 
     def torque_scalars(self, t, q1, q2, dq1, dq2, ref, fx, fy):
-        tau1, tau2, *_ = self._computed_torque(q1, q2, dq1, dq2, ref)
+        tau1, tau2, _, _ = self._computed_torque(q1, q2, dq1, dq2, ref)
         return tau1, tau2
 
 
@@ -196,9 +195,8 @@ class HoganLaw(ForceCancelLaw):
     needs_wrench = True
 
     def torque_scalars(self, t, q1, q2, dq1, dq2, ref, fx, fy):
-        tau1, tau2, kin, dyn, det = self._computed_torque(q1, q2, dq1, dq2, ref)
-        _, _, j11, j12, j21, j22, _, _ = kin
-        d11, d12, d22 = dyn[:3]
+        tau1, tau2, terms, det = self._computed_torque(q1, q2, dq1, dq2, ref)
+        _, _, j11, j12, j21, j22, _, _, d11, d12, d22, _, _, _, _ = terms
         # J^T D_x M^-1 F = D J^-1 (M^-1 F)
         mfx = self._mi11 * fx + self._mi12 * fy
         mfy = self._mi21 * fx + self._mi22 * fy
