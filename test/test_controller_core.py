@@ -312,3 +312,28 @@ def test_a_law_that_fails_answers_with_the_safe_command_and_an_error_until_a_ste
     law.torque_values = original
     assert step(core, 1).kind == 'control' and core.error == ''
     assert core.health(100.0)[0] == OK
+
+
+def test_peak_abs_weight_is_the_largest_weight_any_command_used_and_starts_over_with_an_episode(monkeypatch):
+    """Checked against a law stepped beside it; the weights are compared in bulk, so a short bulk (3 steps) puts
+    reads in the middle of a bulk and at its end."""
+    import fc_impedance.core.controller as controller_module
+    monkeypatch.setattr(controller_module, 'PEAK_READ_STEPS', 3)
+    gains = {'adaptive.contact_force_n': 0.0, 'adaptive.leak_rate': 0.0, 'adaptive.gamma': 1e-4}
+    core = controller(mode='adaptive', **gains)
+    law = law_from_parameters(core.params, core.model)
+    peaks = []
+    for k in range(8):
+        q = (0.0022 + 0.02 * k, 1.5019 - 0.03 * k)  # 2 cm to 5 cm away from the reference: the weights move
+        peaks.append(float(np.abs(law.weights).max()))  # the weights this command uses
+        law.torque(k * 1e-3, q, DQ0, sample())
+        law.advance(1e-3)
+        step(core, k, q)
+        if k in (1, 4):
+            assert core.peak_abs_weight == max(peaks)
+    assert max(peaks) > peaks[0]  # the test sees the weights grow
+    assert core.peak_abs_weight == max(peaks) and core.status_values()['peak_abs_weight'] == max(peaks)
+    core.reset()
+    assert core.peak_abs_weight == 0.0
+    step(core, 0)
+    assert core.peak_abs_weight == peaks[0]

@@ -21,6 +21,7 @@ docs/architecture.md.
 
 import math
 import time
+from itertools import chain
 
 import numpy as np
 
@@ -41,6 +42,8 @@ from fc_impedance.core.supervision import (
 
 #: Health levels (the node maps them onto diagnostic_msgs/DiagnosticStatus).
 OK, WARN, ERROR = 'ok', 'warn', 'error'
+#: The adaptive weights of at most this many steps wait to be compared with the peak |w| (a few MB at most).
+PEAK_READ_STEPS = 1000
 
 
 class ImpedanceController(Supervisor, Pressing):
@@ -93,7 +96,8 @@ class ImpedanceController(Supervisor, Pressing):
         self.episodes = 1
         self.last_compute_us = 0.0
         self.max_compute_us = 0.0
-        self.peak_abs_weight = 0.0
+        self._peak_abs_weight = 0.0
+        self._unread_weights = []     # the adaptive weight columns of the steps since the peak was last read
         self.singular_steps = 0
         self.near_singularity = False
         self.skipped_steps = 0
@@ -226,7 +230,8 @@ class ImpedanceController(Supervisor, Pressing):
         self._answered_state = None
         self.run_is_finished = False
         self.episodes += 1
-        self.peak_abs_weight = 0.0
+        self._peak_abs_weight = 0.0
+        self._unread_weights = []
         for judge in self.config.latency.judges.values():
             judge.reset()
         self._reset_pressing()
@@ -390,9 +395,28 @@ class ImpedanceController(Supervisor, Pressing):
                               'command within one period)')
 
     def _track_weights(self, law) -> None:
-        peak = max(max(max(column), -min(column)) for column in law.weight_columns)  # max |w|, without abs per w
-        if peak > self.peak_abs_weight:
-            self.peak_abs_weight = peak
+        """Keep the weights this step uses for ``peak_abs_weight`` (the columns are never changed in place). Their
+        |w| are compared in bulk, when the peak is read or every PEAK_READ_STEPS steps: 42 comparisons a step in
+        Python cost more than the adaptive law itself."""
+        unread = self._unread_weights
+        unread.append(law.weight_columns)
+        if len(unread) >= PEAK_READ_STEPS:
+            self._read_peak()
+
+    def _read_peak(self) -> None:
+        values = np.fromiter(chain.from_iterable(chain.from_iterable(self._unread_weights)), float)
+        self._unread_weights = []
+        if values.size:
+            peak = float(np.fmax.reduce(np.abs(values)))  # NaN weights (a failed law) are not a peak
+            if peak > self._peak_abs_weight:
+                self._peak_abs_weight = peak
+
+    @property
+    def peak_abs_weight(self) -> float:
+        """The largest |w| of the adaptive weights any command of this episode used."""
+        if self._unread_weights:
+            self._read_peak()
+        return self._peak_abs_weight
 
     # ---- references -----------------------------------------------------------------------------------------------
     def make_reference(self, frame: str, position, quaternion, velocity, acceleration):
