@@ -21,7 +21,6 @@ docs/architecture.md.
 
 import math
 import time
-from itertools import chain
 
 import numpy as np
 
@@ -395,16 +394,16 @@ class ImpedanceController(Supervisor, Pressing):
                               'command within one period)')
 
     def _track_weights(self, law) -> None:
-        """Keep the weights this step uses for ``peak_abs_weight`` (the columns are never changed in place). Their
-        |w| are compared in bulk, when the peak is read or every PEAK_READ_STEPS steps: 42 comparisons a step in
-        Python cost more than the adaptive law itself."""
+        """Keep the weights this step uses for ``peak_abs_weight`` (packed: the law's weight_record). Their |w| are
+        compared in bulk by numpy, when the peak is read or every PEAK_READ_STEPS steps: 42 comparisons a step in
+        Python cost more than the adaptive law's own update."""
         unread = self._unread_weights
-        unread.append(law.weight_columns)
+        unread.append(law.weight_record)
         if len(unread) >= PEAK_READ_STEPS:
             self._read_peak()
 
     def _read_peak(self) -> None:
-        values = np.fromiter(chain.from_iterable(chain.from_iterable(self._unread_weights)), float)
+        values = np.frombuffer(b''.join(self._unread_weights))
         self._unread_weights = []
         if values.size:
             peak = float(np.fmax.reduce(np.abs(values)))  # NaN weights (a failed law) are not a peak

@@ -23,6 +23,7 @@ sample last evaluated; ``reset()`` starts an episode over. ``torque_scalars(...)
 """
 
 import math
+import struct
 from dataclasses import dataclass
 
 import numpy as np
@@ -307,6 +308,8 @@ class AdaptiveLaw(ControlLaw):
         self.lyapunov_q = q_matrix
         self.initial_weights = as_matrix(initial_weights, basis.terms, 2, 'adaptive initial weights')
         self._initial_x, self._initial_y = self.initial_weights[:, 0].tolist(), self.initial_weights[:, 1].tolist()
+        self._pack = struct.Struct(f'{2 * basis.terms}d').pack
+        self._record, self._record_of = b'', (None, None)
         super().__init__(arm, impedance, singularity, task)
         self._threshold = (singularity or SingularityDamping()).threshold
         self.reset()
@@ -342,6 +345,17 @@ class AdaptiveLaw(ControlLaw):
         """(w1, w2) as the law's own lists of floats, without a copy: read, don't modify. Every update makes new
         lists (none is changed in place), so a loop may keep these as the record of this step's weights."""
         return self._wx, self._wy
+
+    @property
+    def weight_record(self) -> bytes:
+        """Ŵ's columns (w1, then w2) as packed doubles, made once per update: what a loop keeping every step's
+        weights, or comparing them in bulk, appends (``np.frombuffer`` reads them back; packing 42 floats costs a
+        quarter of putting them into a numpy array one by one)."""
+        columns = self._wx, self._wy
+        if self._record_of[0] is not columns[0] or self._record_of[1] is not columns[1]:  # new lists: new weights
+            self._record = self._pack(*columns[0], *columns[1])
+            self._record_of = columns
+        return self._record
 
     def estimate(self, t: float) -> np.ndarray:
         """ĥ(t) = Ŵ^T z(t) with the current weights."""

@@ -315,6 +315,11 @@ class TaskAdaptiveLaw(TaskSpaceLaw):
         """One list of floats per task axis (the 2-link law's ``weight_columns`` for k axes), a copy."""
         return tuple(self._weights.T.tolist())
 
+    @property
+    def weight_record(self) -> bytes:
+        """Ŵ's columns, one task axis after the other, as packed doubles (the 2-link law's ``weight_record``)."""
+        return self._weights.T.tobytes()
+
     def estimate(self, t: float) -> np.ndarray:
         return self._weights.T @ self.basis.evaluate(t)
 

@@ -36,7 +36,7 @@ def run_scenario(scenario, progress=None, substeps: int | None = None, plant=Non
     linear = min(task.dimension, 3)
     adaptive_law = controller.laws['adaptive'] if controller.mode == 'adaptive' else None
     rows = []  # per step: (t, q, q', the command, x_d, W), the tuples as read: tables are made once, after the loop
-    columns = [] if adaptive_law is not None else None  # per step: the adaptive law's weight columns, as read
+    records = [] if adaptive_law is not None else None  # per step: the adaptive law's weights (weight_record)
     report_every = max(1, steps // 20)
     make_reference, update = controller.make_reference, controller.update
     wants_wrench = controller.wants_wrench  # no mode switch offline
@@ -50,8 +50,8 @@ def run_scenario(scenario, progress=None, substeps: int | None = None, plant=Non
         q, dq, wrench = plant.sample()
         position, quaternion, velocity, acceleration = trajectory.sample_message(t)
         reference = make_reference(frame, position, quaternion, velocity, acceleration)
-        if columns is not None:
-            columns.append(adaptive_law.weight_columns)  # the weights this command used
+        if records is not None:
+            records.append(adaptive_law.weight_record)  # the weights this command used
         if pressing:
             while schedule and schedule[0][0] == k:  # what the trajectory node publishes for this step
                 _, ns, frame_id, values = schedule.pop(0)
@@ -75,7 +75,8 @@ def run_scenario(scenario, progress=None, substeps: int | None = None, plant=Non
         np.fromiter(column if width == 1 else chain.from_iterable(column), float, steps * width).reshape(steps, width)
         for column, width in zip(zip(*rows, strict=True) if rows else [()] * len(widths), widths, strict=True))
     t_all, xd_all, f_all = t_all[:, 0], xd_all[:, :linear], f_all[:, :linear]
-    weights = None if columns is None else weight_table(columns, adaptive_law.basis.terms, task.dimension)
+    weights = None if records is None else np.frombuffer(b''.join(records)).reshape(
+        steps, task.dimension, adaptive_law.basis.terms).transpose(0, 2, 1).copy()  # steps × terms × axes
     truth = scenario.plant_model()  # the tool as the plant moves it (the wall force is the plant's too)
     x_all = truth.tool_positions(q_all)[:, :linear]
     turned = orientation_errors(truth, q_all, trajectory.rotation) if task.has_orientation else None
@@ -108,13 +109,6 @@ def orientation_errors(model, q_all, rotation_desired) -> np.ndarray:
     """log(R(q_k) R_d^T) (rad, base-frame axes) per sample: how far the tool turned from the held orientation."""
     import pinocchio as pin  # only pose-task runs (a URDF model) carry an orientation
     return np.array([pin.log3(model.tool_pose(q)[1] @ rotation_desired.T) for q in q_all])
-
-
-def weight_table(columns, terms: int, axes: int) -> np.ndarray:
-    """Ŵ_k (steps × terms × axes) from each step's weight columns (``axes`` sequences of ``terms`` floats)."""
-    values = chain.from_iterable(chain.from_iterable(columns))
-    return np.fromiter(values, float, len(columns) * axes * terms).reshape(len(columns), axes, terms) \
-        .transpose(0, 2, 1).copy()
 
 
 def adaptive_estimates(law, times, weights) -> np.ndarray:
