@@ -45,7 +45,7 @@ def step_out(p, tau, now=0.0):
 def started(p, now=0.0):
     """A protocol through its handshake: step 0 out and answered (step 1 pending)."""
     assert p.supervise(now, 1, 1, acked) == 'publish'
-    assert p.judge_command((1.0, 2.0), answer(0), now, acked, 1) == 'apply' and p.started
+    assert p.judge_command((1.0, 2.0), answer(0), now, acked, lambda: 1) == 'apply' and p.started
     p.stepped((1.0, 2.0), now)
     return p
 
@@ -56,7 +56,7 @@ def test_it_waits_for_a_controller_then_publishes_step_0_until_it_is_answered():
     assert p.supervise(1.0, 1, 1, acked) == 'publish' and p.phase == HANDSHAKE
     assert p.supervise(1.0 + RESEND_PERIOD_S / 2, 1, 1, acked) == ''
     assert p.supervise(1.0 + RESEND_PERIOD_S, 1, 1, acked) == 'publish' and p.resends == 1
-    assert p.judge_command((0.5, 0.5), None, 1.2, acked, 1) == 'apply' and p.phase == RUNNING
+    assert p.judge_command((0.5, 0.5), None, 1.2, acked, lambda: 1) == 'apply' and p.phase == RUNNING
 
 
 def test_no_controller_or_no_first_command_fails_the_run_with_the_reason():
@@ -71,24 +71,24 @@ def test_no_controller_or_no_first_command_fails_the_run_with_the_reason():
 def test_the_first_command_waits_until_every_subscriber_has_step_0():
     p = protocol()
     p.supervise(0.0, 2, 1, lambda: False)
-    assert p.judge_command((1.0, 2.0), answer(0), 0.1, lambda: False, 1) == 'gate' and p.gated_command
+    assert p.judge_command((1.0, 2.0), answer(0), 0.1, lambda: False, lambda: 1) == 'gate' and p.gated_command
     assert p.supervise(0.2, 2, 1, lambda: False) != 'start'
     assert p.supervise(0.3, 2, 1, acked) == 'start'
-    assert p.judge_command(*p.gated_command, 0.3, acked, 1) == 'apply'
+    assert p.judge_command(*p.gated_command, 0.3, acked, lambda: 1) == 'apply'
     late = protocol()
     late.supervise(0.0, 2, 1, lambda: False)
-    late.judge_command((1.0, 2.0), answer(0), 0.1, lambda: False, 1)
+    late.judge_command((1.0, 2.0), answer(0), 0.1, lambda: False, lambda: 1)
     assert late.supervise(START_ACK_TIMEOUT_S + 0.1, 2, 1, lambda: False) == 'start' and late.gate_warned
 
 
 def test_tagged_answers_pair_and_anything_else_is_stale_or_foreign():
     p = started(protocol())
     assert p.paired and p.k == 1
-    assert p.judge_command((9.0, 9.0), answer(0), 0.0, acked, 1) == 'stale'           # the answer to 0 again
-    assert p.judge_command((9.0, 9.0), answer(5), 0.0, acked, 1) == 'foreign'         # a step not yet published
-    assert p.judge_command((9.0, 9.0), None, 0.0, acked, 1) == 'foreign'              # untagged, once paired
-    assert p.judge_command((9.0, 9.0), ('hold', step_stamp_ns(0, 1000.0)), 0.0, acked, 1) == 'stale'
-    assert p.judge_command((3.0, 4.0), ('hold', step_stamp_ns(1, 1000.0)), 0.0, acked, 1) == 'apply'  # a hold
+    assert p.judge_command((9.0, 9.0), answer(0), 0.0, acked, lambda: 1) == 'stale'           # the answer to 0 again
+    assert p.judge_command((9.0, 9.0), answer(5), 0.0, acked, lambda: 1) == 'foreign'         # a step not yet published
+    assert p.judge_command((9.0, 9.0), None, 0.0, acked, lambda: 1) == 'foreign'              # untagged, once paired
+    assert p.judge_command((9.0, 9.0), ('hold', step_stamp_ns(0, 1000.0)), 0.0, acked, lambda: 1) == 'stale'
+    assert p.judge_command((3.0, 4.0), ('hold', step_stamp_ns(1, 1000.0)), 0.0, acked, lambda: 1) == 'apply'  # a hold
     assert (p.foreign_commands, p.stale_commands) == (2, 2)
 
 
@@ -96,7 +96,7 @@ def test_malformed_commands_are_rejected_and_the_step_still_waits():
     p = started(protocol())
     for bad, reason in (((1.0,), '1 values'), ((1.0, 2.0, 3.0), '3 values'), ((math.nan, 0.0), 'non-finite'),
                         ((0.0, -math.inf), 'non-finite')):
-        assert p.judge_command(bad, answer(1), 0.0, acked, 1) == 'reject' and reason in p.last_rejection
+        assert p.judge_command(bad, answer(1), 0.0, acked, lambda: 1) == 'reject' and reason in p.last_rejection
     assert p.rejected_commands == 4 and p.k == 1
 
 
@@ -113,7 +113,7 @@ def test_an_unanswered_step_is_published_again_until_the_lockstep_timeout():
 def test_an_untagging_controller_gets_a_step_again_only_after_its_publisher_left_and_came_back():
     p = protocol()
     p.supervise(0.0, 1, 1, acked)
-    p.judge_command((1.0, 2.0), None, 0.0, acked, 1)
+    p.judge_command((1.0, 2.0), None, 0.0, acked, lambda: 1)
     p.stepped((1.0, 2.0), 0.0)
     assert not p.paired
     assert p.supervise(1.0, 1, 1, acked) == ''      # slow, not gone: it must not get the step twice
@@ -125,13 +125,13 @@ def test_the_run_finishes_at_its_duration():
     p = started(protocol(duration_s=0.003))
     assert step_out(p, (0.0, 0.0)) == (False, False)
     assert step_out(p, (0.0, 0.0)) == (True, False) and p.phase == FINISHED and p.done
-    assert p.judge_command((0.0, 0.0), answer(3), 0.0, acked, 1) == 'ignore'
+    assert p.judge_command((0.0, 0.0), answer(3), 0.0, acked, lambda: 1) == 'ignore'
 
 
 def test_pause_holds_the_command_that_comes_meanwhile_and_resume_applies_it():
     p = started(protocol())
     p.pause(True, 1.0)
-    assert p.judge_command((5.0, 6.0), answer(1), 1.0, acked, 1) == 'hold'
+    assert p.judge_command((5.0, 6.0), answer(1), 1.0, acked, lambda: 1) == 'hold'
     assert p.supervise(100.0, 1, 1, acked) == ''  # paused: no timeout
     assert p.pause(False, 100.0) == (5.0, 6.0)
 
@@ -139,7 +139,7 @@ def test_pause_holds_the_command_that_comes_meanwhile_and_resume_applies_it():
 def test_real_time_holds_the_last_command_and_times_out_once_per_episode():
     p = protocol(timing='realtime', realtime_warmup_s=0.0, command_timeout_s=0.02)
     p.supervise(0.0, 1, 1, acked)
-    assert p.judge_command((1.0, 2.0), answer(0), 0.0, acked, 1) == 'store' and p.ticks_from_now
+    assert p.judge_command((1.0, 2.0), answer(0), 0.0, acked, lambda: 1) == 'store' and p.ticks_from_now
     p.start_ticks(0.0)
     p.store((1.0, 2.0), 0.0, 0)
     assert p.tick(0.001) == 'command' and p.command == (1.0, 2.0)
@@ -155,11 +155,11 @@ def test_real_time_warm_up_steps_on_commands_first():
     p = protocol(timing='realtime', realtime_warmup_s=0.002)
     assert p.warmup_steps == 2
     p.supervise(0.0, 1, 1, acked)
-    assert p.judge_command((1.0, 2.0), answer(0), 0.0, acked, 1) == 'apply' and not p.ticks_from_now
+    assert p.judge_command((1.0, 2.0), answer(0), 0.0, acked, lambda: 1) == 'apply' and not p.ticks_from_now
     assert step_out(p, (1.0, 2.0)) == (False, False)
-    assert p.judge_command((1.0, 2.0), answer(1), 0.0, acked, 1) == 'apply'
+    assert p.judge_command((1.0, 2.0), answer(1), 0.0, acked, lambda: 1) == 'apply'
     assert step_out(p, (1.0, 2.0)) == (False, True)  # the wall-clock timer takes over now
-    assert p.judge_command((1.0, 2.0), answer(2), 0.0, acked, 1) == 'store'
+    assert p.judge_command((1.0, 2.0), answer(2), 0.0, acked, lambda: 1) == 'store'
 
 
 def test_reset_goes_back_to_waiting_and_drops_commands_for_a_moment():
@@ -173,9 +173,9 @@ def test_the_health_says_the_worst_condition_first():
     from fc_sim.core.lockstep import ERROR, OK, REPORT_MEMORY_S, WARN
     p = started(protocol())
     assert p.health(1.0)[:2] == (OK, 'running')
-    p.judge_command((1.0,), answer(1), 1.0, acked, 1)
+    p.judge_command((1.0,), answer(1), 1.0, acked, lambda: 1)
     assert p.health(1.0)[0] == WARN and 'rejected' in p.health(1.0)[1]
-    p.judge_command((1.0, 2.0), answer(9), 1.5, acked, 1)
+    p.judge_command((1.0, 2.0), answer(9), 1.5, acked, lambda: 1)
     level, message, values = p.health(1.5, '2 publisher(s): /a, /b')
     assert level == WARN and 'foreign' in message and values['last_foreign_command'].endswith('/a, /b')
     assert p.health(1.5 + REPORT_MEMORY_S)[0] == OK
@@ -245,7 +245,7 @@ def test_the_protocol_reports_what_the_run_does_and_throttles_a_flood():
     p = StepProtocol(resolve_parameters(SIMULATOR_SPECS, {'timing': 'realtime', 'realtime_warmup_s': 0.0},
                                         'simulator'), 0.0, log=lambda level, text: lines.append((level, text)))
     p.supervise(0.0, 1, 1, acked)
-    p.judge_command((1.0, 2.0), answer(0), 0.0, acked, 1)
+    p.judge_command((1.0, 2.0), answer(0), 0.0, acked, lambda: 1)
     p.start_ticks(0.0)
     assert p.tick(1.0) == 'timeout' and lines[-1][0] == 'error' and 'fallback' in lines[-1][1]
     p.store((1.0, 2.0), 1.0, 0)

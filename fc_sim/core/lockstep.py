@@ -298,11 +298,12 @@ class StepProtocol:
         return True
 
     # ---- commands -------------------------------------------------------------------------------------------------
-    def judge_command(self, data: tuple, tag, now: float, step_zero_acked, command_publishers: int) -> str:
+    def judge_command(self, data: tuple, tag, now: float, step_zero_acked, command_publishers) -> str:
         """What to do with a command: 'apply' (step k now), 'hold' (paused: applied on resume), 'store' (real time:
         held from the next tick), 'gate' (kept until step 0 is delivered), 'reject' (``last_rejection``), 'foreign',
         'stale' or 'ignore'. ``started`` tells that this command started the run (and ``ticks_from_now`` that the
-        wall-clock timer starts with it)."""
+        wall-clock timer starts with it). ``step_zero_acked()`` and ``command_publishers()`` ask the graph, only
+        when the handshake needs them (not for every command of the run)."""
         self.started = self.ticks_from_now = False
         if len(data) != self.joints:
             return self.reject(f'{len(data)} values on /effort_controller/commands (need {self.joints}, joint order '
@@ -337,7 +338,7 @@ class StepProtocol:
             self.paired = True
         if self.phase == HANDSHAKE:
             self.started = True
-            self.ticks_from_now = self.start_running(now, command_publishers)
+            self.ticks_from_now = self.start_running(now, command_publishers())
             if self.gate_warned:
                 self._log('warn', 'step 0 not acknowledged by every subscriber of /joint_states within the start '
                                   'gate: starting; a late subscriber may miss the first steps')

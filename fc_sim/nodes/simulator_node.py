@@ -281,7 +281,7 @@ class SimulatorNode(Node):
     def _on_command(self, data: tuple, tag) -> None:
         protocol = self.protocol
         now = time.monotonic()
-        action = protocol.judge_command(data, tag, now, self._step_zero_acked, self._command_sub.get_publisher_count())
+        action = protocol.judge_command(data, tag, now, self._step_zero_acked, self._command_sub.get_publisher_count)
         if protocol.started:
             if protocol.ticks_from_now:
                 self._start_ticks()
