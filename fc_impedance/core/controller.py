@@ -41,6 +41,8 @@ from fc_impedance.core.supervision import (
 
 #: Health levels (the node maps them onto diagnostic_msgs/DiagnosticStatus).
 OK, WARN, ERROR = 'ok', 'warn', 'error'
+#: The adaptive weights of at most this many steps wait to be compared with the peak |w| (a few MB at most).
+PEAK_READ_STEPS = 1000
 
 
 class ImpedanceController(Supervisor, Pressing):
@@ -68,6 +70,7 @@ class ImpedanceController(Supervisor, Pressing):
         self._throttles = {name: Throttle() for name in ('state', 'input', 'second_source', 'behind', 'law')}
         # Latest inputs: stamps in integer ns.
         self._state = None            # (ns, q, dq), not yet answered
+        self._state_t = 0.0           # its time (s)
         self._state_wall = 0.0
         self._references = {}         # ns -> PoseSample (sim time: a sample may arrive before its state)
         self._reference = None        # the latest (wall time)
@@ -92,7 +95,8 @@ class ImpedanceController(Supervisor, Pressing):
         self.episodes = 1
         self.last_compute_us = 0.0
         self.max_compute_us = 0.0
-        self.peak_abs_weight = 0.0
+        self._peak_abs_weight = 0.0
+        self._unread_weights = []     # the adaptive weight columns of the steps since the peak was last read
         self.singular_steps = 0
         self.near_singularity = False
         self.skipped_steps = 0
@@ -145,6 +149,22 @@ class ImpedanceController(Supervisor, Pressing):
         self._rate, self._period, self._limiter = config.rate, config.period, config.limiter
         self._max_advance = MAX_ADVANCE_PERIODS * config.period
         self._steps_per_ns, self._ns_per_step = config.rate / 1e9, 1e9 / config.rate
+        self._grid_ns = None  # the stamp _grid_time last read (the rate may have changed)
+        state = getattr(self, '_state', None)
+        if state is not None:  # a state waiting for an input: its time on the new grid
+            t = self._grid_time(state[0])
+            self._state_t = state[0] / 1e9 if t is None else t
+
+    def _grid_time(self, ns: int) -> float | None:
+        """The time of step k, k T (the very float the offline runner uses), when ``ns`` is step k's stamp; None for
+        a stamp off the control-rate grid (its time is then ns / 1e9). The last answer is kept: the node screens a
+        state's stamp (``screen_stamp``) before it reads the whole state."""
+        if ns == self._grid_ns:
+            return self._grid_t
+        k = round(ns * self._steps_per_ns)
+        t = k * self._period if round(k * self._ns_per_step) == ns else None
+        self._grid_ns, self._grid_t = ns, t
+        return t
 
     def check(self, params: dict) -> None:
         """Raise ConfigurationError (the reason) if ``params`` cannot be applied; change nothing."""
@@ -209,7 +229,8 @@ class ImpedanceController(Supervisor, Pressing):
         self._answered_state = None
         self.run_is_finished = False
         self.episodes += 1
-        self.peak_abs_weight = 0.0
+        self._peak_abs_weight = 0.0
+        self._unread_weights = []
         for judge in self.config.latency.judges.values():
             judge.reset()
         self._reset_pressing()
@@ -269,8 +290,7 @@ class ImpedanceController(Supervisor, Pressing):
 
     def _step(self, state, law, reference, wrench, wall: float):
         ns, q, dq = state
-        k = round(ns * self._steps_per_ns)  # stamp_time, inline: the step's time exactly as the runner's
-        t = k * self._period if round(k * self._ns_per_step) == ns else ns / 1e9
+        t = self._state_t  # the step's time exactly as the runner's (on_state read it from the stamp)
         period = self._period
         if self._last_ns is None:
             dt = period
@@ -374,9 +394,28 @@ class ImpedanceController(Supervisor, Pressing):
                               'command within one period)')
 
     def _track_weights(self, law) -> None:
-        peak = max(max(map(abs, column)) for column in law.weight_columns)
-        if peak > self.peak_abs_weight:
-            self.peak_abs_weight = peak
+        """Keep the weights this step uses for ``peak_abs_weight`` (packed: the law's weight_record). Their |w| are
+        compared in bulk by numpy, when the peak is read or every PEAK_READ_STEPS steps: 42 comparisons a step in
+        Python cost more than the adaptive law's own update."""
+        unread = self._unread_weights
+        unread.append(law.weight_record)
+        if len(unread) >= PEAK_READ_STEPS:
+            self._read_peak()
+
+    def _read_peak(self) -> None:
+        values = np.frombuffer(b''.join(self._unread_weights))
+        self._unread_weights = []
+        if values.size:
+            peak = float(np.fmax.reduce(np.abs(values)))  # NaN weights (a failed law) are not a peak
+            if peak > self._peak_abs_weight:
+                self._peak_abs_weight = peak
+
+    @property
+    def peak_abs_weight(self) -> float:
+        """The largest |w| of the adaptive weights any command of this episode used."""
+        if self._unread_weights:
+            self._read_peak()
+        return self._peak_abs_weight
 
     # ---- references -----------------------------------------------------------------------------------------------
     def make_reference(self, frame: str, position, quaternion, velocity, acceleration):

@@ -23,6 +23,7 @@ sample last evaluated; ``reset()`` starts an episode over. ``torque_scalars(...)
 """
 
 import math
+import struct
 from dataclasses import dataclass
 
 import numpy as np
@@ -139,9 +140,10 @@ class ControlLaw:
             dq1, dq2 = dq
         except (TypeError, ValueError):
             raise ShapeError(f'q and dq need 2 values each, got {q!r} and {dq!r}') from None
-        vectors = getattr(reference, 'vectors', None)
-        position, velocity, acceleration = vectors if vectors is not None else (
-            reference.position, reference.velocity, reference.acceleration)
+        try:  # a PoseSample's floats as given, else any sample's arrays
+            position, velocity, acceleration = reference.vectors
+        except AttributeError:
+            position, velocity, acceleration = reference.position, reference.velocity, reference.acceleration
         ref = (position[0], position[1], velocity[0], velocity[1], acceleration[0], acceleration[1])
         if wrench is None:
             if self.needs_wrench:
@@ -168,10 +170,11 @@ class ForceCancelLaw(ControlLaw):
     needs_wrench = False
 
     def _computed_torque(self, q1, q2, dq1, dq2, ref):
-        """Torque of eq. (12) and the pieces Hogan's force term reuses: (tau1, tau2, kin, dyn, det J)."""
+        """Torque of eq. (12) and the pieces Hogan's force term reuses: (tau1, tau2, the arm's control_scalars,
+        det J)."""
         xd, yd, vxd, vyd, axd, ayd = ref
-        kin = self.arm.kinematics_scalars(q1, q2, dq1, dq2)
-        x, y, j11, j12, j21, j22, jdq_x, jdq_y = kin
+        terms = self.arm.control_scalars(q1, q2, dq1, dq2)
+        x, y, j11, j12, j21, j22, jdq_x, jdq_y, d11, d12, d22, cdq1, cdq2, g1, g2 = terms
         det = j11 * j22 - j12 * j21
         ex, ey = x - xd, y - yd
         evx, evy = j11 * dq1 + j12 * dq2 - vxd, j21 * dq1 + j22 * dq2 - vyd
@@ -179,12 +182,10 @@ class ForceCancelLaw(ControlLaw):
         ax = axd - (self._mib11 * evx + self._mib12 * evy) - (self._mik11 * ex + self._mik12 * ey) - jdq_x
         ay = ayd - (self._mib21 * evx + self._mib22 * evy) - (self._mik21 * ex + self._mik22 * ey) - jdq_y
         qdd1, qdd2 = self._solve_jacobian(j11, j12, j21, j22, det, ax, ay, (q1, q2))
-        dyn = self.arm.dynamics_scalars(q1, q2, dq1, dq2)
-        d11, d12, d22, cdq1, cdq2, g1, g2 = dyn
-        return d11 * qdd1 + d12 * qdd2 + cdq1 + g1, d12 * qdd1 + d22 * qdd2 + cdq2 + g2, kin, dyn, det
+        return d11 * qdd1 + d12 * qdd2 + cdq1 + g1, d12 * qdd1 + d22 * qdd2 + cdq2 + g2, terms, det
 
     def torque_scalars(self, t, q1, q2, dq1, dq2, ref, fx, fy):
-        tau1, tau2, *_ = self._computed_torque(q1, q2, dq1, dq2, ref)
+        tau1, tau2, _, _ = self._computed_torque(q1, q2, dq1, dq2, ref)
         return tau1, tau2
 
 
@@ -195,9 +196,8 @@ class HoganLaw(ForceCancelLaw):
     needs_wrench = True
 
     def torque_scalars(self, t, q1, q2, dq1, dq2, ref, fx, fy):
-        tau1, tau2, kin, dyn, det = self._computed_torque(q1, q2, dq1, dq2, ref)
-        _, _, j11, j12, j21, j22, _, _ = kin
-        d11, d12, d22 = dyn[:3]
+        tau1, tau2, terms, det = self._computed_torque(q1, q2, dq1, dq2, ref)
+        _, _, j11, j12, j21, j22, _, _, d11, d12, d22, _, _, _, _ = terms
         # J^T D_x M^-1 F = D J^-1 (M^-1 F)
         mfx = self._mi11 * fx + self._mi12 * fy
         mfy = self._mi21 * fx + self._mi22 * fy
@@ -308,6 +308,8 @@ class AdaptiveLaw(ControlLaw):
         self.lyapunov_q = q_matrix
         self.initial_weights = as_matrix(initial_weights, basis.terms, 2, 'adaptive initial weights')
         self._initial_x, self._initial_y = self.initial_weights[:, 0].tolist(), self.initial_weights[:, 1].tolist()
+        self._pack = struct.Struct(f'{2 * basis.terms}d').pack
+        self._record, self._record_of = b'', (None, None)
         super().__init__(arm, impedance, singularity, task)
         self._threshold = (singularity or SingularityDamping()).threshold
         self.reset()
@@ -340,8 +342,20 @@ class AdaptiveLaw(ControlLaw):
 
     @property
     def weight_columns(self):
-        """(w1, w2) as the law's own lists of floats, without a copy: read, don't modify."""
+        """(w1, w2) as the law's own lists of floats, without a copy: read, don't modify. Every update makes new
+        lists (none is changed in place), so a loop may keep these as the record of this step's weights."""
         return self._wx, self._wy
+
+    @property
+    def weight_record(self) -> bytes:
+        """Ŵ's columns (w1, then w2) as packed doubles, made once per update: what a loop keeping every step's
+        weights, or comparing them in bulk, appends (``np.frombuffer`` reads them back; packing 42 floats costs a
+        quarter of putting them into a numpy array one by one)."""
+        columns = self._wx, self._wy
+        if self._record_of[0] is not columns[0] or self._record_of[1] is not columns[1]:  # new lists: new weights
+            self._record = self._pack(*columns[0], *columns[1])
+            self._record_of = columns
+        return self._record
 
     def estimate(self, t: float) -> np.ndarray:
         """ĥ(t) = Ŵ^T z(t) with the current weights."""
