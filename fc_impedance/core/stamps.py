@@ -23,7 +23,3 @@ def stamp_time(ns: int, rate_hz: float) -> float:
     k = step_index(ns, rate_hz)
     return k * (1.0 / rate_hz) if step_stamp_ns(k, rate_hz) == ns else ns / 1e9
 
-
-def on_grid(ns: int, rate_hz: float) -> bool:
-    """True when ``ns`` is exactly the stamp of a step of the control rate (a state source's stamps are)."""
-    return ns == step_stamp_ns(step_index(ns, rate_hz), rate_hz)
