@@ -335,30 +335,33 @@ def test_realtime_mode_steps_on_the_wall_clock_and_measures_latency(soft_config)
 
 
 class FirstAnswerOnly(Node):
-    """Answers the first joint state (the handshake) with a holding torque, then goes quiet."""
+    """Answers the first joint state (the handshake) with ``answer``, then goes quiet."""
 
-    def __init__(self, context):
+    def __init__(self, context, answer):
         super().__init__('first_answer_only', context=context)
-        self.efforts = []
+        self.efforts, self.answer = [], tuple(answer)
         self._publisher = self.create_publisher(Float64MultiArray, COMMAND_TOPIC, COMMAND_QOS)
         self.create_subscription(JointState, JOINT_STATES_TOPIC, self._on_state, JOINT_STATE_QOS)
 
     def _on_state(self, msg):
         if not self.efforts:
-            self._publisher.publish(Float64MultiArray(data=[5.0, 1.0]))
+            self._publisher.publish(Float64MultiArray(data=list(self.answer)))
         self.efforts.append(tuple(msg.effort))
 
 
 @pytest.mark.parametrize('fallback', ['zero', 'hold', 'position'])
 def test_realtime_command_timeout_applies_the_fallback_and_reports_it_once(ros_nodes, fallback):
+    # The one answer holds the arm (its gravity torque at the start), so that a timeout long enough for a loaded
+    # machine's stalls between the answer's arrival and the next tick (0.25 s) leaves the arm where it was.
+    holding = TwoLinkArm().dynamics_scalars(0.0022, 1.5019, 0.0, 0.0)[5:7]
     simulator = ros_nodes.add(SimulatorNode(context=ros_nodes.context, parameter_overrides=[
-        Parameter('timing', value='realtime'), Parameter('duration_s', value=0.3),
-        Parameter('command_timeout_s', value=0.05), Parameter('realtime_warmup_s', value=0.0),
+        Parameter('timing', value='realtime'), Parameter('duration_s', value=0.6),
+        Parameter('command_timeout_s', value=0.25), Parameter('realtime_warmup_s', value=0.0),
         Parameter('command_fallback', value=fallback)]))
-    quiet = ros_nodes.add(FirstAnswerOnly(ros_nodes.context))
-    assert ros_nodes.spin_until(lambda: simulator.done and len(quiet.efforts) >= 301, DEADLINE_S)
+    quiet = ros_nodes.add(FirstAnswerOnly(ros_nodes.context, holding))
+    assert ros_nodes.spin_until(lambda: simulator.done and len(quiet.efforts) >= 601, DEADLINE_S)
     assert simulator.finished and simulator.command_timeouts == 1
-    assert (5.0, 1.0) in quiet.efforts      # the command is held while fresh
+    assert holding in quiet.efforts      # the command is held while fresh
     assert simulator.missed_cycles >= 250
     plant = simulator.plant
     if fallback == 'zero':
