@@ -186,6 +186,24 @@ def test_no_valid_state_for_state_timeout_is_stale_and_the_laws_start_over_after
     assert not core.stale  # the scenario ended: silence is expected
 
 
+def test_a_wall_clock_stall_that_missed_no_step_of_sim_time_leaves_the_laws_as_the_offline_run_has_them():
+    """Lockstep on a stalled machine: no state for state_timeout_s of wall time, then the very next step. Stale is
+    reported, but the plant's time did not jump: the commands are the uninterrupted run's, bit for bit."""
+    stalled, steady = (controller(mode='force_cancel', state_timeout_s=0.1, max_effort_rate=1000.0)
+                       for _ in range(2))
+    for core in (stalled, steady):
+        core.estimate_wanted = True  # the sensorless estimate filters the states: a restart would change it
+    for k in range(8):
+        q, dq = (Q0[0] + 0.01 * k, Q0[1] - 0.02 * k * k), (DQ0[0] + 0.1 * k, DQ0[1] - 0.3 * k)
+        expected = step(steady, k, q, dq, wall=0.0)
+        if k == 4:
+            stalled.tick(0.2)
+            assert stalled.stale and stalled.stale_episodes == 1
+        command = step(stalled, k, q, dq, wall=0.2 if k >= 4 else 0.0)
+        assert command.efforts == expected.efforts and command.estimate == expected.estimate, k
+    assert not stalled.stale
+
+
 # ---- Hogan's sensor ---------------------------------------------------------------------------------------------
 
 def test_hogan_waits_for_the_wrench_of_its_step_and_falls_back_when_it_does_not_come():

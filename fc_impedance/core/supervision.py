@@ -387,5 +387,12 @@ class Supervisor:
 
     def _end_stale(self, ns: int) -> None:
         self.stale = False
+        if self.sim_time and self._last_ns is not None and (round(ns * self._steps_per_ns)
+                                                            == round(self._last_ns * self._steps_per_ns) + 1):
+            # The next step of the plant's time: only the wall clock moved (a lockstep run on a stalled machine);
+            # the laws go on as if nothing had happened, as the offline run does.
+            self._log('info', f'joint states are back (t = {ns / 1e9:.6f} s), the step after the last answered: '
+                              'control goes on')
+            return
         self._restart = self._restart_limiter = True
         self._log('info', f'joint states are back (t = {ns / 1e9:.6f} s): control starts over from them')
