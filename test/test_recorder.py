@@ -305,6 +305,44 @@ def test_a_best_effort_publisher_is_recorded_too(context, tmp_path):
     assert [q['reliability'] for q in entry['topic_metadata']['offered_qos_profiles']] == ['best_effort']
 
 
+def test_a_latched_topic_joined_late_is_recorded_from_its_kept_message_and_nothing_is_reported_lost(context,
+                                                                                                   tmp_path):
+    """A status topic (transient local, depth 1) published three times before the recorder exists: the recorder
+    gets the one message kept, then every new one; the two it could never have are not a loss of the recording."""
+    output = tmp_path / 'bag'
+    executor = EventsExecutor(context=context)
+    source = rclpy.create_node('status_source', context=context)
+    status = source.create_publisher(DiagnosticStatus, '/impedance_controller/status', STATUS_QOS)
+    for k in range(3):
+        status.publish(DiagnosticStatus(message=f'before {k}'))
+    recorder = Recorder(context=context, parameter_overrides=[
+        Parameter('output', value=str(output)), Parameter('topics', value=['/impedance_controller/status'])])
+    sent = 0
+
+    def one_at_a_time():  # each new status once the one before it is recorded
+        nonlocal sent
+        recorded = recorder.counts.get('/impedance_controller/status', 0)
+        if recorded > sent and sent < 3:
+            status.publish(DiagnosticStatus(message=f'after {sent}'))
+            sent += 1
+        return recorded >= 4
+
+    try:
+        for node in (recorder, source):
+            executor.add_node(node)
+        assert _spin_until(executor, one_at_a_time)
+        executor.spin_once(timeout_sec=0.2)  # a late loss event would come now
+    finally:
+        executor.remove_node(source)
+        executor.remove_node(recorder)
+        executor.shutdown()
+        recorder.destroy_node()
+        source.destroy_node()
+    assert recorder.lost == {}
+    messages = read_bag(output)['/impedance_controller/status']
+    assert [m.message for m in messages.messages] == ['before 2', 'after 0', 'after 1', 'after 2']
+
+
 def test_duration_ends_the_recording_with_a_complete_bag(context, tmp_path):
     output = tmp_path / 'bag'
     executor = EventsExecutor(context=context)

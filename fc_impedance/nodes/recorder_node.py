@@ -38,7 +38,8 @@ lost however busy the machine. It announces itself at start-up (nothing taken ye
 stops (the end, a signal, a write error). In real time the simulator does not wait: losses are counted as below.
 
 Losses: the middleware's message-lost events are counted from their cumulative total; an event that adds nothing
-(Fast DDS sends many 'lost 0') is not reported.
+(Fast DDS sends many 'lost 0') is not reported, nor, on a latched topic joined late, the messages its publisher no
+longer kept when the recorder joined (reported with its first messages; logged at INFO).
 
 Write errors (disk full, file too large, I/O error): the recording stops at once with ONE error line, the bag is
 sealed as it is on disk (the MCAP file ends after its last complete record; metadata.yaml is written for what is
@@ -311,16 +312,26 @@ class Recorder(Node):
 
     def _subscribe(self, topic: str, msgtype: str, cls=None) -> None:
         reported = [0]  # this subscription's cumulative lost count, as last reported
+        qos = self._qos_for(topic)
+        # A latched topic joined late: its publisher keeps only its last messages, and the middleware reports the
+        # ones before them as lost with the first it delivers (before or just after it, by the executor's order).
+        # Those were published before this recorder existed: not a loss of the recording.
+        latched = qos.durability == DurabilityPolicy.TRANSIENT_LOCAL
 
         def on_lost(info) -> None:
-            self._on_lost(topic, info.total_count - reported[0])
+            newly_lost = info.total_count - reported[0]
             reported[0] = max(reported[0], info.total_count)
+            if latched and self._writer.counts.get(topic, 0) < 2:
+                if newly_lost > 0:
+                    self.get_logger().info(f'{topic}: joined after {newly_lost} earlier message(s) its publisher '
+                                           'no longer keeps')
+                return
+            self._on_lost(topic, newly_lost)
 
         events = SubscriptionEventCallbacks(
             message_lost=on_lost,
             incompatible_qos=lambda info, t=topic: self._on_incompatible_qos(t, info))
         message_definition(msgtype)  # fails here, not at the first message, for a type without a definition
-        qos = self._qos_for(topic)
         self._subs[topic] = self.create_subscription(
             cls or message_class(msgtype), topic, self._callback(topic), qos, event_callbacks=events, raw=True)
         self._types[topic] = msgtype
