@@ -45,6 +45,15 @@ PUBLISHER_QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 NS = 1_000_000_000
 
 
+def _stop(executor, *nodes) -> None:
+    """Take the nodes off the executor, shut it down, then destroy them (the order the fixtures keep)."""
+    for node in nodes:
+        executor.remove_node(node)
+    executor.shutdown()
+    for node in nodes:
+        node.destroy_node()
+
+
 def _set_stamp(msg, k):
     msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(k * 1_000_000, NS)  # step k at 1 kHz
 
@@ -181,11 +190,7 @@ def test_stamps_are_receive_times_on_the_node_clock_under_sim_time(context, tmp_
         states.publish(JointState())
         assert _spin_until(executor, lambda: recorder.counts.get('/joint_states', 0) == 1)
     finally:
-        executor.remove_node(source)
-        executor.remove_node(recorder)
-        executor.shutdown()
-        recorder.destroy_node()
-        source.destroy_node()
+        _stop(executor, recorder, source)
     data = read_bag(output)
     assert set(data['/clock'].log_time_ns) <= {0, sim_now}  # ROS time is 0 until the first /clock is taken
     assert list(data['/joint_states'].log_time_ns) == [sim_now]
@@ -294,11 +299,7 @@ def test_a_best_effort_publisher_is_recorded_too(context, tmp_path):
             executor.add_node(node)
         assert _spin_until(executor, recorded)
     finally:
-        executor.remove_node(source)
-        executor.remove_node(recorder)
-        executor.shutdown()
-        recorder.destroy_node()
-        source.destroy_node()
+        _stop(executor, recorder, source)
     info = yaml.safe_load((output / 'metadata.yaml').read_text())['rosbag2_bagfile_information']
     (entry,) = info['topics_with_message_count']
     assert entry['message_count'] >= 3
@@ -333,11 +334,7 @@ def test_a_latched_topic_joined_late_is_recorded_from_its_kept_message_and_nothi
         assert _spin_until(executor, one_at_a_time)
         executor.spin_once(timeout_sec=0.2)  # a late loss event would come now
     finally:
-        executor.remove_node(source)
-        executor.remove_node(recorder)
-        executor.shutdown()
-        recorder.destroy_node()
-        source.destroy_node()
+        _stop(executor, recorder, source)
     assert recorder.lost == {}
     messages = read_bag(output)['/impedance_controller/status']
     assert [m.message for m in messages.messages] == ['before 2', 'after 0', 'after 1', 'after 2']
@@ -358,11 +355,7 @@ def test_duration_ends_the_recording_with_a_complete_bag(context, tmp_path):
         blaster.running = True
         assert _spin_until(executor, lambda: recorder.finished)
     finally:
-        executor.remove_node(source)
-        executor.remove_node(recorder)
-        executor.shutdown()
-        recorder.destroy_node()
-        source.destroy_node()
+        _stop(executor, recorder, source)
     data = read_bag(output)['/effort_controller/commands']
     assert 0 < len(data) < blaster.sent
     assert data.log_time_ns[-1] - data.log_time_ns[0] < 0.3e9
@@ -436,11 +429,7 @@ def test_a_topic_outside_the_contract_is_subscribed_when_the_graph_shows_it(cont
             chatter.publish(String(data=f'hello {k}'))
         assert _spin_until(executor, lambda: recorder.counts.get('/chatter', 0) == 5)
     finally:
-        executor.remove_node(source)
-        executor.remove_node(recorder)
-        executor.shutdown()
-        recorder.destroy_node()
-        source.destroy_node()
+        _stop(executor, recorder, source)
     data = read_bag(output)
     assert [m.data for m in data['/chatter'].messages] == [f'hello {k}' for k in range(5)]
     assert data['/chatter'].msgtype == 'std_msgs/msg/String' and len(data['/joint_states']) == 0
