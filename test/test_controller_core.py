@@ -206,17 +206,44 @@ def test_a_wall_clock_stall_that_missed_no_step_of_sim_time_leaves_the_laws_as_t
 
 # ---- Hogan's sensor ---------------------------------------------------------------------------------------------
 
+def ticks(core, start: float, end: float, period: float = 0.01):
+    """The node's supervisor timer: tick every ``period`` from ``start`` to ``end`` (wall s); the first command any
+    tick returned, or None."""
+    command = None
+    for i in range(1, round((end - start) / period) + 1):
+        command = command or core.tick(start + i * period)
+    return command
+
+
 def test_hogan_waits_for_the_wrench_of_its_step_and_falls_back_when_it_does_not_come():
     core = controller(mode='hogan', wrench__timeout_s=0.05)
     assert core.wants_wrench
     assert step(core, 0, wrench=(10.0, 0.0, 0.0)).mode == 'hogan'
     assert step(core, 1, wall=1.0) is None  # waits for the wrench of t = 1 ms
-    assert core.tick(1.01) is None
-    command = core.tick(1.06)
+    assert ticks(core, 1.0, 1.04) is None
+    command = ticks(core, 1.04, 1.07)
     assert command.mode == 'force_cancel' and core.wrench_fallback and core.wrench_fallback_since_ns == MS
     assert step(core, 2, wall=1.1).mode == 'force_cancel' and core.wrench_fallback_steps == 2
     assert core.health(1.1)[0] == WARN and core.reset_fault() == 'cleared: wrench fallback'
     assert step(core, 3, wall=1.2, wrench=(5.0, 0.0, 0.0)).mode == 'hogan'
+
+
+def test_a_stall_of_the_process_itself_is_not_a_late_wrench():
+    """A busy machine stops the controller's process for 0.3 s (less than state_timeout_s) between a state and its
+    wrench (no tick runs): that time counts as one tick period at most, so the step waits on, and the wrench found
+    after the stall is used."""
+    core = controller(mode='hogan', wrench__timeout_s=0.05)
+    step(core, 0, wrench=(10.0, 0.0, 0.0))
+    assert step(core, 1, wall=1.0) is None
+    assert ticks(core, 1.0, 1.02) is None
+    assert core.tick(1.32) is None and not core.wrench_fallback  # the stall: one tick 0.3 s after the last one
+    command = core.on_wrench(MS, '', (10.0, 0.0, 0.0), 1.32)
+    assert command.mode == 'hogan' and core.wrench_fallbacks == 0
+    # The same wait with the process running throughout falls back: the stall, not the timeout, made the difference.
+    steady = controller(mode='hogan', wrench__timeout_s=0.05)
+    step(steady, 0, wrench=(10.0, 0.0, 0.0))
+    assert step(steady, 1, wall=1.0) is None
+    assert ticks(steady, 1.0, 1.32).mode == 'force_cancel' and steady.wrench_fallbacks == 1
 
 
 def test_a_state_sent_again_while_its_step_waits_for_the_wrench_does_not_restart_the_wait():
@@ -225,9 +252,10 @@ def test_a_state_sent_again_while_its_step_waits_for_the_wrench_does_not_restart
     core = controller(mode='hogan', wrench__timeout_s=0.5)
     assert step(core, 0, wrench=(10.0, 0.0, 0.0)).mode == 'hogan'
     assert step(core, 1, wall=1.0) is None  # waits for the wrench of t = 1 ms
-    assert core.on_state(MS, Q0, DQ0, MS, 1.25) is None and core.tick(1.3) is None  # the same state again
+    assert ticks(core, 1.0, 1.25) is None
+    assert core.on_state(MS, Q0, DQ0, MS, 1.25) is None and ticks(core, 1.25, 1.5) is None  # the same state again
     assert core.on_state(MS, Q0, DQ0, MS, 1.5) is None
-    command = core.tick(1.51)  # 0.51 s after the first copy
+    command = ticks(core, 1.5, 1.52)  # 0.51 s after the first copy
     assert command.mode == 'force_cancel' and command.ns == MS and core.wrench_fallback_since_ns == MS
 
 

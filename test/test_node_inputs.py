@@ -49,6 +49,14 @@ BAD_STATES = [  # (what, state kwargs, rejection kind)
 ]
 
 
+
+def test_the_supervisor_ticks_faster_than_a_gap_counts_as_a_stall():
+    """The wait for Hogan's wrench counts a gap between two ticks as at most TICK_CREDIT_S (the process was not
+    running): the node's own tick period must stay below it, or an idle wait would count short."""
+    from fc_impedance.core.supervision import TICK_CREDIT_S
+    from fc_impedance.nodes.controller_node import SUPERVISOR_PERIOD_S
+    assert SUPERVISOR_PERIOD_S < TICK_CREDIT_S
+
 def test_every_bad_joint_state_is_rejected_and_the_next_valid_one_is_answered(ros_nodes):
     controller = ros_nodes.add(ImpedanceControllerNode(context=ros_nodes.context, parameter_overrides=[
         Parameter('mode', value='force_cancel'), Parameter('use_sim_time', value=True),

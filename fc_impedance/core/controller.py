@@ -75,7 +75,7 @@ class ImpedanceController(Supervisor, Pressing):
         self._references = {}         # ns -> PoseSample (sim time: a sample may arrive before its state)
         self._reference = None        # the latest (wall time)
         self._wrenches = {}           # ns -> (frame, 6 values), sim time
-        self._wrench = None           # the latest (ns, frame, values), wall time
+        self._wrench = None           # the latest (frame, values), wall time
         self._wrench_stream = params['mode'] == 'hogan'  # the node listens to the wrench topic
         self._held_rotation = (None, None)  # (quaternion, matrix): a held orientation is converted once
         self._last_ns = None          # stamp last answered
@@ -264,8 +264,7 @@ class ImpedanceController(Supervisor, Pressing):
             if self.wrench_fallback and self._wrench_back and self.params['wrench.recover']:
                 self._end_wrench_fallback('the wrench is back')
             if not self.wrench_fallback:
-                entry = self._wrenches.get(ns) if self.sim_time else (None if self._wrench is None
-                                                                       else self._wrench[1:])
+                entry = self._wrenches.get(ns) if self.sim_time else self._wrench
                 if entry is None:
                     return None  # wait for it; tick() falls back after wrench.timeout_s
                 frame, values = entry

@@ -247,8 +247,8 @@ CONTROLLER_SPECS = [
     ParameterSpec('safe_state', 'hold', 'command in the safe state: hold (gravity of the model minus joint '
                   'damping) or zero (no effort)', choices=('hold', 'zero')),
     ParameterSpec('safe_state_damping', 2.0, 'joint damping of the hold safe state (N m s/rad)', 0.0, 1e6),
-    ParameterSpec('wrench.timeout_s', 0.05, 'hogan: a step waits this long (wall s) for the wrench with its stamp '
-                  'before the sensor counts as failed', 1e-4, 1e3),
+    ParameterSpec('wrench.timeout_s', 0.05, 'hogan: a step waits this long (wall s while the process runs) for '
+                  'the wrench with its stamp before the sensor counts as failed', 1e-4, 1e3),
     ParameterSpec('wrench.fallback', 'force_cancel', 'hogan with a failed force sensor (wrench missing or non-finite): '
                   'force_cancel (the same law without the force term) or none (stop commanding)',
                   choices=('force_cancel', 'none')),

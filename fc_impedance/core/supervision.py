@@ -22,7 +22,9 @@ States (``on_state``; the node's codec has already refused unreadable ones, see 
 Hogan's sensor: a step that waits longer than ``wrench.timeout_s`` (wall, ``tick``) for the wrench with its stamp, or
 a non-finite wrench, switches to ``wrench.fallback`` (force_cancel: the paper's sensorless law; none: no command) at
 that very step; with ``wrench.recover`` the step after a valid wrench is Hogan's again, else ``reset_fault`` or a
-mode change ends the fallback.
+mode change ends the fallback. The wait counts only the wall time this process was running: a gap between two
+``tick`` calls counts as TICK_CREDIT_S at most, because a process that was not scheduled (a busy machine) could not
+have received the wrench either, and the wrench it then finds waiting is not late.
 """
 
 import math
@@ -37,6 +39,9 @@ MAX_ADVANCE_PERIODS = 5.0
 #: Before the first wrench of a stream arrives, a step waits at least this long for it (wall s): discovery may still
 #: be matching the sensor's publisher (a mode switch to hogan, another process).
 WRENCH_FIRST_TIMEOUT_S = 2.0
+#: A gap between two ``tick`` calls counts this long at most (wall s) in the wait for a wrench: the node ticks every
+#: 10 ms, so a longer gap means the process itself was not running.
+TICK_CREDIT_S = 0.02
 #: Rejections, saturations and singular steps keep the health at WARN this long after the last one (wall s).
 HEALTH_MEMORY_S = 2.0
 #: Joint-state rejection kinds (the counters in the status).
@@ -119,6 +124,8 @@ class Supervisor:
         self.wrench_fallback_steps = 0
         self._wrench_back = False
         self._wrench_seen = False     # a wrench arrived on the current stream
+        self._wrench_waited = 0.0     # the wall time the waiting state's step has run without its wrench (tick)
+        self._last_tick_wall = None
 
     @property
     def tolerated_delay_steps(self) -> int:
@@ -172,6 +179,7 @@ class Supervisor:
             self._end_stale(ns)
         if self._state is None or self._state[0] != ns:  # a copy of the waiting state (a lockstep re-send) keeps
             self._state_wall = wall                       # the wait for its wrench running from the first one
+            self._wrench_waited = 0.0
         self._state = (ns, q, dq)
         self._state_t = ns / 1e9 if t is None else t
         if clock_ns > 0 and (self._last_ns is not None or self.episodes == 1):  # after a reset the clock may still
@@ -313,8 +321,7 @@ class Supervisor:
             values = (*values, *(0.0,) * (6 - len(values)))
         self._wrench_seen = True
         wrenches = self._wrenches
-        wrenches[ns] = (frame, values)
-        self._wrench = (ns, frame, values)
+        self._wrench = wrenches[ns] = (frame, values)
         if len(wrenches) > REFERENCE_BUFFER:
             trim(wrenches)
         if (self.wrench_fallback and not self._wrench_back and ns > self.wrench_fallback_since_ns
@@ -364,8 +371,11 @@ class Supervisor:
         timeout = self.params['wrench.timeout_s']
         if not self._wrench_seen:
             timeout = max(timeout, self.wrench_first_timeout_s)
+        since = self._state_wall if self._last_tick_wall is None else max(self._last_tick_wall, self._state_wall)
+        self._last_tick_wall = wall
+        self._wrench_waited += min(max(wall - since, 0.0), TICK_CREDIT_S)
         if (state is not None and self._law.needs_wrench and not self.wrench_fallback and not self.fault
-                and wall - self._state_wall > timeout):
+                and self._wrench_waited > timeout):
             ns = state[0]
             has_reference = (ns in self._references) if self.sim_time else self._reference is not None
             if has_reference and self._start_wrench_fallback(

@@ -184,17 +184,19 @@ class SimulatorNode(Node):
 
     # ---- stepping -------------------------------------------------------------------------------------------------
     def _publish_step(self) -> None:
-        """State, wrench and clock of step k. The clock goes last: its readers (the trajectory node, the TimeSources)
-        are off the path state -> command, the trajectory node having published the reference for t_k on an earlier
-        tick; not deferred in real time either: the controller's age check reads clock - stamp."""
+        """Wrench, state and clock of step k. The wrench goes first: Hogan's step, which starts with the state, then
+        never waits for a wrench this process was stopped before sending (a busy machine). The clock goes last: its
+        readers (the trajectory node, the TimeSources) are off the path state -> command, the trajectory node having
+        published the reference for t_k on an earlier tick; not deferred in real time either: the controller's age
+        check reads clock - stamp."""
         protocol, plant = self.protocol, self.plant
         ns = step_stamp_ns(protocol.k, protocol.rate)
         q, dq, wrench = plant.sample()
         applied = protocol.applied
         if self.series_log is not None:
             self.series_log[ns] = (*q, *dq, *applied, *wrench[:3])
-        self._state_pub.publish(self._states.write(ns, q, dq, applied))
         self._wrench_pub.publish(self._wrenches.write(ns, wrench[:3], wrench[3:]))  # the moment about the tool
+        self._state_pub.publish(self._states.write(ns, q, dq, applied))
         if self._clock_pub is not None:
             self._clock_pub.publish(self._clocks.write(ns))
         protocol.published(time.monotonic(), time.perf_counter_ns())
