@@ -6,14 +6,16 @@ Each trial is ``run_flood_trial(case1_force_cancel, 2 s, offgrid)`` in a child p
 ROS_DOMAIN_ID, from ``--domains``, at most ``--parallel`` at once), beside ``--busy`` busy loops (nice 19) that
 this script starts and ends by PID. Per trial it prints the exit codes of the simulator, controller, trajectory and
 flood processes and every log line that looks native (glibc, a signal, faulthandler, a C++ terminate); at the end,
-k of N trials in which any node process exited non-zero. A rare native crash at teardown is what this measures:
-one trial says nothing, the rate over many does.
+k of N trials in which any node process exited non-zero, and how many trials hung (ran past ``--hang-s``: their
+threads' stacks are dumped with gdb, if there is one, beside the kept logs, and the trial is killed). A rare native
+crash or deadlock at teardown is what this measures: one trial says nothing, the rate over many does.
 """
 
 import argparse
 import json
 import os
 import resource
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -75,17 +77,55 @@ def native_lines(log_dir: Path) -> list:
     return lines
 
 
-def finish_trial(index: int, process: subprocess.Popen, log_dir: Path, keep: Path | None) -> bool:
-    """Prints the trial's figures; True if a node process exited non-zero (or the trial itself failed)."""
+def dump_stacks(pid: int, path: Path) -> None:
+    """Every thread's native stack of a hung process, for the report (gdb attaches to our own child)."""
+    if shutil.which('gdb'):
+        with open(path, 'w') as out:
+            subprocess.run(['gdb', '-p', str(pid), '-batch', '-ex', 'thread apply all bt 30'], stdout=out,
+                           stderr=subprocess.STDOUT, timeout=180, check=False)
+
+
+def children(pid: int) -> list:
+    found = []
+    for stat in Path('/proc').glob('[0-9]*/stat'):
+        try:
+            fields = stat.read_text().rsplit(')', 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid:
+            found.append(int(stat.parent.name))
+    return found
+
+
+def kill_hung_trial(index: int, process: subprocess.Popen, log_dir: Path) -> None:
+    """A trial past its time: its stacks into its log directory, then the kill, of it and of the node processes it
+    started (each in a session of its own, which the trial's death would orphan)."""
+    nodes = children(process.pid)
+    dump_stacks(process.pid, log_dir / 'trial_process_stacks.txt')
+    for pid in nodes:
+        dump_stacks(pid, log_dir / f'node_{pid}_stacks.txt')
+    process.kill()
+    process.wait()
+    for pid in nodes:
+        try:
+            os.killpg(pid, 9)
+        except ProcessLookupError:
+            pass
+    print(f'trial {index}: HUNG, killed with {len(nodes)} node process(es); stacks in its log directory')
+
+
+def finish_trial(index: int, process: subprocess.Popen, log_dir: Path, keep: Path | None) -> str:
+    """Prints the trial's figures; 'node' if a node process exited non-zero, 'trial' if the trial itself failed or
+    hung, '' if all went well."""
     output, _ = process.communicate()
     result = next((json.loads(line[6:]) for line in output.splitlines() if line.startswith('TRIAL ')), None)
     lines = native_lines(log_dir)
     if result is None:
         print(f'trial {index}: the trial itself failed (exit {process.returncode}): {output.strip()[-600:]}')
-        bad = True
+        bad = 'trial'
     else:
         exits = {name: result['exits'].get(name) for name in LOGS}
-        bad = any(code not in (0, None) for code in exits.values())
+        bad = 'node' if any(code not in (0, None) for code in exits.values()) else ''
         print(f"trial {index}: exits {exits}, steps {result['steps']}, load {result['load']:.1f}"
               + (' FAILED' if bad else ''))
     for line in lines:
@@ -111,22 +151,27 @@ def main(argv=None) -> int:
     parser.add_argument('--keep', type=Path, help='copy the logs (and any core file) of a failed trial here')
     parser.add_argument('--malloc-check', action='store_true', help="glibc's checking malloc in every process")
     parser.add_argument('--cores', action='store_true', help='let a crashing process leave a core file')
+    parser.add_argument('--hang-s', type=float, default=600.0, help='a trial running longer has hung (wall s)')
     args = parser.parse_args(argv)
     domains = [int(text) for text in args.domains.split(',')][:args.parallel]
     busy = start_busy_loops(args.busy)
-    failures, started = 0, time.monotonic()
+    failures, started = {'node': 0, 'trial': 0}, time.monotonic()
     try:
-        index, running = 0, {}  # domain -> (index, process, TemporaryDirectory)
+        index, running = 0, {}  # domain -> (index, process, TemporaryDirectory, started)
         while index < args.trials or running:
             for domain in domains:
                 if domain not in running and index < args.trials:
                     log_dir = tempfile.TemporaryDirectory()
                     running[domain] = (index, start_trial(domain, log_dir.name, args.duration, args.flood,
-                                                             args.malloc_check, args.cores), log_dir)
+                                                          args.malloc_check, args.cores), log_dir, time.monotonic())
                     index += 1
-            for domain, (number, process, log_dir) in list(running.items()):
+            for domain, (number, process, log_dir, since) in list(running.items()):
+                if process.poll() is None and time.monotonic() - since > args.hang_s:
+                    kill_hung_trial(number, process, Path(log_dir.name))
                 if process.poll() is not None:
-                    failures += finish_trial(number, process, Path(log_dir.name), args.keep)
+                    kind = finish_trial(number, process, Path(log_dir.name), args.keep)
+                    if kind:
+                        failures[kind] += 1
                     log_dir.cleanup()
                     del running[domain]
             time.sleep(0.2)
@@ -135,8 +180,9 @@ def main(argv=None) -> int:
             process.kill()
             process.wait()
     checks = ', malloc check' if args.malloc_check else ''
-    print(f'teardown_trials: {failures} of {args.trials} trials with a node process exiting non-zero '
-          f'({args.busy} busy loops, {args.parallel} at once{checks}, {time.monotonic() - started:.0f} s)')
+    print(f"teardown_trials: {failures['node']} of {args.trials} trials with a node process exiting non-zero, "
+          f"{failures['trial']} in which the trial process itself failed or hung ({args.busy} busy loops, "
+          f'{args.parallel} at once{checks}, {time.monotonic() - started:.0f} s)')
     return 0
 
 
