@@ -86,6 +86,14 @@ def comparison_extras(runs: dict) -> dict:
     return extras
 
 
+def default_jobs(runs: int) -> int:
+    """One process per run, at most twice the CPUs. The runs differ in length (the adaptive law costs more a step
+    than the others, a URDF arm several times more than the paper's): with a process per core, one core idles at the
+    end while the other finishes the longest run; with more processes the OS shares both among the runs still going
+    (the paper's three on two cores: 2.0 s against 2.2 s, process start-up included)."""
+    return max(1, min(runs, 2 * (os.cpu_count() or 1)))
+
+
 def parse_args(argv):
     parser = argparse.ArgumentParser(prog='fc-reproduce', description=__doc__.splitlines()[0])
     parser.add_argument('--out', type=Path, default=Path('runs/reproduce'), help='output directory (created)')
@@ -94,7 +102,8 @@ def parse_args(argv):
                         help='run only this scenario (file stem); repeatable')
     parser.add_argument('--long', action='store_true',
                         help='with every scenario, also the long runs (*_long.yaml: tens of periods, minutes each)')
-    parser.add_argument('--jobs', type=int, default=min(3, os.cpu_count() or 1), help='parallel runs')
+    parser.add_argument('--jobs', type=int, default=None,
+                        help='parallel runs (default: one process per scenario, at most twice the CPUs)')
     parser.add_argument('--no-figures', action='store_true', help='skip the PNG figures (faster)')
     parser.add_argument('--engine', choices=ENGINES, default=None,
                         help="plant engine for every scenario (default: each scenario's simulator engine)")
@@ -106,9 +115,10 @@ def main(argv=None) -> int:
     args = parse_args(argv)
     start = time.perf_counter()
     paths = scenario_files(args.config_dir or default_config_dir(), args.scenarios, args.long)
-    print(f'fc-reproduce: {len(paths)} scenario(s) from {paths[0].parent}, {args.jobs} job(s)')
+    jobs = default_jobs(len(paths)) if args.jobs is None else max(1, args.jobs)
+    print(f'fc-reproduce: {len(paths)} scenario(s) from {paths[0].parent}, {jobs} job(s)')
     predictions, scenarios = {}, {}
-    runs = run_all(paths, max(1, args.jobs), engine=args.engine, predictions=predictions, scenarios=scenarios)
+    runs = run_all(paths, jobs, engine=args.engine, predictions=predictions, scenarios=scenarios)
     simulated = time.perf_counter() - start
 
     out = args.out
