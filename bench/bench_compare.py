@@ -7,6 +7,8 @@ own code first on PYTHONPATH. Trials of the two alternate, so a busy moment of t
 alike; the figures are medians and the ratio is this checkout's over the baseline's (above 1: faster for rates,
 slower for times). Rows:
 - ``fc-reproduce`` of the paper's three scenarios (``--no-figures``): wall seconds, process start-up included;
+- the paper's offline loop (``run_scenario`` of each of the three): the median µs from one plant step to the next,
+  the least of the trials;
 - one 7-joint control step per law (the Panda scenarios' model and task): median µs over 2000 states;
 - ``fc-bringup CONFIG``, ``fc-bringup CONFIG --record BAG`` and ``fc-bringup panda_wall_force_cancel.yaml --engine
   mujoco``: steps/s from the summary line the command prints.
@@ -60,6 +62,28 @@ for mode in ('hogan', 'force_cancel', 'adaptive'):
     print(mode, best * 1e6)
 '''
 
+#: The paper's offline loop: the median time from one plant step to the next in run_scenario (each step timed as the
+#: run goes, so a moment the machine was busy is one slow step, not a slow run).
+LOOP_STEP = r'''
+import statistics, sys, time
+from fc_sim.core import plant as plant_module
+from fc_sim.core.runner import run_scenario
+from fc_sim.core.scenario import load_scenario
+stamps, step = [], plant_module.ArmPlant.step
+def timed(self, *arguments):
+    stamps.append(time.perf_counter_ns())
+    return step(self, *arguments)
+plant_module.ArmPlant.step = timed
+for name in sys.argv[2:]:
+    scenario = load_scenario(f'{sys.argv[1]}/{name}.yaml')
+    best = float('inf')
+    for _ in range(2):
+        stamps.clear()
+        run_scenario(scenario)
+        best = min(best, statistics.median(b - a for a, b in zip(stamps, stamps[1:])) / 1000.0)
+    print(name, best)
+'''
+
 
 def environment(tree: Path) -> dict:
     env = dict(os.environ, PYTHONPATH=str(tree), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
@@ -80,6 +104,12 @@ def step_costs(tree: Path) -> dict:
     result = subprocess.run([sys.executable, '-c', STEP_COST, str(tree / 'config')], cwd=tree, env=environment(tree),
                             check=True, capture_output=True, text=True)
     return {mode: float(value) for mode, value in (line.split() for line in result.stdout.splitlines())}
+
+
+def loop_steps(tree: Path) -> dict:
+    result = subprocess.run([sys.executable, '-c', LOOP_STEP, str(tree / 'config'), *PAPER], cwd=tree,
+                            env=environment(tree), check=True, capture_output=True, text=True)
+    return {name: float(value) for name, value in (line.split() for line in result.stdout.splitlines())}
 
 
 def bringup_rate(tree: Path, config: str, duration: float, *extra) -> float:
@@ -119,6 +149,13 @@ def main(argv=None) -> int:
           f'alternating; load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} on {os.cpu_count()} CPUs')
     print(f'  {"":46} {"this":>10} {"baseline":>10}')
     compare('fc-reproduce, the paper\'s 3 scenarios', reproduce_seconds, trees, args.trials, 's', False)
+    loops = {tree: [] for tree in trees}
+    for _ in range(args.trials):
+        for tree in trees:
+            loops[tree].append(loop_steps(tree))
+    for name in PAPER:
+        compare(f'offline loop step, {name}', lambda tree, name=name: min(run[name] for run in loops[tree]), trees,
+                1, 'us', False)
     costs = {tree: [] for tree in trees}
     for _ in range(args.trials):
         for tree in trees:
