@@ -52,10 +52,6 @@ def workspace(colcon_build):
     subprocess.run([str(ROS2), 'daemon', 'stop'], env=environment, capture_output=True, timeout=60)
 
 
-#: How long ros2 launch may take to show that it received a SIGINT (its "user interrupted" line).
-LAUNCH_SIGINT_GRACE_S = 20.0
-
-
 class Commands:
     """`ros2 ...` commands in the workspace's environment; long-running ones in their own process groups."""
 
@@ -79,21 +75,11 @@ class Commands:
         process.log.flush()
         return (self.tmp_path / f'{process.label}.log').read_text()
 
-    def interrupt(self, process, timeout=DEADLINE_S, group=True, acknowledged=None) -> int:
+    def interrupt(self, process, timeout=DEADLINE_S, group=True) -> int:
         """SIGINT to the process group (ros2 run does not forward signals), or with ``group=False`` to the process
-        alone (ros2 launch forwards it to each node); the group is empty afterwards. ``acknowledged()`` (ros2
-        launch: its "user interrupted" line) false LAUNCH_SIGINT_GRACE_S after the signal: a second Ctrl-C, as a user
-        would press, and the test's output says so. Once, under load 15, ros2 launch showed no sign of a SIGINT for
-        60 s (upstream: ros2/launch#495, launch's and rclpy's handlers in one process)."""
+        alone (ros2 launch forwards it to each node); the group is empty afterwards."""
         if process.poll() is None:
             (os.killpg if group else os.kill)(process.pid, signal.SIGINT)
-        if acknowledged is not None:
-            deadline = time.monotonic() + LAUNCH_SIGINT_GRACE_S
-            while process.poll() is None and not acknowledged() and time.monotonic() < deadline:
-                time.sleep(0.1)
-            if process.poll() is None and not acknowledged():
-                print(f'\n[{process.label}] no sign of the SIGINT after {LAUNCH_SIGINT_GRACE_S:g} s: SIGINT again')
-                os.kill(process.pid, signal.SIGINT)
         code = process.wait(timeout=timeout)
         deadline = time.monotonic() + timeout
         while _group_alive(process.pid) and time.monotonic() < deadline:
@@ -266,9 +252,7 @@ def test_ros2_launch_starts_the_graph_with_its_arguments_and_sigint_stops_every_
     # To launch alone, which signals each node: a SIGINT to the whole group reaches a node and launch at once, and
     # launch's own SIGINT to a node that has just exited reaps it in Popen.send_signal (CPython 3.11), so that the
     # asyncio child watcher reports a clean exit as "exit code 255" (seen once in a parallel make test).
-    interrupted = 'user interrupted with ctrl-c (SIGINT)'
-    assert ros2.interrupt(launch, group=False, acknowledged=lambda: interrupted in ros2.log(launch)) == 0, \
-        ros2.log(launch)
+    assert ros2.interrupt(launch, group=False) == 0, ros2.log(launch)
     log = ros2.log(launch)
     assert log.count('process started with pid') == len(names), log
     assert log.count('process has finished cleanly') == len(names), log
