@@ -52,6 +52,12 @@ def workspace(colcon_build):
     subprocess.run([str(ROS2), 'daemon', 'stop'], env=environment, capture_output=True, timeout=60)
 
 
+#: Runs ``ros2 ARGS`` with SIGINT at its default, as a terminal's foreground command has it. A suite started as a
+#: background job of a script (``make test &``, ``nohup``) inherits SIGINT ignored, and ros2 launch, which counts
+#: on Python's own SIGINT handler (Python installs none over an inherited SIG_IGN), would never see the signal.
+DEFAULT_SIGINT = ('import os, signal, sys; signal.signal(signal.SIGINT, signal.SIG_DFL); '
+                  'os.execv(sys.argv[1], sys.argv[1:])')
+
 class Commands:
     """`ros2 ...` commands in the workspace's environment; long-running ones in their own process groups."""
 
@@ -65,8 +71,9 @@ class Commands:
 
     def start(self, label, *arguments) -> subprocess.Popen:
         log = open(self.tmp_path / f'{label}.log', 'w')  # noqa: SIM115 (closed in stop)
-        process = subprocess.Popen([str(ROS2), *arguments], cwd=self.tmp_path, env=self.environment, stdout=log,
-                                   stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True)
+        process = subprocess.Popen([sys.executable, '-c', DEFAULT_SIGINT, str(ROS2), *arguments], cwd=self.tmp_path,
+                                   env=self.environment, stdout=log, stderr=subprocess.STDOUT,
+                                   stdin=subprocess.DEVNULL, start_new_session=True)
         process.label, process.log = label, log
         self.background.append(process)
         return process
