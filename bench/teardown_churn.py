@@ -28,23 +28,29 @@ NATIVE_SIGNS = ('malloc', 'free(): ', 'corrupted', 'double free', 'Fatal Python 
                 'Aborted', 'terminate called', 'core dumped', 'munmap_chunk')
 
 
+
+def _helper_node(name: str):
+    """(stop flags, context, node) of a helper process: SIGINT and SIGTERM only note a stop, rclpy installs none."""
+    import signal
+
+    import rclpy
+    stop = []
+    signal.signal(signal.SIGINT, lambda *_: stop.append(True))
+    signal.signal(signal.SIGTERM, lambda *_: stop.append(True))
+    context = rclpy.Context()
+    rclpy.init(args=[], context=context, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+    return stop, context, rclpy.create_node(name, context=context)
+
 def reliable(depth=10):
     from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
     return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=depth, reliability=ReliabilityPolicy.RELIABLE)
 
 
 def role_flood(rate: float) -> int:
-    import signal
-
     import rclpy
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import JointState
-    stop = []
-    signal.signal(signal.SIGINT, lambda *_: stop.append(True))
-    signal.signal(signal.SIGTERM, lambda *_: stop.append(True))
-    context = rclpy.Context()
-    rclpy.init(args=[], context=context, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
-    node = rclpy.create_node('churn_flood', context=context)
+    stop, context, node = _helper_node('churn_flood')
     node.create_subscription(Clock, '/clock', lambda _msg: None, 10)
     publisher = node.create_publisher(JointState, '/joint_states', reliable())
     executor = rclpy.executors.SingleThreadedExecutor(context=context)
@@ -69,18 +75,11 @@ def role_flood(rate: float) -> int:
 
 
 def role_sink() -> int:
-    import signal
-
     import rclpy
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
-    stop = []
-    signal.signal(signal.SIGINT, lambda *_: stop.append(True))
-    signal.signal(signal.SIGTERM, lambda *_: stop.append(True))
-    context = rclpy.Context()
-    rclpy.init(args=[], context=context, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
-    node = rclpy.create_node('churn_sink', context=context)
+    stop, context, node = _helper_node('churn_sink')
     commands = node.create_publisher(Float64MultiArray, '/effort_controller/commands', reliable())
     command = Float64MultiArray(data=[0.0, 0.0])
     received = [0]
