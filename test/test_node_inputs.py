@@ -265,3 +265,34 @@ def test_the_controller_status_is_latched_on_its_topic(ros_nodes):
                 'wrench_fallback', 'saturations', 'singular_steps'):
         assert key in values, key
     assert values['tolerated_delay_steps'] == '1' and node.core.tolerated_delay_steps == 1
+
+
+def test_the_simulator_keeps_every_pacers_word_that_arrives_while_it_is_busy(ros_nodes):
+    """Pacers share one keyless topic, and a reader's KEEP_LAST depth counts the samples of all its writers together:
+    one pacer's acknowledgements arriving while the simulator is busy must not overwrite another's release (the run
+    would then wait for a pacer that has stopped until the pacing timeout)."""
+    from rclpy.duration import Duration
+    from sensor_msgs.msg import TimeReference
+
+    from fc_impedance.core.stamps import step_stamp_ns
+    from fc_impedance.nodes import PROGRESS_TOPIC
+    from fc_impedance.nodes.progress import progress_message
+    from fc_impedance.nodes.qos import PROGRESS_QOS
+
+    simulator = ros_nodes.add(SimulatorNode(context=ros_nodes.context))
+    pacers = {}
+    for name in ('/pacer_a', '/pacer_b'):  # not spun: only the simulator takes messages, when the test spins it
+        node = Node(name[1:], context=ros_nodes.context)
+        ros_nodes.nodes.append(node)  # destroyed with the others
+        pacers[name] = node.create_publisher(TimeReference, PROGRESS_TOPIC, PROGRESS_QOS)
+    assert ros_nodes.spin_until(lambda: all(p.get_subscription_count() >= 1 for p in pacers.values()))
+    for name, publisher in pacers.items():
+        publisher.publish(progress_message(name, -1))  # announced, one at a time
+        assert ros_nodes.spin_until(lambda n=name: n in simulator.protocol.pacing.pacers), name
+    pacers['/pacer_b'].publish(progress_message('/pacer_b', 0, released=True))
+    for k in range(1, 21):
+        pacers['/pacer_a'].publish(progress_message('/pacer_a', step_stamp_ns(k, 1000.0)))
+    for publisher in pacers.values():  # every sample is in the simulator's reader before it takes any
+        assert publisher.wait_for_all_acked(Duration(seconds=DEADLINE_S))
+    assert ros_nodes.spin_until(lambda: simulator.protocol.pacing.pacers.get('/pacer_a') == 20)
+    assert simulator.protocol.pacing.pacers == {'/pacer_a': 20}  # /pacer_b's release was not lost

@@ -23,10 +23,11 @@ import pytest
 from conftest import CONFIG, DEADLINE_S, spin_until
 from diagnostic_msgs.msg import DiagnosticStatus
 from rclpy.node import Node
-from std_srvs.srv import SetBool
+from sensor_msgs.msg import TimeReference
 
 from fc_impedance.bags.reader import read_bag
 from fc_impedance.core.stamps import NS_PER_S
+from fc_impedance.nodes import PROGRESS_TOPIC
 from fc_impedance.nodes.progress import (
     ProgressWriter,
     progress_message,
@@ -34,9 +35,10 @@ from fc_impedance.nodes.progress import (
     read_progress,
     read_serialized_command_tag,
 )
-from fc_impedance.nodes.qos import STATUS_QOS
+from fc_impedance.nodes.qos import PROGRESS_QOS, STATUS_QOS
 from fc_impedance.nodes.wire import CommandCodec, time_ns
 from fc_impedance.tools.process_trial import stop_processes
+from fc_sim.core.pacing import NOTHING_TAKEN
 
 pytestmark = pytest.mark.ros
 
@@ -50,15 +52,33 @@ STARTUP_S = 300.0
 
 
 class StatusListener(Node):
+    """The simulator's status; and a pacer of the test's own, ``hold``: announced, it never takes a step, so the run
+    stops at step pacing_window until ``release`` (deterministic: a test acts mid-run however fast the run goes and
+    however late this process runs; a wait for 'step >= 100' raced the run's end on a fast machine)."""
+
+    HOLD = '/test_hold'
+
     def __init__(self, context):
         super().__init__('test_pacing_listener', context=context)
         self.status = {}
         self.message = ''
         self.create_subscription(DiagnosticStatus, '/simulator/status', self._on_status, STATUS_QOS)
+        self._hold = None
 
     def _on_status(self, msg):
         self.status = {value.key: value.value for value in msg.values}
         self.message = msg.message
+
+    def hold(self):
+        """Latched (transient local): a simulator started later gets it before its first step."""
+        self._hold = self.create_publisher(TimeReference, PROGRESS_TOPIC, PROGRESS_QOS)
+        self._hold.publish(progress_message(self.HOLD, NOTHING_TAKEN))
+
+    def held(self) -> bool:
+        return 'waits for pacer(s)' in self.message and self.HOLD in self.message
+
+    def release(self):
+        self._hold.publish(progress_message(self.HOLD, 0, released=True))
 
 
 @pytest.fixture
@@ -98,9 +118,10 @@ def _wait_for_step(ros_nodes, listener, tmp_path, step=100):
         _log(tmp_path, 'simulator')
 
 
-def _pause(ros_nodes, client, paused: bool):
-    assert client.wait_for_service(timeout_sec=DEADLINE_S)
-    assert ros_nodes.wait(client.call_async(SetBool.Request(data=paused))).success
+def _wait_until_held(ros_nodes, listener, tmp_path):
+    """Until the run stops at the test's hold (listener.hold before the graph starts; STARTUP_S as above)."""
+    assert ros_nodes.spin_until(listener.held, STARTUP_S), (listener.message, _log(tmp_path, 'simulator'))
+    return int(listener.status['step'])
 
 
 def _steps(data, topic):
@@ -145,14 +166,12 @@ def test_the_recorder_reads_each_paced_streams_stamp_from_the_bytes_as_rclpy_rea
 
 def test_a_recorder_that_does_not_run_for_a_while_loses_nothing_of_a_lockstep_run(graph, ros_nodes, tmp_path):
     listener = ros_nodes.add(StatusListener(ros_nodes.context))
+    listener.hold()
     duration_s, steps = 2.0, 2000
     recorder, simulator = _start_graph(graph, tmp_path, duration_s, '-p', 'simulator:pacing_timeout_s:=600.0')
-    pause = listener.create_client(SetBool, '/simulator/pause')
-    _wait_for_step(ros_nodes, listener, tmp_path)
-    _pause(ros_nodes, pause, True)  # the stop comes mid-run however late this process sees step 100
-    os.killpg(recorder.pid, signal.SIGSTOP)
-    _pause(ros_nodes, pause, False)
-    stopped_at = int(listener.status['step'])  # as of the simulator's last status (2 Hz): a little behind
+    stopped_at = _wait_until_held(ros_nodes, listener, tmp_path)
+    os.killpg(recorder.pid, signal.SIGSTOP)  # mid-run, the run held
+    listener.release()
     # The simulator holds the step once the stopped recorder is a window behind: its status says so (WARN).
     assert ros_nodes.spin_until(lambda: 'waits for pacer(s) /recorder' in listener.message), listener.message
     held_at = int(listener.status['step'])
@@ -192,13 +211,15 @@ def test_a_killed_recorder_holds_the_run_for_the_pacing_timeout_only(graph, ros_
 
 def test_a_recorder_that_stops_releases_the_run_at_once(graph, ros_nodes, tmp_path):
     listener = ros_nodes.add(StatusListener(ros_nodes.context))
+    listener.hold()
     recorder, simulator = _start_graph(graph, tmp_path, 2.0, '-p', 'simulator:pacing_timeout_s:=600.0')
-    _wait_for_step(ros_nodes, listener, tmp_path)
+    _wait_until_held(ros_nodes, listener, tmp_path)
     # SIGINT to a recorder that records (one still importing would end with a KeyboardInterrupt: another test's case)
     assert ros_nodes.spin_until(lambda: re.search(r'recording \d+ topics', _log(tmp_path, 'recorder'))), \
         _log(tmp_path, 'recorder')
     os.killpg(recorder.pid, signal.SIGINT)
     assert recorder.wait(timeout=DEADLINE_S) == 0, _log(tmp_path, 'recorder')
+    listener.release()
     stopped = time.monotonic()
     assert spin_until(ros_nodes.executor, lambda: simulator.poll() is not None, 240.0), _log(tmp_path, 'simulator')
     log = _log(tmp_path, 'simulator')
@@ -209,23 +230,22 @@ def test_a_recorder_that_stops_releases_the_run_at_once(graph, ros_nodes, tmp_pa
 
 def test_a_recorder_started_mid_run_is_waited_for_from_then_on_and_misses_nothing_after_its_first_step(
         graph, ros_nodes, tmp_path):
-    """The run is paused from step 100 until the new recorder subscribed to the step streams: its start-up (imports,
-    discovery: seconds on a loaded machine) is not raced against the rest of the run."""
+    """The run is held mid-run (the test's hold) until the new recorder subscribed to the step streams: its start-up
+    (imports, discovery: seconds on a loaded machine) is not raced against the rest of the run."""
     listener = ros_nodes.add(StatusListener(ros_nodes.context))
-    pause = listener.create_client(SetBool, '/simulator/pause')
+    listener.hold()
     graph('impedance_controller', *ROS_ARGS)
     graph('trajectory', *ROS_ARGS)
     simulator = graph('simulator', *ROS_ARGS, '-p', 'simulator:duration_s:=4.0', '-p',
                       'simulator:pacing_timeout_s:=600.0')
-    _wait_for_step(ros_nodes, listener, tmp_path)
-    _pause(ros_nodes, pause, True)
+    held_at = _wait_until_held(ros_nodes, listener, tmp_path)
     recorder = graph('recorder', *ROS_ARGS, '-p', f'output:={tmp_path / "bag"}')
 
     def recorder_subscribed():
         return all(any(info.node_name == 'recorder' for info in listener.get_subscriptions_info_by_topic(topic))
                    for topic in STEP_TOPICS)
     assert ros_nodes.spin_until(recorder_subscribed), _log(tmp_path, 'recorder')
-    _pause(ros_nodes, pause, False)
+    listener.release()
     assert spin_until(ros_nodes.executor, lambda: simulator.poll() is not None, 240.0), _log(tmp_path, 'simulator')
     assert simulator.returncode == 0 and 'finished at t = 4 s after 4000 steps' in _log(tmp_path, 'simulator')
     os.killpg(recorder.pid, signal.SIGINT)
@@ -233,7 +253,7 @@ def test_a_recorder_started_mid_run_is_waited_for_from_then_on_and_misses_nothin
     data = read_bag(tmp_path / 'bag')
     for topic in STEP_TOPICS:
         recorded = np.unique(_steps(data, topic))
-        assert 0 < len(recorded) and recorded[-1] == 4000, (topic, recorded[-5:])
+        assert 0 < len(recorded) and held_at <= recorded[0] and recorded[-1] == 4000, (topic, recorded[:3], held_at)
         np.testing.assert_array_equal(recorded, np.arange(recorded[0], 4001), err_msg=topic)  # no gap after its first
     print(f"\nthe recorder joined at step {int(np.unique(_steps(data, '/joint_states'))[0])}; "
           f"{_log(tmp_path, 'simulator').splitlines()[-1]}")

@@ -21,9 +21,11 @@ within its depth). The streams differ where a late subscriber must still see the
   stall lockstep, so the node does not rely on the TimeSource's best-effort reader for it.
 - ~/status: reliable, TRANSIENT LOCAL, depth 1 ("latched"): a late subscriber gets the latest status (e.g. the
   simulator's 'finished').
-- /lockstep/progress (a pacer's acknowledgements, fc_sim.core.pacing): reliable, TRANSIENT LOCAL, depth 1: only
-  the latest acknowledgement of each pacer matters, and a simulator that matches a pacer late still gets it (its
-  announcement, before its first step).
+- /lockstep/progress (a pacer's acknowledgements, fc_sim.core.pacing): reliable, TRANSIENT LOCAL. A pacer writes
+  with depth 1: only its latest acknowledgement matters, and a simulator that matches it late still gets it (its
+  announcement, before its first step). The simulator reads with depth 100: the topic has no key, so a reader's
+  KEEP_LAST depth counts the samples of all pacers together, and with depth 1 one pacer's acknowledgement arriving
+  while the simulator is busy would overwrite another's release (the run would wait for a stopped pacer).
 
 Every stream's QoS can be changed without code, through rclpy's standard parameters
 ``qos_overrides.<topic>.<publisher|subscription>.<history|depth|reliability|durability>`` (QoSOverridingOptions;
@@ -59,6 +61,7 @@ CLOCK_PUBLISHER_QOS = _stream()
 CLOCK_TRIGGER_QOS = _stream()
 STATUS_QOS = _stream(DurabilityPolicy.TRANSIENT_LOCAL, depth=1)
 PROGRESS_QOS = _stream(DurabilityPolicy.TRANSIENT_LOCAL, depth=1)
+PROGRESS_READER_QOS = _stream(DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 def overridable() -> QoSOverridingOptions:

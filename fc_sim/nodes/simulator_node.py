@@ -49,7 +49,7 @@ from fc_impedance.nodes.qos import (
     CLOCK_PUBLISHER_QOS,
     COMMAND_QOS,
     JOINT_STATE_QOS,
-    PROGRESS_QOS,
+    PROGRESS_READER_QOS,
     STATUS_QOS,
     WRENCH_QOS,
     create_publisher,
@@ -126,7 +126,7 @@ class SimulatorNode(Node):
         self._keep_series = False
         self._new_episode(time.monotonic(), quiet=False)
         if self.protocol.pacing is not None:  # lockstep: the pacers' acknowledgements
-            self.create_subscription(TimeReference, PROGRESS_TOPIC, self._on_progress, PROGRESS_QOS)
+            self.create_subscription(TimeReference, PROGRESS_TOPIC, self._on_progress, PROGRESS_READER_QOS)
         self.create_timer(SUPERVISOR_PERIOD_S, self._supervise, clock=self._wall_clock)
         self.diagnostics = DiagnosticsPublisher(self, 'fc_sim', self.health)
         self.add_on_set_parameters_callback(self._validate_parameters)
