@@ -26,6 +26,28 @@ def test_takes_any_sequence_of_one_value_per_joint_and_returns_floats():
         limiter.limit([0.0] * 6, 1e-3)
 
 
+def test_any_torque_is_clipped_joint_by_joint_or_refused_as_a_plain_loop_would():
+    """Against a clip written here (no rate limit): values inside the smallest limit, between the limits, beyond
+    them, at them, signed zeros, NaN and infinities in every position."""
+    rng = np.random.default_rng(7)
+    limits = (87.0, 87.0, 12.0, 40.0)
+    specials = [0.0, -0.0, 12.0, -12.0, 87.0, 87.000001, math.nan, math.inf, -math.inf, 1e308]
+    for _ in range(3000):
+        tau = [float(rng.choice(specials)) if rng.random() < 0.2 else float(rng.uniform(-120.0, 120.0))
+               for _ in limits]
+        limiter = EffortLimiter(limits)
+        if not all(math.isfinite(value) for value in tau) and any(
+                not -limit <= value <= limit for value, limit in zip(tau, limits, strict=True)):
+            with pytest.raises(NonFiniteError):
+                limiter.limit(tau, 0.001)
+            continue
+        expected = tuple(min(max(value, -limit), limit) for value, limit in zip(tau, limits, strict=True))
+        out = limiter.limit(tau, 0.001)
+        assert out == expected and all(type(value) is float for value in out), (tau, out)
+        assert [math.copysign(1.0, v) for v in out] == [math.copysign(1.0, v) for v in expected]
+        assert limiter.saturated == (expected != tuple(tau)), tau
+
+
 def test_rate_limit_bounds_the_change_per_period_and_restarts_after_reset():
     limiter = EffortLimiter((100.0, 100.0), max_rate=1000.0)  # 1 N m per 1 ms period
     limiter.limit((0.0, 0.0), 1e-3)

@@ -10,6 +10,7 @@ command message and a plant step take.
 """
 
 import math
+from operator import le
 
 import numpy as np
 
@@ -48,13 +49,12 @@ class EffortLimiter:
         limits = self.limits
         if len(values) != len(limits):
             raise NonFiniteError(f'the law produced {len(values)} torques for {len(limits)} joints')
-        saturated = False
-        for value, limit in zip(values, limits, strict=True):
-            if not -limit <= value <= limit:  # out of range, or NaN: clip them all (rare)
-                out, saturated = self._clipped(values)
-                break
+        # |tau_i| <= limit_i for every joint (False for NaN): as is, else clipped or refused (rare). Builtins only,
+        # where a Python loop over the joints costs more than the check is worth.
+        if all(map(le, map(abs, values), limits)):
+            out, saturated = tuple(values), False
         else:
-            out = tuple(values)
+            out, saturated = self._clipped(values)
         previous = self.previous
         if self.max_rate > 0.0 and previous is not None:
             step = self.max_rate * dt

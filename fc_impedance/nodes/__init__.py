@@ -12,6 +12,7 @@ wheels (timers included), burns a core and ignores SIGINT and context shutdown, 
 """
 
 import argparse
+import faulthandler
 import gc
 import sys
 import time
@@ -44,6 +45,11 @@ DEFAULT_EXECUTOR = 'events'
 
 #: Longest a spin_once waits before the loop re-checks its condition (s).
 SPIN_PERIOD_S = 0.1
+#: A teardown still running this long (wall s) prints every thread's stack on stderr, where ros2 launch shows it,
+#: and goes on: launch sends SIGKILL 15 s after its SIGINT, and a stack says where a middleware hang was (a DDS
+#: deadlock inside destroy_node blocks the main thread in C, where no Python signal handler runs). Nothing is cut
+#: short: a recorder closing a large bag may take this long under load, and its data comes first.
+TEARDOWN_REPORT_S = 10.0
 
 
 class PublisherNames:
@@ -213,6 +219,7 @@ def run_node(node_class, prog: str, description: str, args=None, *, keep_going=_
                           freeze_gc)
     finally:
         rclpy.try_shutdown()
+        faulthandler.cancel_dump_traceback_later()
         stop.ignore_from_now_on()
 
 
@@ -238,6 +245,7 @@ def _spin_node(node_class, prog, options, parameter_files, stop, keep_going, at_
         print(f'{prog}: {error}', file=sys.stderr, flush=True)
         return 2
     finally:
+        faulthandler.dump_traceback_later(TEARDOWN_REPORT_S, exit=False)  # cancelled by run_node's finally
         if executor is not None:
             executor.shutdown()
         if node is not None:

@@ -99,21 +99,21 @@ class ArmPlant:
         tau1, tau2 = torque
         substeps = self.substeps
         h = dt / substeps
-        half = 0.5 * h
+        half, sixth = 0.5 * h, h / 6.0
         q1, q2, w1, w2 = self.q1, self.q2, self.dq1, self.dq2
         accel = self._acceleration
-        for _ in range(substeps):
+        for _ in range(substeps):  # each stage's velocity computed once: it is both a state and a slope
             a1, a2 = accel(q1, q2, w1, w2, tau1, tau2)
-            b1, b2 = accel(q1 + half * w1, q2 + half * w2, w1 + half * a1, w2 + half * a2, tau1, tau2)
             v1, v2 = w1 + half * a1, w2 + half * a2
-            c1, c2 = accel(q1 + half * v1, q2 + half * v2, w1 + half * b1, w2 + half * b2, tau1, tau2)
+            b1, b2 = accel(q1 + half * w1, q2 + half * w2, v1, v2, tau1, tau2)
             u1, u2 = w1 + half * b1, w2 + half * b2
-            e1, e2 = accel(q1 + h * u1, q2 + h * u2, w1 + h * c1, w2 + h * c2, tau1, tau2)
+            c1, c2 = accel(q1 + half * v1, q2 + half * v2, u1, u2, tau1, tau2)
             s1, s2 = w1 + h * c1, w2 + h * c2
-            q1 += h / 6.0 * (w1 + 2.0 * v1 + 2.0 * u1 + s1)
-            q2 += h / 6.0 * (w2 + 2.0 * v2 + 2.0 * u2 + s2)
-            w1 += h / 6.0 * (a1 + 2.0 * b1 + 2.0 * c1 + e1)
-            w2 += h / 6.0 * (a2 + 2.0 * b2 + 2.0 * c2 + e2)
+            e1, e2 = accel(q1 + h * u1, q2 + h * u2, s1, s2, tau1, tau2)
+            q1 += sixth * (w1 + 2.0 * v1 + 2.0 * u1 + s1)
+            q2 += sixth * (w2 + 2.0 * v2 + 2.0 * u2 + s2)
+            w1 += sixth * (a1 + 2.0 * b1 + 2.0 * c1 + e1)
+            w2 += sixth * (a2 + 2.0 * b2 + 2.0 * c2 + e2)
         limit = self.max_joint_speed
         if not (math.isfinite(q1) and math.isfinite(q2) and abs(w1) <= limit and abs(w2) <= limit):
             raise DivergenceError(
