@@ -17,9 +17,11 @@ nothing cannot be lost that way, so the handler here only acts in two defined wa
 """
 
 import contextlib
+import faulthandler
 import os
 import signal
 import sys
+import threading
 
 
 class Stopped(BaseException):  # noqa: N818 (an end, not an error: like SystemExit, no 'except Exception' takes it)
@@ -27,13 +29,13 @@ class Stopped(BaseException):  # noqa: N818 (an end, not an error: like SystemEx
     entry path (``run_node``) takes it as the normal end of the process."""
 
 
-def _exit_now() -> None:
+def _exit_now(code: int = 0) -> None:
     for stream in (sys.stdout, sys.stderr):
         try:
             stream.flush()
         except (OSError, ValueError, AttributeError):  # closed, a broken pipe, or no stream at all
             pass
-    os._exit(0)
+    os._exit(code)
 
 
 def _set_handlers(handler) -> bool:
@@ -108,6 +110,55 @@ class StopRequest:
         handlers back to SIG_DFL, so without this it would kill the exiting process (-2, -15). SIG_IGN it keeps."""
         _set_handlers(signal.SIG_IGN)
 
+
+class TeardownWatchdog:
+    """Bounds the teardown of a node's middleware (executor, node, context), which a DDS deadlock inside
+    ``destroy_node`` can block for ever: the main thread is then stuck in C, where no signal handler runs, and a
+    signal, SIGTERM included, is only noted. At ``limit_s`` (wall) a Python thread prints every thread's stack and one
+    line on stderr and ends the process with ``exit_code()``. A deadlock that holds the GIL keeps that thread from
+    running: faulthandler then prints the stacks from C, TEARDOWN_GRACE_S later, and the end is left to SIGKILL
+    (launch's last step). Only the middleware is under the bound: what a node must finish first (a recorder's bag)
+    is done before ``start``."""
+
+    def __init__(self, limit_s: float, name: str = 'node'):
+        self.limit_s = limit_s
+        self._name = name
+        self._exit_code = None
+        self._done = threading.Event()
+        self._thread = None
+
+    def start(self, exit_code=lambda: 0) -> None:
+        """The teardown begins; ``exit_code()`` is the process's exit code should the watchdog end it. Once."""
+        if self._thread is not None:
+            return
+        self._exit_code = exit_code
+        faulthandler.dump_traceback_later(self.limit_s + TEARDOWN_GRACE_S, exit=False)  # the GIL held: from C
+        self._thread = threading.Thread(target=self._watch, name='teardown-watchdog', daemon=True)
+        self._thread.start()
+
+    def cancel(self) -> None:
+        """The teardown ended (or never began)."""
+        self._done.set()
+        if self._thread is not None:
+            faulthandler.cancel_dump_traceback_later()
+
+    def _watch(self) -> None:
+        if self._done.wait(self.limit_s):
+            return
+        faulthandler.cancel_dump_traceback_later()
+        try:
+            code = int(self._exit_code())
+        except Exception:  # noqa: BLE001 (the process is ending: its own exit code is all that can go wrong here)
+            code = 1
+        faulthandler.dump_traceback(file=sys.stderr, all_threads=True)
+        print(f'[{self._name}] the middleware teardown did not end within {self.limit_s:g} s (every thread\'s stack '
+              f'above): ending the process without it, exit {code}', file=sys.stderr, flush=True)
+        _exit_now(code)
+
+
+#: How much longer than its limit faulthandler waits before it prints the stacks from C (the watchdog's thread did
+#: not run: the GIL is held), in s.
+TEARDOWN_GRACE_S = 2.0
 
 #: The one StopRequest of the process: the entry points install it, ``run_node`` defers it and its loops read it.
 STOP = StopRequest()

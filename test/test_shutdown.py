@@ -341,32 +341,30 @@ def test_a_signal_inside_an_interruptible_block_ends_it_with_stopped_and_leaves_
     assert result.returncode == 0 and result.stdout.split() == ['stopped', 'True', 'True', 'pending'], result
 
 
-def test_a_teardown_that_hangs_prints_every_threads_stack_and_is_not_cut_short(tmp_path):
-    """A teardown blocked past TEARDOWN_REPORT_S (a middleware deadlock in destroy_node) says where on stderr; one that
-    then ends still exits 0, its work done (a recorder closing its bag must not be cut short)."""
+def test_a_teardown_that_hangs_is_ended_with_the_stacks_after_what_the_node_had_to_finish():
+    """A middleware teardown blocked past TEARDOWN_LIMIT_S (a DDS deadlock in destroy_node) ends the process with
+    its exit code, the stacks and one line on stderr; what the node finishes before (a recorder's bag: longer than
+    the limit here) is not cut short."""
     code = """
 import os, signal, sys, time
-from pathlib import Path
 import fc_impedance.nodes as nodes
 from rclpy.node import Node
-nodes.TEARDOWN_REPORT_S = 0.3
-log = Path(sys.argv[1])
-class SlowTeardown(Node):
+nodes.TEARDOWN_LIMIT_S = 0.3
+class HangingTeardown(Node):
     def __init__(self):
-        super().__init__('slow_teardown')
+        super().__init__('hanging_teardown')
         self.create_timer(0.05, lambda: os.kill(os.getpid(), signal.SIGINT))
-    def destroy_node(self):  # blocked until the report is out (a C thread writes it: no Python needs to run)
-        deadline = time.monotonic() + 60.0
-        while 'Timeout (' not in log.read_text() and time.monotonic() < deadline:
+    def close(self):
+        time.sleep(2.0)  # > the limit and its grace: a watchdog running now would end the process first
+        print('closed', flush=True)
+    def destroy_node(self):
+        while True:  # blocked for ever, as in a deadlock
             time.sleep(0.05)
-        print('teardown done', flush=True)
-        return super().destroy_node()
-sys.exit(nodes.run_node(SlowTeardown, 'slow_teardown', 'test', ['slow_teardown']))
+sys.exit(nodes.run_node(HangingTeardown, 'hanging_teardown', 'test', ['hanging_teardown'],
+                        before_teardown=HangingTeardown.close, exit_code=lambda node: 3))
 """
-    log = tmp_path / 'stderr.log'
-    with open(log, 'w') as stderr:
-        result = subprocess.run([sys.executable, '-c', code, str(log)], stdout=subprocess.PIPE, stderr=stderr,
-                                text=True, timeout=2 * DEADLINE_S, cwd=ROOT)
-    report = log.read_text()
-    assert result.returncode == 0 and result.stdout.split() == ['teardown', 'done'], (result, report)
-    assert 'Timeout (0:00:00.300000)!' in report and 'in destroy_node' in report, report
+    result = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=2 * DEADLINE_S,
+                            cwd=ROOT)
+    assert result.returncode == 3 and result.stdout.split() == ['closed'], result
+    assert 'in destroy_node' in result.stderr and result.stderr.count('Current thread') == 1, result.stderr
+    assert '[hanging_teardown] the middleware teardown did not end within 0.3 s' in result.stderr, result.stderr

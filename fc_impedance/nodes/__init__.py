@@ -12,7 +12,6 @@ wheels (timers included), burns a core and ignores SIGINT and context shutdown, 
 """
 
 import argparse
-import faulthandler
 import gc
 import sys
 import time
@@ -28,7 +27,7 @@ from rclpy.utilities import remove_ros_args
 from fc_impedance.core.errors import FcImpedanceError
 from fc_impedance.core.parameters import ROS_BUILTIN_PARAMETERS, load_parameter_file
 from fc_impedance.core.supervision import Throttle
-from fc_impedance.stop import STOP, Stopped
+from fc_impedance.stop import STOP, Stopped, TeardownWatchdog
 
 JOINT_STATES_TOPIC = '/joint_states'
 WRENCH_TOPIC = '/wall/wrench'
@@ -45,11 +44,9 @@ DEFAULT_EXECUTOR = 'events'
 
 #: Longest a spin_once waits before the loop re-checks its condition (s).
 SPIN_PERIOD_S = 0.1
-#: A teardown still running this long (wall s) prints every thread's stack on stderr, where ros2 launch shows it,
-#: and goes on: launch sends SIGKILL 15 s after its SIGINT, and a stack says where a middleware hang was (a DDS
-#: deadlock inside destroy_node blocks the main thread in C, where no Python signal handler runs). Nothing is cut
-#: short: a recorder closing a large bag may take this long under load, and its data comes first.
-TEARDOWN_REPORT_S = 10.0
+#: Longest teardown of a node's middleware (wall s; fc_impedance.stop.TeardownWatchdog): under the 15 s after which
+#: ros2 launch sends SIGKILL, above the few seconds a loaded machine takes.
+TEARDOWN_LIMIT_S = 8.0
 
 
 class PublisherNames:
@@ -180,12 +177,14 @@ def _always(_node) -> bool:
 
 
 def run_node(node_class, prog: str, description: str, args=None, *, keep_going=_always, at_end=None,
-             exit_code=None, freeze_gc: bool = True) -> int:
+             before_teardown=None, exit_code=None, freeze_gc: bool = True) -> int:
     """The ``main()`` of every node executable (the Jazzy shape: init, spin, teardown in a ``finally``).
 
     ``node_class()`` builds the node (on rclpy's default context); the loop spins while the context is up, no stop
     was requested and ``keep_going(node)`` holds; ``at_end(node)`` runs after a loop that ended by itself (not by a
-    signal); the exit code is ``exit_code(node)`` (default 0). Bad input (an option, a parameter file, a parameter
+    signal); ``before_teardown(node)`` after the loop however it ended, before the middleware's teardown (what the
+    node must finish: the recorder's bag); the teardown is bounded (TEARDOWN_LIMIT_S, TeardownWatchdog); the exit
+    code is ``exit_code(node)`` (default 0). Bad input (an option, a parameter file, a parameter
     value): one line on stderr naming ``prog``, exit 2. ``freeze_gc``: what start-up made is never scanned again,
     which shortens the collections inside a real-time loop.
 
@@ -207,6 +206,7 @@ def run_node(node_class, prog: str, description: str, args=None, *, keep_going=_
         print(f'{prog}: bad ROS arguments: {_first_line(error)}', file=sys.stderr, flush=True)
         return 2
     stop.defer()
+    watchdog = TeardownWatchdog(TEARDOWN_LIMIT_S, prog)
     try:
         try:
             rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
@@ -215,15 +215,17 @@ def run_node(node_class, prog: str, description: str, args=None, *, keep_going=_
             return 2
         if stop.requested:
             return 0
-        return _spin_node(node_class, prog, options, parameter_files, stop, keep_going, at_end, exit_code,
-                          freeze_gc)
+        return _spin_node(node_class, prog, options, parameter_files, stop, keep_going, at_end, before_teardown,
+                          exit_code, freeze_gc, watchdog)
     finally:
+        watchdog.start()  # no-op when _spin_node started it
         rclpy.try_shutdown()
-        faulthandler.cancel_dump_traceback_later()
+        watchdog.cancel()
         stop.ignore_from_now_on()
 
 
-def _spin_node(node_class, prog, options, parameter_files, stop, keep_going, at_end, exit_code, freeze_gc) -> int:
+def _spin_node(node_class, prog, options, parameter_files, stop, keep_going, at_end, before_teardown, exit_code,
+               freeze_gc, watchdog) -> int:
     node = executor = None
     try:
         with stop.interruptible():  # construction can take a second: a signal ends it at once (Stopped)
@@ -245,11 +247,15 @@ def _spin_node(node_class, prog, options, parameter_files, stop, keep_going, at_
         print(f'{prog}: {error}', file=sys.stderr, flush=True)
         return 2
     finally:
-        faulthandler.dump_traceback_later(TEARDOWN_REPORT_S, exit=False)  # cancelled by run_node's finally
-        if executor is not None:
-            executor.shutdown()
-        if node is not None:
-            node.destroy_node()
+        try:
+            if node is not None and before_teardown is not None:
+                before_teardown(node)
+        finally:
+            watchdog.start(lambda: 0 if exit_code is None or node is None else exit_code(node))
+            if executor is not None:
+                executor.shutdown()
+            if node is not None:
+                node.destroy_node()
     return 0 if exit_code is None or node is None else exit_code(node)
 
 

@@ -588,9 +588,10 @@ class Recorder(Node):
 
 def main(args=None) -> int:
     # EventsExecutor (the default): about 4x less CPU per message than SingleThreadedExecutor, callbacks in arrival
-    # order. A signal ends the loop; destroy_node closes the bag (a second signal does not cut that short).
+    # order. A signal ends the loop; the bag is closed before the middleware's teardown, which is bounded, and a
+    # second signal does not cut it short.
     return run_node(Recorder, 'recorder', 'Records topics of the loop into a rosbag2 bag (MCAP).', args,
-                    keep_going=lambda recorder: not recorder.finished, freeze_gc=False,
+                    keep_going=lambda recorder: not recorder.finished, before_teardown=Recorder.close, freeze_gc=False,
                     exit_code=lambda recorder: EXIT_WRITE_FAILED if recorder.write_error else 0)
 
 
