@@ -292,6 +292,45 @@ def test_a_second_source_of_our_joints_is_a_fault_where_the_controller_acts_on_i
     assert '/state_flood' in fault and 'publisher(s): ' in fault, fault
 
 
+class _Exited:
+    """A process that has exited with 0 (what ``_wait_for_the_end`` polls)."""
+
+    returncode = 0
+
+    def poll(self):
+        return 0
+
+
+def _status(*values) -> DiagnosticStatus:
+    from diagnostic_msgs.msg import KeyValue
+    return DiagnosticStatus(values=[KeyValue(key=key, value=value) for key, value in values])
+
+
+def test_a_trial_reads_the_controllers_count_once_it_answered_the_final_state_however_late_that_arrives(ros_nodes):
+    """The trial's listener can be seconds behind the run (a flood in front of the statuses on a loaded machine):
+    in lockstep it reads the controller's status once that counts the final state's command, not after a pause.
+    The count arrives 1.5 s after the simulator's final status here; a fixed 0.5 s pause read 2000."""
+    from fc_impedance.tools.process_trial import TrialListener, _wait_for_the_end
+
+    listener = ros_nodes.add(TrialListener(['joint1', 'joint2'], ros_nodes.context, listen_states=False))
+    source = ros_nodes.add(Node('trial_statuses', context=ros_nodes.context))
+    simulator = source.create_publisher(DiagnosticStatus, '/simulator/status', STATUS_QOS)
+    controller = source.create_publisher(DiagnosticStatus, '/impedance_controller/status', STATUS_QOS)
+    assert ros_nodes.spin_until(lambda: simulator.get_subscription_count() and controller.get_subscription_count())
+    simulator.publish(_status(('state', 'finished'), ('step', '2000')))
+    controller.publish(_status(('steps', '2000')))
+    late = []
+
+    def answer_the_final_state():
+        late[0].cancel()
+        controller.publish(_status(('steps', '2001')))
+
+    late.append(source.create_timer(1.5, answer_the_final_state))
+    finished, status = _wait_for_the_end(ros_nodes.executor, listener, _Exited(), ros_nodes.context, 5.0,
+                                         lockstep=True)
+    assert finished and status['steps'] == '2001', status
+
+
 def test_the_controller_takes_its_model_from_the_robot_description_topic(launch, ros_nodes):
     """robot_description_topic: true: the URDF comes from /robot_description, latched (transient local) as
     robot_state_publisher publishes it; the controller then runs the URDF (task-space) path with it."""
