@@ -327,7 +327,7 @@ def test_a_trial_reads_the_controllers_count_once_it_answered_the_final_state_ho
 
     late.append(source.create_timer(1.5, answer_the_final_state))
     finished, status = _wait_for_the_end(ros_nodes.executor, listener, _Exited(), ros_nodes.context, 5.0,
-                                         lockstep=True)
+                                         final_step=2000)
     assert finished and status['steps'] == '2001', status
 
 

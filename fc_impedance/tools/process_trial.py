@@ -61,14 +61,10 @@ class TrialListener(Node):
         """Steps the run has made as far as this listener knows (its states, else the simulator's status)."""
         return max(len(self.states), self.steps_seen[-1][1] if self.steps_seen else 0)
 
-    def controller_answered_the_last_step(self) -> bool:
-        """The simulator finished (its final status is here) and the controller's status counts a command for every
-        step from 0 through the final state's (or the simulator failed: no count to wait for)."""
-        sim = self.simulator_status
-        if sim.get('state') != 'finished':
-            return sim.get('state') == 'failed'
-        step, answered = sim.get('step', ''), self.controller_status.get('steps', '')
-        return step.isdigit() and answered.isdigit() and int(answered) > int(step)
+    def commands_counted(self) -> int:
+        """The controller's count of commands in the last status that reached this listener (-1 before one)."""
+        count = self.controller_status.get('steps', '')
+        return int(count) if count.isdigit() else -1
 
     def _on_state(self, msg):
         try:
@@ -141,21 +137,21 @@ def _listen(joint_names, listen_states: bool = True):
     return context, listener, executor
 
 
-#: How long (s) the listener may take, after the simulator's exit, to read what was published before it.
+#: How long (s) the listener may take, after the simulator's exit, to read the controller's count of commands.
 END_WAIT_S = 60.0
 
 
-def _wait_for_the_end(executor, listener, simulator, context, limit: float, lockstep: bool = False):
-    """(the simulator ended within ``limit`` s, the controller's last status) once the latched statuses and the
-    last messages reached the listener. A listener on a busy machine can be seconds behind (under a flood of states
-    in front of the statuses: 10 s and more at load 13), so in lockstep the end is a condition, not a pause: the
-    simulator's final status, and a controller status that counts every step through the final state (in lockstep
-    the controller answers each one). In real time a state may go unanswered: the same wait, then 0.5 s."""
+def _wait_for_the_end(executor, listener, simulator, context, limit: float, final_step: int | None = None):
+    """(the simulator ended within ``limit`` s, the controller's last status) once the last messages reached the
+    listener. A listener on a busy machine can be seconds behind (a flood of states in front of the statuses: 10 s
+    and more at load 13), and what the simulator published just before its exit may never reach it (its writer is
+    gone). In lockstep (``final_step``: the step of the final state) the controller answers every state and is still
+    running, so the end is a condition: a controller status that counts a command for every step through
+    ``final_step``. In real time a state may go unanswered: a 0.5 s pause."""
     finished = spin_while(executor, lambda: simulator.poll() is None, context, limit)
-    spin_while(executor, lambda: listener.simulator_status.get('state') not in ('finished', 'failed'), context,
-               END_WAIT_S)
-    if lockstep:
-        spin_while(executor, lambda: not listener.controller_answered_the_last_step(), context, END_WAIT_S)
+    spin_while(executor, lambda: listener.simulator_status.get('state') not in ('finished', 'failed'), context, 10.0)
+    if final_step is not None:
+        spin_while(executor, lambda: listener.commands_counted() <= final_step, context, END_WAIT_S)
     else:
         spin_while(executor, lambda: False, context, 0.5)
     return finished, dict(listener.controller_status)
@@ -249,8 +245,8 @@ def run_flood_trial(config, duration_s: float, log_dir, flood: str | None = None
         spin_while(executor, lambda: listener.progress() < from_step and simulator.poll() is None,
                    context, timeout_s)
         window_from = time.monotonic() + FLOOD_SETTLE_S  # without a flood: as long after the same step
-        finished, controller = _wait_for_the_end(executor, listener, simulator, context, timeout_s,
-                                                 lockstep=True)
+        final_step = round(duration_s * scenario.simulator['control_rate_hz'])
+        finished, controller = _wait_for_the_end(executor, listener, simulator, context, timeout_s, final_step)
     finally:
         stop_processes(processes)
         _close(executor, listener, context)
