@@ -4,7 +4,7 @@
 
 Publishes JointState messages at ``--rate`` per second (in batches each millisecond) with ros2_control's QoS
 (reliable, keep last 10), from when ``--subscribers`` matched and /clock reached ``--from-clock``, until SIGINT or
-SIGTERM, then prints how many it sent and exits 0:
+SIGTERM (a stall of the process is not made up for), then prints how many it sent and exits 0:
 - ``offgrid``: the controller's own joints, stamped half a period after the latest /clock (near-current, off the
   state source's grid: what a second driver of the same joints looks like on sim time);
 - ``zero``: the same joints stamped 0 (what several tools publish);
@@ -23,12 +23,15 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
 from fc_impedance.core.stamps import NS_PER_S
-from fc_impedance.nodes import JOINT_STATES_TOPIC
+from fc_impedance.nodes import JOINT_STATES_TOPIC, TEARDOWN_LIMIT_S
 from fc_impedance.nodes.wire import JointStateCodec
+from fc_impedance.stop import TeardownWatchdog
 
 #: rclcpp::SystemDefaultsQoS() as Fast DDS resolves it (joint_state_broadcaster's publisher).
 ROS2_CONTROL_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
 STAMP_KINDS = ('offgrid', 'zero', 'foreign')
+#: The most the flood owes (s of its rate) when the process was stopped for longer.
+BACKLOG_S = 0.01
 
 
 def main(argv=None) -> int:
@@ -77,19 +80,24 @@ def main(argv=None) -> int:
                 tick = time.perf_counter()
             executor.spin_once(timeout_sec=0.0)
             now = time.perf_counter()
-            owed += (now - tick) * args.rate
+            # At most BACKLOG_S of messages owed: after a stall of the process the flood goes on at its rate instead
+            # of publishing the whole stall's worth at once; a signal ends the batch in progress.
+            owed = min(owed + (now - tick) * args.rate, max(1.0, BACKLOG_S * args.rate))
             tick = now
-            while owed >= 1.0:
+            while owed >= 1.0 and not stop:
                 ns = 0 if args.stamps == 'zero' else latest_clock[0] + half_period_ns
                 publisher.publish(writer.write(ns, (0.0, 0.0), (0.0, 0.0), (0.0, 0.0)))
                 sent += 1
                 owed -= 1.0
             time.sleep(0.001)
     finally:
+        print(f'state_flood: sent {sent} {args.stamps} states', flush=True)
+        watchdog = TeardownWatchdog(TEARDOWN_LIMIT_S, 'state_flood')  # as a node's: its exit is not left to SIGKILL
+        watchdog.start()
         executor.shutdown()
         node.destroy_node()
         context.try_shutdown()
-    print(f'state_flood: sent {sent} {args.stamps} states', flush=True)
+        watchdog.cancel()
     return 0
 
 
