@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 import yaml
 from conftest import CONFIG, DEADLINE_S, spin_until
-from diagnostic_msgs.msg import DiagnosticStatus
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
@@ -302,7 +302,6 @@ class _Exited:
 
 
 def _status(*values) -> DiagnosticStatus:
-    from diagnostic_msgs.msg import KeyValue
     return DiagnosticStatus(values=[KeyValue(key=key, value=value) for key, value in values])
 
 
