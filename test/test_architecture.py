@@ -131,3 +131,26 @@ print(len(series.t))
     result = subprocess.run([sys.executable, '-c', script], capture_output=True, text=True, timeout=120)
     assert result.returncode == 0, result.stderr
     assert result.stdout.strip() == '10'
+
+
+def test_no_node_module_imports_scipy_until_a_law_factors_a_matrix():
+    """scipy.linalg is a third of a node's start-up: the node modules load none of it, and the stand-in the laws
+    call gives scipy's own functions once they are used."""
+    from fc_impedance.executables import NODE_MODULES
+    script = f'''
+import importlib, sys
+sys.path.insert(0, {str(ROOT)!r})
+for module in {sorted(NODE_MODULES.values())!r}:
+    importlib.import_module(module)
+print(sorted(name for name in sys.modules if name.split('.')[0] == 'scipy'))
+from fc_impedance.core.scipy_linalg import lapack, solve_continuous_lyapunov
+import numpy as np
+import scipy.linalg
+assert lapack.dpotrf is scipy.linalg.lapack.dpotrf and 'dpotrf' in vars(lapack)  # kept: later reads are plain
+a, q = np.array([[-1.0, 2.0], [0.0, -3.0]]), -np.eye(2)
+x = solve_continuous_lyapunov(a, q)
+assert np.allclose(a @ x + x @ a.T, q), x
+'''
+    result = subprocess.run([sys.executable, '-c', script], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip() == '[]', result.stdout

@@ -27,12 +27,12 @@ import struct
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import solve_continuous_lyapunov
 
 from fc_impedance.core.adaptation import ContactGate, GateSettings
 from fc_impedance.core.arm import TwoLinkArm, check_not_singular
 from fc_impedance.core.errors import ConfigurationError, ShapeError, UnknownModeError
 from fc_impedance.core.impedance import TargetImpedance
+from fc_impedance.core.scipy_linalg import solve_continuous_lyapunov
 from fc_impedance.core.validation import as_matrix, positive_float
 
 MODES = ('hogan', 'force_cancel', 'adaptive')

@@ -22,11 +22,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from scipy.linalg import lapack
 
 from fc_impedance.core.errors import ConfigurationError, ForceControlError
 from fc_impedance.core.estimate_calibration import Excitation, JointResidual, ResidualRecorder
 from fc_impedance.core.force_control import AXES, ForceControlSettings, ForceLoop
+from fc_impedance.core.scipy_linalg import lapack
 from fc_impedance.core.stamps import stamp_time
 
 

@@ -30,13 +30,13 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import lapack, solve_continuous_lyapunov
 
 from fc_impedance.core.adaptation import ContactGate, GateSettings
 from fc_impedance.core.errors import ConfigurationError, ShapeError, SingularConfigurationError
 from fc_impedance.core.impedance import TargetImpedance
 from fc_impedance.core.laws import AdaptiveRobustness, FourierBasis, SingularityDamping, check_feedforward
 from fc_impedance.core.robot import RobotModel
+from fc_impedance.core.scipy_linalg import lapack, solve_continuous_lyapunov
 from fc_impedance.core.task_space import COUPLINGS, PoseSample, TaskSpace, block_diagonal_inertia_times
 from fc_impedance.core.validation import as_matrix, positive_float
 

@@ -11,10 +11,10 @@ held still (R_d; zero angular velocity and acceleration); a task takes the rows 
 """
 
 import numpy as np
-from scipy.linalg import lapack
 
 from fc_impedance.core.errors import ConfigurationError
 from fc_impedance.core.reference import PoseSample  # noqa: F401 (the task's reference sample, defined with the paths)
+from fc_impedance.core.scipy_linalg import lapack
 
 #: Rows of the 6-row Jacobian (linear, then angular) each task uses.
 TASK_ROWS = {'planar_xy': (0, 1), 'position': (0, 1, 2), 'pose': (0, 1, 2, 3, 4, 5)}

@@ -44,11 +44,11 @@ the last estimate ((0, 0) after a reset) and ``ready`` is False until the next o
 import math
 
 import numpy as np
-from scipy.linalg import lapack
 
 from fc_impedance.core.errors import ConfigurationError, SingularConfigurationError
 from fc_impedance.core.impedance import TargetImpedance
 from fc_impedance.core.laws import check_mode
+from fc_impedance.core.scipy_linalg import lapack
 from fc_impedance.core.task_space import COUPLINGS, block_diagonal_inertia_times
 from fc_impedance.core.validation import positive_float
 
