@@ -28,6 +28,9 @@ VENV_BIN = Path(sys.executable).parent
 ROS2 = VENV_BIN / 'ros2'
 COLCON = VENV_BIN / 'colcon'
 GRAPH = ['--no-daemon', '--spin-time', '3']
+#: For the verbs that name their node (param get/set): they poll the graph until the node is there (``--timeout``),
+#: so the fixed discovery spin of a listing verb would only add its 3 s to every call.
+LOOKUP = ['--no-daemon', '--spin-time', '0.2', '--timeout', '30']
 BAD_OUTPUT = re.compile(r'Traceback|\[ERROR\]|\[FATAL\]')
 
 if not ROS2.exists():
@@ -87,6 +90,18 @@ class Commands:
         alone (ros2 launch forwards it to each node); the group is empty afterwards."""
         if process.poll() is None:
             (os.killpg if group else os.kill)(process.pid, signal.SIGINT)
+        return self._reap(process, timeout)
+
+    def interrupt_all(self, processes, timeout=DEADLINE_S) -> dict:
+        """SIGINT to every process group at once, as one Ctrl-C reaches every node a terminal started; the exit
+        code of each by label."""
+        for process in processes:
+            if process.poll() is None:
+                os.killpg(process.pid, signal.SIGINT)
+        return {process.label: self._reap(process, timeout) for process in processes}
+
+    @staticmethod
+    def _reap(process, timeout) -> int:
         code = process.wait(timeout=timeout)
         deadline = time.monotonic() + timeout
         while _group_alive(process.pid) and time.monotonic() < deadline:
@@ -120,12 +135,12 @@ class Commands:
         return listed
 
     def param_get(self, node, name) -> str:
-        result = self.run('param', 'get', *GRAPH, '--timeout', '5', node, name)
+        result = self.run('param', 'get', *LOOKUP, node, name)
         assert result.returncode == 0, result.stdout + result.stderr
         return result.stdout.strip()
 
     def param_set(self, node, name, value) -> subprocess.CompletedProcess:
-        result = self.run('param', 'set', *GRAPH, '--timeout', '5', node, name, value)
+        result = self.run('param', 'set', *LOOKUP, node, name, value)
         assert result.returncode == 0, result.stdout + result.stderr  # 0 even when refused: callers read the text
         return result
 
@@ -218,7 +233,7 @@ def test_ros2_run_param_topic_and_service_verbs_on_the_colcon_built_package(work
     assert 'reset: back to t = 0' in ros2.log(processes['simulator'])
 
     # SIGINT to each process group: every node exits 0, quietly.
-    codes = {name: ros2.interrupt(process) for name, process in processes.items()}
+    codes = ros2.interrupt_all(processes.values())
     assert codes == dict.fromkeys(executables, 0), {n: ros2.log(p) for n, p in processes.items()}
     noisy = {name: _quiet(ros2.log(process)) for name, process in processes.items() if _quiet(ros2.log(process))}
     assert not noisy, noisy
