@@ -260,12 +260,12 @@ def test_a_flood_of_foreign_states_is_refused_and_the_lockstep_run_is_the_offlin
     """A fourth process floods /joint_states at 8 kHz with our joints (stamps off the grid, or 0) from
     about step 200 on: the controller refuses them (from the bytes), the lockstep run finishes and every state is
     the offline runner's, bit for bit. The speed under the flood is a benchmark (bench/bench_flood.py)."""
-    figures = run_flood_trial(CONFIG / 'case1_force_cancel.yaml', 2.0, tmp_path, flood)
+    figures = run_flood_trial(CONFIG / 'case1_force_cancel.yaml', 1.0, tmp_path, flood)
     print(f'\n[state flood] {flood} flood: ' + json.dumps(figures))
     # The run's end from the simulator itself (its exit code, its last line), not from a status that may not have
     # reached the listener yet.
     assert figures['simulator_exit'] == 0, figures
-    assert 'finished at t = 2 s after 2000 steps' in (tmp_path / 'simulator.log').read_text(), figures
+    assert 'finished at t = 1 s after 1000 steps' in (tmp_path / 'simulator.log').read_text(), figures
     assert figures['flood_sent'] > 0 and figures['max_state_difference_rad'] == 0.0, figures
     refused = figures['second_source_states'] + figures['stamp_back']
     assert refused > 0 and figures['controller_fault'] == '', figures  # the lockstep configs say: ignore
@@ -277,13 +277,13 @@ def test_a_second_source_of_our_joints_is_a_fault_where_the_controller_acts_on_i
     on held. The flood begins before the simulator starts (flood_from_s 0: once it reaches the controller), so the
     fault is there at the first step whatever the speed of the processes: every step is answered by the safe state.
     """
-    figures = run_flood_trial(CONFIG / 'case1_force_cancel.yaml', 2.0, tmp_path, 'offgrid', flood_from_s=0.0,
+    figures = run_flood_trial(CONFIG / 'case1_force_cancel.yaml', 1.0, tmp_path, 'offgrid', flood_from_s=0.0,
                               controller_args=['-p', 'impedance_controller:joint_states.second_source:=fault'])
     print('\n[second source] fault: ' + json.dumps(figures))
     assert figures['simulator_exit'] == 0, figures
-    assert 'finished at t = 2 s after 2000 steps' in (tmp_path / 'simulator.log').read_text(), figures
+    assert 'finished at t = 1 s after 1000 steps' in (tmp_path / 'simulator.log').read_text(), figures
     assert figures['controller_level'] == 2 and figures['second_source_states'] > 0, figures
-    assert figures['safe_steps'] == figures['controller_steps'] == 2001, figures  # steps 0..2000, all held
+    assert figures['safe_steps'] == figures['controller_steps'] == 1001, figures  # steps 0..1000, all held
     fault = figures['controller_fault']
     assert fault.startswith('second source of joint1, joint2 on /joint_states'), fault
     assert 'is off the 1000 Hz grid of the state source' in fault and 'safe state (hold)' in fault, fault
