@@ -15,7 +15,8 @@ bootstrapper): no code of the package can act there (bench/bench_signal_window.p
 
 A second test places the signal inside the imports by their progress rather than by time: with
 PYTHONPROFILEIMPORTTIME each finished import is a line on stderr, and the signal goes out at a seeded random one of
-the first IMPORT_LINES (a node imports about 800 modules after its entry point).
+the lines its node module's import prints after the entry point's (counted first, each in a process of its own:
+310-530 here; a node imports more than that before it runs, so the signal always goes out).
 
 The executables are started from console scripts written here as pip writes them for setup.py's entry points, so the
 test checks this checkout's entry path even when the venv was installed from another one.
@@ -53,7 +54,6 @@ LATEST_RUNNING_SIGNAL_S = 2.0
 #: Required: 2 s from the signal to the exit. Asserted with a margin for a loaded machine (see the module docstring).
 EXIT_BOUND_S = 10.0
 IMPORT_TRIES = 2
-IMPORT_LINES = 700
 BAD_OUTPUT = re.compile(r'Traceback|\[ERROR\]|\[FATAL\]|Exception')
 
 
@@ -191,22 +191,53 @@ def test_every_node_exits_0_quietly_on_sigint_and_sigterm_at_random_moments(tmp_
     assert not failures, '\n'.join(failures)
 
 
+#: The entry point's module: its line is the last import before the handlers are installed.
+ENTRY_POINT = 'fc_impedance.executables'
+
+
+def _is_import_line(line: str) -> bool:
+    return line.startswith('import time:') and 'imported package' not in line
+
+
 def _signal_at_import(process, line_number: int, number: int, log, signalled: dict, name: str) -> None:
-    """Copy the process's stderr into ``log``; send ``number`` when its ``line_number``-th import has finished."""
-    seen = 0
+    """Copy the process's stderr into ``log``; send ``number`` when the ``line_number``-th import after the entry
+    point's has finished (before it the interpreter is starting: Python's defaults, no code of the package)."""
+    seen, entered = 0, False
     for line in process.stderr:
-        if line.startswith('import time:') and 'imported package' not in line:
+        if not _is_import_line(line):
+            log.write(line)
+        elif not entered:
+            entered = line.rstrip().endswith(f'| {ENTRY_POINT}')
+        else:
             seen += 1
             if seen == line_number:
                 process.send_signal(number)
                 signalled[name] = time.monotonic()
                 log.write(f'-- {number.name} sent after import {seen}: {line.rsplit("|", 1)[-1].strip()}\n')
-        else:
-            log.write(line)
+
+
+def _import_lines() -> dict:
+    """{node: the import lines its node module's import prints after the entry point's}: what its process prints
+    at least, whatever its dependencies' versions import."""
+    from fc_impedance.executables import NODE_MODULES
+    counting = {name: subprocess.Popen([sys.executable, '-X', 'importtime', '-c',
+                                        f'import {ENTRY_POINT}, {NODE_MODULES[name]}'],
+                                       stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+                for name in NODES}
+    counts = {}
+    for name, process in counting.items():
+        text = process.communicate(timeout=DEADLINE_S)[1]
+        assert process.returncode == 0, text
+        lines = [line for line in text.splitlines() if _is_import_line(line)]
+        entry = [index for index, line in enumerate(lines) if line.rstrip().endswith(f'| {ENTRY_POINT}')]
+        assert len(entry) == 1, lines[:20]
+        counts[name] = len(lines) - entry[0] - 1
+    return counts
 
 
 def test_a_signal_in_the_middle_of_the_imports_ends_every_node_with_exit_0(tmp_path):
     scripts = _console_scripts(tmp_path)
+    import_lines = _import_lines()
     rng = random.Random(SEED)
     environment = {**os.environ, 'PYTHONPROFILEIMPORTTIME': '1'}
     failures, done = [], []
@@ -220,7 +251,7 @@ def test_a_signal_in_the_middle_of_the_imports_ends_every_node_with_exit_0(tmp_p
                                        stdin=subprocess.DEVNULL, text=True, env=environment)
             log_path = tmp_path / f'{name}.imports{round_index}.log'
             log = open(log_path, 'w')  # noqa: SIM115 (closed once the process has ended)
-            line_number = rng.randint(1, IMPORT_LINES)
+            line_number = rng.randint(1, import_lines[name])
             reader = threading.Thread(target=_signal_at_import, daemon=True,
                                       args=(process, line_number, number, log, signalled, name))
             reader.start()
