@@ -274,10 +274,12 @@ def test_a_flood_of_foreign_states_is_refused_and_the_lockstep_run_is_the_offlin
 def test_a_second_source_of_our_joints_is_a_fault_where_the_controller_acts_on_its_states(tmp_path):
     """joint_states.second_source: fault (the node's default, a real arm): an off-grid state of our joints puts the
     controller in its safe state with an ERROR naming the topic's publishers, the offender among them; the run goes
-    on held. The flood begins before the simulator starts (flood_from_s 0: once it reaches the controller), so the
+    on held. The offender publishes at 1 kHz, as a second driver of the arm would (the 8 kHz flood is the test
+    above's). The flood begins before the simulator starts (flood_from_s 0: once it reaches the controller), so the
     fault is there at the first step whatever the speed of the processes: every step is answered by the safe state.
     """
-    figures = run_flood_trial(CONFIG / 'case1_force_cancel.yaml', 1.0, tmp_path, 'offgrid', flood_from_s=0.0,
+    figures = run_flood_trial(CONFIG / 'case1_force_cancel.yaml', 1.0, tmp_path, 'offgrid', flood_rate=1000.0,
+                              flood_from_s=0.0,
                               controller_args=['-p', 'impedance_controller:joint_states.second_source:=fault'])
     print('\n[second source] fault: ' + json.dumps(figures))
     assert figures['simulator_exit'] == 0, figures
