@@ -279,6 +279,10 @@ def test_answering_commands_in_lockstep_after_a_late_match_and_free_running():
     states = np.arange(8) * 10
     commands = np.array([5, 15, 25, 42, 45, 55, 65, 75])
     np.testing.assert_array_equal(answering_commands(states, commands), np.arange(8))
+    # A busy recorder took commands 3..6 only after state 6 (its pacing window allows it): still one per state.
+    late = np.array([5, 15, 25, 62, 63, 64, 65, 75])
+    np.testing.assert_array_equal(answering_commands(states, late), np.arange(8))
+    np.testing.assert_array_equal(answering_commands(states, late[:-1]), [0, 1, 2, 3, 4, 5, 6, -1])  # last: none
     # The recorder matched the command stream late: states 0..2 have no answer, state 3 the first command.
     np.testing.assert_array_equal(answering_commands(states, commands[3:]), [-1, -1, -1, 0, 1, 2, 3, 4])
     # Free-running: states 2 and 5 got no command; the simulator held the previous one.

@@ -195,13 +195,14 @@ def answering_commands(state_order: np.ndarray, command_order: np.ndarray) -> np
     """Index of the command answering each state (-1: none), from their positions in the receive order.
 
     In lockstep every state gets exactly one command, published after the controller received that state, and
-    per topic the order is kept; across topics the recorder may receive command k only after state k+1 (about 1 %
-    of the steps with the recorder in its own process). So command j answers state a0 + j, where the window of
-    command j (the last state received before it) is a0 + j or a0 + j + 1; a0 follows from all the windows at once.
-    It is not 0 when the command stream was recorded from later on (a late discovery match): the states before
-    have no answer. When no such a0 exists (not one command per state: free-running real-time mode, lost
-    commands), each state takes the first command received in its own window, else holds the one before (what
-    the simulator applies).
+    per topic the order is kept; across topics the recorder may receive command k only after state k+1, or, on a
+    busy machine, after several later states (up to the simulator's pacing window of a paced recorder). So command
+    j answers state a0 + j, and the window of command j (the last state received before it) is a0 + j or later:
+    a0 is the smallest window less its command's index, and the commands are one per state from there (the last
+    state may be unanswered). a0 is not 0 when the command stream was recorded from later on (a late discovery
+    match): the states before have no answer. When the commands are not one per state (free-running real-time
+    mode, lost commands), each state takes the first command received in its own window, else holds the one
+    before (what the simulator applies).
     """
     answers = np.full(len(state_order), -1, dtype=np.int64)
     window = np.searchsorted(state_order, command_order, side='right') - 1
@@ -209,7 +210,8 @@ def answering_commands(state_order: np.ndarray, command_order: np.ndarray) -> np
     if not valid.size:
         return answers
     offset = window[valid] - np.arange(valid.size)
-    if offset.max() - 1 <= offset.min() and offset.min() >= 0:  # one command per state, in order: lockstep
+    answerable = len(state_order) - int(offset.min())  # the states from the first answered one on
+    if valid.size in (answerable, answerable - 1):  # one command per state, in order: lockstep
         first_state = int(offset.min())
         states = first_state + np.arange(valid.size)
         keep = states < len(state_order)
