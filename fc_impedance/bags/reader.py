@@ -211,7 +211,7 @@ def answering_commands(state_order: np.ndarray, command_order: np.ndarray) -> np
         return answers
     offset = window[valid] - np.arange(valid.size)
     answerable = len(state_order) - int(offset.min())  # the states from the first answered one on
-    if valid.size in (answerable, answerable - 1):  # one command per state, in order: lockstep
+    if offset.min() >= 0 and valid.size in (answerable, answerable - 1):  # one command per state: lockstep
         first_state = int(offset.min())
         states = first_state + np.arange(valid.size)
         keep = states < len(state_order)
