@@ -22,7 +22,7 @@ import yaml
 
 from fc_impedance.analysis.metrics import compute_metrics, period_metrics
 from fc_impedance.core.timeseries import TimeSeries
-from fc_impedance.tools import sweep
+from fc_impedance.tools import sweep, sweep_table
 from fc_impedance.tools.sweep_case import RUN_COLUMNS, load_case, row_columns, run_case, torque_roughness
 from fc_impedance.tools.sweep_spec import SweepSpecError, load_sweep_spec
 from fc_sim.core.runner import run_scenario
@@ -435,28 +435,29 @@ def test_a_killed_worker_is_retried_and_the_sweep_completes(tmp_path, ray_sessio
     assert _case_folders() == before  # the killed worker's case file was in the session's scratch folder
 
 
-def test_an_interrupted_ray_sweep_keeps_its_rows_and_resumes(tmp_path, ray_session):
+def test_an_interrupted_ray_sweep_keeps_its_rows_and_resumes(tmp_path, ray_session, monkeypatch):
     spec = load_sweep_spec(write_spec(tmp_path, {
         **FOUR_CASES, 'set': {'simulator.duration_s': 5.0},
         'vary': {**FOUR_CASES['vary'], 'impedance_controller.impedance.damping': {'values': [90.0, 110.0]}}}))
     out = tmp_path / 'out'
+    add_row = sweep_table.RowStore.add
 
-    def interrupt_after_first_row():
-        deadline = time.monotonic() + 120.0
-        while time.monotonic() < deadline:
-            if (out / 'rows.csv').is_file() and len((out / 'rows.csv').read_text().splitlines()) >= 2:
-                os.kill(os.getpid(), signal.SIGINT)  # Ctrl-C, delivered to the main thread
-                return
-            time.sleep(0.01)
+    def add_then_interrupt(store, row):
+        """Ctrl-C right after the first row, whenever it comes: a signal timed from another thread can arrive after
+        the last row (rows that finish together are taken in one turn)."""
+        add_row(store, row)
+        if not getattr(store, 'interrupted', False):
+            store.interrupted = True
+            signal.raise_signal(signal.SIGINT)  # the signal itself: Python raises KeyboardInterrupt in the main thread
+
     # Ctrl-C as a fresh fc-sweep process takes it (Python's KeyboardInterrupt): a node run in this test process
     # earlier (run_node) leaves its own SIGINT handler installed, which only asks the node to stop.
     previous = signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
-        watcher = threading.Thread(target=interrupt_after_first_row)
-        watcher.start()
+        monkeypatch.setattr(sweep_table.RowStore, 'add', add_then_interrupt)
         with pytest.raises(KeyboardInterrupt):
             sweep.execute(spec, out, session=ray_session, progress=False, say=lambda _: None)
-        watcher.join()
+        monkeypatch.undo()
     finally:
         signal.signal(signal.SIGINT, previous)
     kept = pq.read_table(out / 'rows.parquet').to_pylist()
