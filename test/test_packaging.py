@@ -37,9 +37,9 @@ DATA = {'example-robot-data': 'python3-example-robot-data-pip'}
 TEST_ONLY = {'pytest': ('pytest', 'python3-pytest'), 'urdf_parser_py': ('urdf-parser-py', 'urdfdom_py')}
 #: requirements.txt entries that are the venv workflow's own tools, not dependencies of the package: the ROS wheels
 #: (a ROS user has ROS), colcon (the build check), ruff, pytest plugins, the CLI wheels' run-time dependencies.
-VENV_ONLY = ('ros-jazzy-rclpy', 'ros-jazzy-common-interfaces', 'pytest-rerunfailures', 'pytest-xdist',
-             'pytest-timeout', 'ruff', 'colcon-common-extensions', 'colcon-core', 'colcon-ros',
-             'colcon-python-setup-py', 'packaging', 'psutil', 'osrf-pycommon')
+VENV_ONLY = ('ros-jazzy-rclpy', 'ros-jazzy-common-interfaces', 'pytest-rerunfailures', 'pytest-xdist', 'ruff',
+             'colcon-common-extensions', 'colcon-core', 'colcon-ros', 'colcon-python-setup-py', 'packaging', 'psutil',
+             'osrf-pycommon')
 
 
 def requirements() -> dict:
