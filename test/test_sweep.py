@@ -440,14 +440,14 @@ def test_an_interrupted_ray_sweep_keeps_its_rows_and_resumes(tmp_path, ray_sessi
         **FOUR_CASES, 'set': {'simulator.duration_s': 5.0},
         'vary': {**FOUR_CASES['vary'], 'impedance_controller.impedance.damping': {'values': [90.0, 110.0]}}}))
     out = tmp_path / 'out'
-    add_row = sweep_table.RowStore.add
+    add_row, rows_added = sweep_table.RowStore.add, []
 
     def add_then_interrupt(store, row):
         """Ctrl-C right after the first row, whenever it comes: a signal timed from another thread can arrive after
         the last row (rows that finish together are taken in one turn)."""
         add_row(store, row)
-        if not getattr(store, 'interrupted', False):
-            store.interrupted = True
+        rows_added.append(row)
+        if len(rows_added) == 1:
             signal.raise_signal(signal.SIGINT)  # the signal itself: Python raises KeyboardInterrupt in the main thread
 
     # Ctrl-C as a fresh fc-sweep process takes it (Python's KeyboardInterrupt): a node run in this test process
