@@ -5,6 +5,7 @@ exact numbers; the graph tests keep what only a graph shows.
 """
 
 import math
+import random
 
 import numpy as np
 import pytest
@@ -66,6 +67,58 @@ def test_update_is_the_three_messages_of_a_step():
         direct = second.update(k * MS, q, DQ0, second.make_reference('', *REFERENCE))
         assert by_messages.efforts == direct.efforts
     np.testing.assert_array_equal(first.weights, second.weights)
+
+
+def follow_the_wrench_subscription(core) -> None:
+    """What the node does after a parameter change: (un)subscribe the wrench as the mode asks."""
+    if core.wants_wrench and not core.status_values()['wrench_subscription']:
+        core.wrench_stream_started()
+    elif not core.wants_wrench and core.status_values()['wrench_subscription']:
+        core.wrench_stream_stopped()
+
+
+@pytest.mark.parametrize('mode', ['hogan', 'force_cancel', 'adaptive'])
+def test_update_decides_as_the_messages_do_over_random_runs(mode):
+    """update takes a short way while nothing is pending or latched. Over random runs with gaps, repeats, stamps
+    that go back or leave the grid, missing and non-finite wrenches, ticks past the timeouts, mode switches and
+    fault resets, it answers and counts exactly as the three messages of each step do."""
+    rng = random.Random(mode)
+    settings = {'mode': mode, 'wrench__recover': True, 'wrench__timeout_s': 0.05, 'state_timeout_s': 0.5}
+    by_messages, direct = controller(**settings), controller(**settings)
+    k, wall, answers = 1, 0.0, 0
+    for _ in range(600):
+        event = rng.random()
+        k = max(1, k - rng.randint(1, 3)) if event < 0.04 else k if event < 0.08 else \
+            k + rng.randint(2, 4) if event < 0.14 else k + 1
+        ns = k * MS + (rng.randint(1, 999) if rng.random() < 0.02 else 0)  # now and then off the grid
+        wall += rng.choice((0.001, 0.001, 0.001, 0.03, 0.7))
+        q = (0.0022 + 0.05 * math.sin(0.01 * k), 1.5019 - 0.05 * math.cos(0.013 * k))
+        dq = (0.1 * math.cos(0.01 * k), 0.0)
+        wrench = rng.choice(((rng.uniform(0.0, 80.0), 0.0, 0.0, 0.0, 0.0, 0.0),) * 8 + (None, (math.nan,) * 6))
+        if rng.random() < 0.1:  # the node's timer, before the messages: a long gap goes stale
+            assert direct.tick(wall) == by_messages.tick(wall)
+        by_messages.on_reference(ns, '', *REFERENCE, wall)
+        if wrench is not None and by_messages.status_values()['wrench_subscription']:
+            by_messages.on_wrench(ns, '', wrench, wall)
+        expected = by_messages.on_state(ns, q, dq, 0, wall)
+        assert direct.update(ns, q, dq, direct.make_reference('', *REFERENCE), wrench, wall) == expected
+        answers += expected is not None
+        if rng.random() < 0.1:
+            assert direct.tick(wall + 0.02) == by_messages.tick(wall + 0.02)
+        if rng.random() < 0.01:
+            new_mode = rng.choice(('hogan', 'force_cancel', 'adaptive'))
+            for core in (by_messages, direct):
+                core.reconfigure({**core.params, 'mode': new_mode}, wall)
+                follow_the_wrench_subscription(core)
+        if rng.random() < 0.02:
+            assert direct.reset_fault() == by_messages.reset_fault()
+    timing = ('last_compute_us', 'max_compute_us')
+    assert {key: value for key, value in direct.status_values().items() if key not in timing} == \
+        {key: value for key, value in by_messages.status_values().items() if key not in timing}
+    assert answers > 300
+    counts = direct.status_values()
+    assert counts['stale_episodes'] and counts['second_source_states'] and counts['rejected_stamp_back']
+    assert counts['safe_steps'] and counts['wrench_fallbacks'] and counts['resent_commands']
 
 
 def test_a_step_waits_for_its_reference_and_the_adaptive_law_advances_one_period_each_step():

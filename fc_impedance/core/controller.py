@@ -239,7 +239,23 @@ class ImpedanceController(Supervisor, Pressing):
     def update(self, ns: int, q, dq, reference, wrench=None, wall: float = 0.0):
         """One control step with every input at hand (the offline runner): the reference sample and, when the mode
         needs it, the measured wrench (force, or force and moment, of the arm on the environment in the base frame).
-        The same path as the messages': returns the Command, or None if an input the step needs is missing."""
+        The same decisions as the messages': returns the Command, or None if an input the step needs is missing.
+
+        While nothing is pending or latched (no fault, stale state, fallback, pending mode or held state) and the
+        inputs are on the grid and whole, it steps at once; otherwise it hands the inputs to the message handlers."""
+        law = self._law
+        last = self._last_ns
+        if (last is not None and ns > last and self._state is None and self.sim_time
+                and not (self.fault or self.pending_mode or self.wrench_fallback or self.stale or self._shaping)):
+            t = self._grid_time(ns)
+            if t is not None and (not law.needs_wrench or (wrench is not None and self._wrench_stream
+                                                           and len(wrench) == 6 and math.isfinite(sum(wrench)))):
+                self._reference = reference  # the latest, as _take_reference keeps it (a force target's frame)
+                self._last_valid_wall = self._state_wall = wall
+                self._wrench_waited = 0.0
+                self._state = state = (ns, q, dq)
+                self._state_t = t
+                return self._step(state, law, reference, wrench if law.needs_wrench else None, wall)
         self._take_reference(ns, reference)
         if wrench is not None and self._wrench_stream:
             self.on_wrench(ns, '', wrench, wall)
