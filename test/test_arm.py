@@ -172,6 +172,16 @@ def test_the_control_terms_are_the_kinematics_and_dynamics_bit_for_bit(arm):
         assert arm.control_scalars(*q, *dq) == arm.kinematics_scalars(*q, *dq) + arm.dynamics_scalars(*q, *dq)
 
 
+def test_the_tool_positions_of_a_run_are_the_kinematics_bit_for_bit(arm):
+    """tool_positions (the x column of every run and bag, all rows at once) gives kinematics_scalars' x and y to the
+    bit, also for angles far outside one turn, and z = 0."""
+    rng = np.random.default_rng(13)
+    rows = np.vstack([rng.uniform(-50.0, 50.0, (500, 2)), [[0.0, 0.0], [-0.0, math.pi], [1e-300, -1e-300]]])
+    expected = np.array([arm.kinematics_scalars(q1, q2, 0.0, 0.0)[:2] + (0.0,) for q1, q2 in rows.tolist()])
+    assert np.array_equal(arm.tool_positions(rows), expected)
+    assert arm.tool_positions(np.empty((0, 2))).shape == (0, 3)
+
+
 def test_initial_configuration_is_the_papers_start_point(paper_arm):
     np.testing.assert_allclose(paper_arm.forward_kinematics(PAPER_Q0), [0.80, 0.75], atol=1e-3)
 

@@ -292,10 +292,18 @@ class TwoLinkArm:
 
     def tool_positions(self, q_rows) -> np.ndarray:
         """The tool origin (N × 3, base frame) at each row of joint positions (plain-float kinematics, the same
-        numbers as in the loop)."""
-        cos, sin, l1, l2 = math.cos, math.sin, self.l1, self.l2  # kinematics_scalars' x and y, nothing else
-        return np.array([(l1 * cos(q1) + l2 * cos(q1 + q2), l1 * sin(q1) + l2 * sin(q1 + q2), 0.0)
-                         for q1, q2 in np.asarray(q_rows, dtype=float).tolist()]).reshape(-1, 3)
+        numbers as in the loop): kinematics_scalars' x and y, the sines and cosines from ``math`` (numpy's may
+        differ in the last bit), the sums and products by numpy (correctly rounded, the same bits as the floats')."""
+        q = np.asarray(q_rows, dtype=float).reshape(-1, 2)
+        q1, q12 = q[:, 0], q[:, 0] + q[:, 1]
+        rows = len(q)
+
+        def of(function, angles):
+            return np.fromiter(map(function, angles.tolist()), float, rows)
+        out = np.zeros((rows, 3))
+        out[:, 0] = self.l1 * of(math.cos, q1) + self.l2 * of(math.cos, q12)
+        out[:, 1] = self.l1 * of(math.sin, q1) + self.l2 * of(math.sin, q12)
+        return out
 
     def contact_mass_bound(self, samples: int = 36) -> float:
         """Smallest apparent mass along x over the workspace (q2 away from the singularities): the controller knows
