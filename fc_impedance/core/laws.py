@@ -25,6 +25,8 @@ sample last evaluated; ``reset()`` starts an episode over. ``torque_scalars(...)
 import math
 import struct
 from dataclasses import dataclass
+from itertools import repeat
+from operator import add, mul
 
 import numpy as np
 
@@ -368,8 +370,8 @@ class AdaptiveLaw(ControlLaw):
         ex, ey = x - xd, y - yd
         evx, evy = j11 * dq1 + j12 * dq2 - vxd, j21 * dq1 + j22 * dq2 - vyd
         z = self.basis.evaluate_list(t)
-        hx = sum(w * zj for w, zj in zip(self._wx, z, strict=True))
-        hy = sum(w * zj for w, zj in zip(self._wy, z, strict=True))
+        hx = sum(map(mul, self._wx, z))  # the products summed in order, as a generator would: the same float
+        hy = sum(map(mul, self._wy, z))
         fcx = hx + self._m11 * axd + self._m12 * ayd - (self._b11 * evx + self._b12 * evy) \
             - (self._k11 * ex + self._k12 * ey)
         fcy = hy + self._m21 * axd + self._m22 * ayd - (self._b21 * evx + self._b22 * evy) \
@@ -403,8 +405,8 @@ class AdaptiveLaw(ControlLaw):
             self._wx = [keep_x * w + gx * zj for w, zj in zip(self._wx, z, strict=True)]
             self._wy = [keep_y * w + gy * zj for w, zj in zip(self._wy, z, strict=True)]
         else:
-            self._wx = [w + gx * zj for w, zj in zip(self._wx, z, strict=True)]
-            self._wy = [w + gy * zj for w, zj in zip(self._wy, z, strict=True)]
+            self._wx = list(map(add, self._wx, map(mul, repeat(gx), z)))  # w + gx z_j, element by element
+            self._wy = list(map(add, self._wy, map(mul, repeat(gy), z)))
             if kind == 'projection':
                 self._wx, self._wy = self._project(self._wx), self._project(self._wy)
         self._pending = None
