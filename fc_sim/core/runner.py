@@ -8,7 +8,7 @@ controller and the plant each carry their model's fast path.
 """
 
 import math
-from itertools import chain
+from itertools import pairwise
 
 import numpy as np
 
@@ -35,7 +35,9 @@ def run_scenario(scenario, progress=None, substeps: int | None = None, plant=Non
     task = controller.laws['force_cancel'].task
     linear = min(task.dimension, 3)
     adaptive_law = controller.laws['adaptive'] if controller.mode == 'adaptive' else None
-    rows = []  # per step: (t, q, q', the command, x_d, W), the tuples as read: tables are made once, after the loop
+    rows = []  # per step t, q, q', the command, x_d, W as one flat run of floats: tables are made once, after the
+    # loop, and no tuple is kept per step (kept tuples make the garbage collector walk a growing heap, 4 % of a run)
+    keep = rows.extend
     records = [] if adaptive_law is not None else None  # per step: the adaptive law's weights (weight_record)
     report_every = max(1, steps // 20)
     make_reference, update = controller.make_reference, controller.update
@@ -61,7 +63,7 @@ def run_scenario(scenario, progress=None, substeps: int | None = None, plant=Non
             raise ConfigurationError(f'the controller gave no command for step {k} (t = {t:.6f} s) with every input '
                                      'at hand')
         efforts = command.efforts
-        rows.append((t, q, dq, efforts, position, wrench))
+        keep((t,)), keep(q), keep(dq), keep(efforts), keep(position), keep(wrench)
         if pressing:
             targets.append(tuple(loop.base_target()) if loop.engaged and not loop.releasing else unknown)
             estimates.append(command.estimate[:3] if command.estimate is not None else unknown)
@@ -71,9 +73,9 @@ def run_scenario(scenario, progress=None, substeps: int | None = None, plant=Non
     if progress is not None:
         progress(1.0)
     widths = (1, joints, joints, joints, 3, 6)
-    t_all, q_all, dq_all, tau_all, xd_all, f_all = (  # flattened first: numpy reads nested tuples slowly
-        np.fromiter(column if width == 1 else chain.from_iterable(column), float, steps * width).reshape(steps, width)
-        for column, width in zip(zip(*rows, strict=True) if rows else [()] * len(widths), widths, strict=True))
+    table = np.array(rows, dtype=float).reshape(steps, sum(widths))
+    edges = np.cumsum((0, *widths)).tolist()
+    t_all, q_all, dq_all, tau_all, xd_all, f_all = (table[:, start:end].copy() for start, end in pairwise(edges))
     t_all, xd_all, f_all = t_all[:, 0], xd_all[:, :linear], f_all[:, :linear]
     weights = None if records is None else np.frombuffer(b''.join(records)).reshape(
         steps, task.dimension, adaptive_law.basis.terms).transpose(0, 2, 1).copy()  # steps × terms × axes
