@@ -1,6 +1,6 @@
 """This checkout against another one (e.g. the main branch before a change), in one run: the commands users run.
 
-    .venv/bin/python bench/bench_compare.py --baseline DIR [--trials 3] [--duration 10] [--skip-ros]
+    .venv/bin/python bench/bench_compare.py --baseline DIR [--trials 3] [--duration 10] [--skip-ros | --only-ros]
 
 DIR is another checkout of the repository (``git worktree add DIR <commit>``); both run on this venv, each with its
 own code first on PYTHONPATH. Trials of the two alternate, so a busy moment of this shared machine weighs on both
@@ -142,36 +142,46 @@ def main(argv=None) -> int:
     parser.add_argument('--trials', type=int, default=3)
     parser.add_argument('--duration', type=float, default=10.0, help='simulated seconds of each fc-bringup run')
     parser.add_argument('--skip-ros', action='store_true', help='only the offline rows')
+    parser.add_argument('--only-ros', action='store_true', help='only the fc-bringup rows (they spread the most)')
     args = parser.parse_args(argv)
     trees = (ROOT, args.baseline.resolve())
     load = os.getloadavg()
     print(f'bench_compare: {trees[0]} (this) against {trees[1]} (baseline), {args.trials} trial(s) each, '
           f'alternating; load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f} on {os.cpu_count()} CPUs')
     print(f'  {"":46} {"this":>10} {"baseline":>10}')
-    compare('fc-reproduce, the paper\'s 3 scenarios', reproduce_seconds, trees, args.trials, 's', False)
+    if not args.only_ros:
+        offline_rows(trees, args.trials)
+    if not args.skip_ros:
+        ros_rows(trees, args.trials, args.duration)
+    return 0
+
+
+def offline_rows(trees, trials: int) -> None:
+    compare('fc-reproduce, the paper\'s 3 scenarios', reproduce_seconds, trees, trials, 's', False)
     loops = {tree: [] for tree in trees}
-    for _ in range(args.trials):
+    for _ in range(trials):
         for tree in trees:
             loops[tree].append(loop_steps(tree))
     for name in PAPER:
         compare(f'offline loop step, {name}', lambda tree, name=name: min(run[name] for run in loops[tree]), trees,
                 1, 'us', False)
     costs = {tree: [] for tree in trees}
-    for _ in range(args.trials):
+    for _ in range(trials):
         for tree in trees:
             costs[tree].append(step_costs(tree))
     for mode in ('hogan', 'force_cancel', 'adaptive'):
         compare(f'7-joint control step, {mode}', lambda tree, mode=mode: statistics.median(
             run[mode] for run in costs[tree]), trees, 1, 'us', False)
-    if not args.skip_ros:
-        for label, config, extra in (('fc-bringup case1_force_cancel', 'case1_force_cancel.yaml', ()),
-                                     ('fc-bringup case1_force_cancel --record', 'case1_force_cancel.yaml',
-                                      ('--record', '{bag}')),
-                                     ('fc-bringup panda_wall_force_cancel --engine mujoco',
-                                      'panda_wall_force_cancel.yaml', ('--engine', 'mujoco'))):
-            compare(label, lambda tree, c=config, e=extra: bringup_rate(tree, c, args.duration, *e), trees,
-                    args.trials, 'steps/s', True)
-    return 0
+
+
+def ros_rows(trees, trials: int, duration: float) -> None:
+    for label, config, extra in (('fc-bringup case1_force_cancel', 'case1_force_cancel.yaml', ()),
+                                 ('fc-bringup case1_force_cancel --record', 'case1_force_cancel.yaml',
+                                  ('--record', '{bag}')),
+                                 ('fc-bringup panda_wall_force_cancel --engine mujoco',
+                                  'panda_wall_force_cancel.yaml', ('--engine', 'mujoco'))):
+        compare(label, lambda tree, c=config, e=extra: bringup_rate(tree, c, duration, *e), trees, trials,
+                'steps/s', True)
 
 
 if __name__ == '__main__':
