@@ -52,6 +52,11 @@ class ArmParameters:
         object.__setattr__(self, 'gravity', float(self.gravity))
 
 
+def _each(function, values: list) -> np.ndarray:
+    """``function`` of every float in ``values``, as an array (math's functions, not numpy's)."""
+    return np.fromiter(map(function, values), float, len(values))
+
+
 class TwoLinkArm:
     """Model of the arm. Simulator and controller each hold their own instance; they may differ."""
 
@@ -295,14 +300,10 @@ class TwoLinkArm:
         numbers as in the loop): kinematics_scalars' x and y, the sines and cosines from ``math`` (numpy's may
         differ in the last bit), the sums and products by numpy (correctly rounded, the same bits as the floats')."""
         q = np.asarray(q_rows, dtype=float).reshape(-1, 2)
-        q1, q12 = q[:, 0], q[:, 0] + q[:, 1]
-        rows = len(q)
-
-        def of(function, angles):
-            return np.fromiter(map(function, angles.tolist()), float, rows)
-        out = np.zeros((rows, 3))
-        out[:, 0] = self.l1 * of(math.cos, q1) + self.l2 * of(math.cos, q12)
-        out[:, 1] = self.l1 * of(math.sin, q1) + self.l2 * of(math.sin, q12)
+        q1, q12 = q[:, 0].tolist(), (q[:, 0] + q[:, 1]).tolist()
+        out = np.zeros((len(q), 3))
+        out[:, 0] = self.l1 * _each(math.cos, q1) + self.l2 * _each(math.cos, q12)
+        out[:, 1] = self.l1 * _each(math.sin, q1) + self.l2 * _each(math.sin, q12)
         return out
 
     def contact_mass_bound(self, samples: int = 36) -> float:

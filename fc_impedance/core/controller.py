@@ -251,11 +251,8 @@ class ImpedanceController(Supervisor, Pressing):
             if t is not None and (not law.needs_wrench or (wrench is not None and self._wrench_stream
                                                            and len(wrench) == 6 and math.isfinite(sum(wrench)))):
                 self._reference = reference  # the latest, as _take_reference keeps it (a force target's frame)
-                self._last_valid_wall = self._state_wall = wall
-                self._wrench_waited = 0.0
-                self._state = state = (ns, q, dq)
-                self._state_t = t
-                return self._step(state, law, reference, wrench if law.needs_wrench else None, wall)
+                self._hold_state((ns, q, dq), t, wall)
+                return self._step(self._state, law, reference, wrench if law.needs_wrench else None, wall)
         self._take_reference(ns, reference)
         if wrench is not None and self._wrench_stream:
             self.on_wrench(ns, '', wrench, wall)

@@ -174,17 +174,21 @@ class Supervisor:
                                             f'ahead of the clock ({clock_ns / 1e9:.6f} s; at most '
                                             f'{self.config.max_lead_ns / 1e9:g} s)', wall)
             return None
-        self._last_valid_wall = wall
         if self.stale:
             self._end_stale(ns)
-        if self._state is None or self._state[0] != ns:  # a copy of the waiting state (a lockstep re-send) keeps
-            self._state_wall = wall                       # the wait for its wrench running from the first one
-            self._wrench_waited = 0.0
-        self._state = (ns, q, dq)
-        self._state_t = ns / 1e9 if t is None else t
+        self._hold_state((ns, q, dq), t, wall)
         if clock_ns > 0 and (self._last_ns is not None or self.episodes == 1):  # after a reset the clock may still
             self._check_age(clock_ns - ns, ns)                                   # be the old episode's
         return self._try_step(wall)
+
+    def _hold_state(self, state, t: float | None, wall: float) -> None:
+        """Keep ``state`` (ns, q, q') as the one waiting for its step, at its grid time ``t`` (None: off the grid)."""
+        self._last_valid_wall = wall
+        if self._state is None or self._state[0] != state[0]:  # a copy of the waiting state (a lockstep re-send)
+            self._state_wall = wall                             # keeps the wait for its wrench running from the first
+            self._wrench_waited = 0.0
+        self._state = state
+        self._state_t = state[0] / 1e9 if t is None else t
 
     def _duplicate(self, wall: float):
         if wall - self._last_answer_wall >= RESEND_AFTER_S:

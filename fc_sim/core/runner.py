@@ -63,7 +63,7 @@ def run_scenario(scenario, progress=None, substeps: int | None = None, plant=Non
             raise ConfigurationError(f'the controller gave no command for step {k} (t = {t:.6f} s) with every input '
                                      'at hand')
         efforts = command.efforts
-        keep((t,)), keep(q), keep(dq), keep(efforts), keep(position), keep(wrench)
+        keep((t, *q, *dq, *efforts, *position, *wrench))
         if pressing:
             targets.append(tuple(loop.base_target()) if loop.engaged and not loop.releasing else unknown)
             estimates.append(command.estimate[:3] if command.estimate is not None else unknown)
